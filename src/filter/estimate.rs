@@ -1,0 +1,356 @@
+//! Estimates from the belief: the argmax (as the reference takes it), a
+//! sub-cell pose, covariance, heading spread, separated modes and a
+//! convergence measure.
+
+use rayon::prelude::*;
+
+use super::HistogramFilter;
+use crate::error::{Error, Result};
+use crate::geometry::{wrap_angle, GridPose, Pose2};
+use crate::grid::GridGeometry;
+
+/// Parameters of estimate extraction.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct EstimateConfig {
+    /// How many separated modes to report (≥ 1).
+    pub modes: usize,
+    /// Minimum distance between reported modes, metres; a mode's mass is the
+    /// mass within this radius not claimed by a stronger mode.
+    pub mode_separation_m: f64,
+    /// Radius around the mode for the sub-cell pose and the convergence
+    /// measure, metres.
+    pub local_radius_m: f64,
+}
+
+impl Default for EstimateConfig {
+    fn default() -> Self {
+        EstimateConfig { modes: 5, mode_separation_m: 1.0, local_radius_m: 1.0 }
+    }
+}
+
+impl EstimateConfig {
+    pub(crate) fn validate(&self) -> Result<()> {
+        if self.modes == 0 || self.modes > 64 {
+            return Err(Error::invalid("estimate.modes", format!("{} is outside 1 ..= 64", self.modes)));
+        }
+        for (name, v) in [("estimate.mode_separation_m", self.mode_separation_m), ("estimate.local_radius_m", self.local_radius_m)] {
+            if !(v.is_finite() && v > 0.0) {
+                return Err(Error::invalid(name, format!("{v} is not a positive number of metres")));
+            }
+        }
+        Ok(())
+    }
+}
+
+/// One separated mode of the position marginal.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
+pub struct GridMode {
+    /// The mode's cell and best orientation, as a grid pose.
+    pub pose: GridPose,
+    /// The probability mass attributed to it.
+    pub mass: f64,
+}
+
+/// An estimate in grid terms. Positions in cells, θ in radians (grid frame);
+/// covariances in metres² along (col, row).
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+pub struct GridEstimate {
+    /// The argmax voxel as the reference takes it: the cell with the highest
+    /// maximum over orientations (first in row-major order on ties) and its
+    /// best orientation (first on ties): (row, col, orientation bin).
+    pub argmax: (usize, usize, usize),
+    /// The probability of the argmax voxel.
+    pub argmax_probability: f64,
+    /// Sub-cell pose: the mean position of the mass within `local_radius_m` of
+    /// the argmax cell, and the circular mean of its headings.
+    pub pose: GridPose,
+    /// Covariance of the whole belief's position, metres², axes (col, row),
+    /// including the cell's own quantisation.
+    pub covariance_m2: [[f64; 2]; 2],
+    /// Covariance of the position within `local_radius_m` of the mode, metres², (col, row).
+    pub local_covariance_m2: [[f64; 2]; 2],
+    /// Circular standard deviation of the heading near the mode, radians
+    /// (including the bin's quantisation).
+    pub heading_std_rad: f64,
+    /// Separated modes, strongest first.
+    pub modes: Vec<GridMode>,
+    /// Mass within `local_radius_m` of the sub-cell pose: 1 when converged.
+    pub mass_near_mode: f64,
+}
+
+/// An estimate in the world frame (metres, radians CCW from +x).
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+pub struct Estimate {
+    /// The best pose (the sub-cell pose around the mode).
+    pub pose: Pose2,
+    /// The argmax voxel's pose.
+    pub argmax_pose: Pose2,
+    /// Covariance of the position, metres², world (x, y).
+    pub covariance_m2: [[f64; 2]; 2],
+    /// One-sigma horizontal accuracy, metres: √ of the largest eigenvalue of
+    /// `covariance_m2`.
+    pub horizontal_accuracy_m: f64,
+    /// Local (near-mode) one-sigma accuracy, metres.
+    pub local_accuracy_m: f64,
+    /// Heading standard deviation, radians.
+    pub heading_std_rad: f64,
+    /// Separated modes (pose, mass), strongest first.
+    pub modes: Vec<(Pose2, f64)>,
+    /// Mass within the local radius of `pose`.
+    pub mass_near_mode: f64,
+}
+
+fn rotate_cov(c: [[f64; 2]; 2], yaw: f64, mirror: bool) -> [[f64; 2]; 2] {
+    // (col, row) axes → local (x, y): x = col; y = row or −row.
+    let m = if mirror { -1.0 } else { 1.0 };
+    let l = [[c[0][0], m * c[0][1]], [m * c[1][0], c[1][1]]];
+    let (s, co) = yaw.sin_cos();
+    let r = [[co, -s], [s, co]];
+    let mut out = [[0.0; 2]; 2];
+    for i in 0..2 {
+        for j in 0..2 {
+            out[i][j] = (0..2).map(|a| (0..2).map(|b| r[i][a] * l[a][b] * r[j][b]).sum::<f64>()).sum();
+        }
+    }
+    out
+}
+
+fn max_eig(c: [[f64; 2]; 2]) -> f64 {
+    let tr = c[0][0] + c[1][1];
+    let det = c[0][0] * c[1][1] - c[0][1] * c[1][0];
+    let disc = (tr * tr / 4.0 - det).max(0.0).sqrt();
+    (tr / 2.0 + disc).max(0.0)
+}
+
+impl GridEstimate {
+    /// The same estimate in the world frame of `g`.
+    pub fn to_world(&self, g: &GridGeometry) -> Estimate {
+        let mirror = !g.is_right_handed();
+        let (r, c, o) = self.argmax;
+        let cov = rotate_cov(self.covariance_m2, g.origin.yaw, mirror);
+        let local = rotate_cov(self.local_covariance_m2, g.origin.yaw, mirror);
+        Estimate {
+            pose: g.grid_to_world(&self.pose),
+            argmax_pose: g.grid_to_world(&g.cell_pose(r, c, o)),
+            covariance_m2: cov,
+            horizontal_accuracy_m: max_eig(cov).sqrt(),
+            local_accuracy_m: max_eig(local).sqrt(),
+            heading_std_rad: self.heading_std_rad,
+            modes: self.modes.iter().map(|m| (g.grid_to_world(&m.pose), m.mass)).collect(),
+            mass_near_mode: self.mass_near_mode,
+        }
+    }
+}
+
+/// Per-cell planes reused between estimates.
+#[derive(Default)]
+pub(crate) struct Scratch {
+    marg: Vec<f32>,
+    maxv: Vec<f32>,
+    argo: Vec<u16>,
+    claimed: Vec<bool>,
+}
+impl Scratch {
+    pub(crate) fn heap_bytes(&self) -> usize {
+        self.marg.len() * 4 + self.maxv.len() * 4 + self.argo.len() * 2 + self.claimed.len()
+    }
+}
+
+pub(crate) fn compute(f: &mut HistogramFilter) -> GridEstimate {
+    let g = f.g;
+    let (rows, cols, on) = (g.rows, g.cols, g.orientations);
+    let w = f.active;
+    let cfg = f.config.estimate;
+    let scale = f.scale;
+    let step = g.orientation_step();
+    let cs = g.cell_size;
+    if w.cells() == 0 {
+        return GridEstimate {
+            argmax: (0, 0, 0),
+            argmax_probability: 0.0,
+            pose: GridPose::default(),
+            covariance_m2: [[f64::INFINITY, 0.0], [0.0, f64::INFINITY]],
+            local_covariance_m2: [[f64::INFINITY, 0.0], [0.0, f64::INFINITY]],
+            heading_std_rad: std::f64::consts::PI,
+            modes: vec![],
+            mass_near_mode: 0.0,
+        };
+    }
+    let ncols = w.c1 - w.c0;
+    let ncells = w.cells();
+    let s = &mut f.est;
+    s.marg.resize(ncells, 0.0);
+    s.maxv.resize(ncells, 0.0);
+    s.argo.resize(ncells, 0);
+    let belief = &f.belief;
+    // Per row: sum and max over orientations.
+    s.marg[..ncells]
+        .par_chunks_mut(ncols)
+        .zip(s.maxv[..ncells].par_chunks_mut(ncols))
+        .zip(s.argo[..ncells].par_chunks_mut(ncols))
+        .enumerate()
+        .for_each(|(ri, ((m, mx), ao))| {
+            let i = w.r0 + ri;
+            m.fill(0.0);
+            mx.fill(-1.0);
+            for o in 0..on {
+                let row = &belief[(o * rows + i) * cols + w.c0..(o * rows + i) * cols + w.c1];
+                for j in 0..ncols {
+                    let v = row[j];
+                    m[j] += v;
+                    if v > mx[j] {
+                        mx[j] = v;
+                        ao[j] = o as u16;
+                    }
+                }
+            }
+        });
+    // Argmax cell: first maximum in row-major order.
+    let mut best = 0usize;
+    let mut bestv = f32::NEG_INFINITY;
+    for (k, v) in s.maxv[..ncells].iter().enumerate() {
+        if *v > bestv {
+            bestv = *v;
+            best = k;
+        }
+    }
+    let (ar, ac) = (w.r0 + best / ncols, w.c0 + best % ncols);
+    let ao = s.argo[best] as usize;
+
+    // Global moments (metres, (col, row)).
+    let (mut m0, mut mx, mut my, mut mxx, mut myy, mut mxy) = (0f64, 0f64, 0f64, 0f64, 0f64, 0f64);
+    for ri in 0..(w.r1 - w.r0) {
+        let y = (w.r0 + ri) as f64 * cs;
+        let row = &s.marg[ri * ncols..(ri + 1) * ncols];
+        let (mut a0, mut ax, mut axx) = (0f64, 0f64, 0f64);
+        for (j, v) in row.iter().enumerate() {
+            let v = *v as f64;
+            if v > 0.0 {
+                let x = (w.c0 + j) as f64 * cs;
+                a0 += v;
+                ax += v * x;
+                axx += v * x * x;
+            }
+        }
+        m0 += a0;
+        mx += ax;
+        mxx += axx;
+        my += a0 * y;
+        myy += a0 * y * y;
+        mxy += ax * y;
+    }
+    let q = cs * cs / 12.0;
+    let cov_of = |m0: f64, mx: f64, my: f64, mxx: f64, myy: f64, mxy: f64| {
+        if m0 <= 0.0 {
+            return [[q, 0.0], [0.0, q]];
+        }
+        let (ex, ey) = (mx / m0, my / m0);
+        let vxx = (mxx / m0 - ex * ex).max(0.0) + q;
+        let vyy = (myy / m0 - ey * ey).max(0.0) + q;
+        let vxy = mxy / m0 - ex * ey;
+        [[vxx, vxy], [vxy, vyy]]
+    };
+    let covariance_m2 = cov_of(m0, mx, my, mxx, myy, mxy);
+
+    // Local moments and heading around the argmax.
+    let rad = (cfg.local_radius_m / cs).ceil() as i64;
+    let r2 = (cfg.local_radius_m / cs).powi(2);
+    let (mut l0, mut lx, mut ly, mut lxx, mut lyy, mut lxy) = (0f64, 0f64, 0f64, 0f64, 0f64, 0f64);
+    let (mut hs, mut hc) = (0f64, 0f64);
+    let in_w = |r: i64, c: i64| r >= w.r0 as i64 && r < w.r1 as i64 && c >= w.c0 as i64 && c < w.c1 as i64;
+    for r in (ar as i64 - rad)..=(ar as i64 + rad) {
+        for c in (ac as i64 - rad)..=(ac as i64 + rad) {
+            if !in_w(r, c) || ((r - ar as i64).pow(2) + (c - ac as i64).pow(2)) as f64 > r2 {
+                continue;
+            }
+            let k = (r as usize - w.r0) * ncols + (c as usize - w.c0);
+            let v = s.marg[k] as f64;
+            if v <= 0.0 {
+                continue;
+            }
+            let (x, y) = (c as f64, r as f64);
+            l0 += v;
+            lx += v * x;
+            ly += v * y;
+            lxx += v * x * x;
+            lyy += v * y * y;
+            lxy += v * x * y;
+            for o in 0..on {
+                let p = belief[(o * rows + r as usize) * cols + c as usize] as f64;
+                if p > 0.0 {
+                    let (so, co) = (o as f64 * step).sin_cos();
+                    hs += p * so;
+                    hc += p * co;
+                }
+            }
+        }
+    }
+    let (prow, pcol) = if l0 > 0.0 { (ly / l0, lx / l0) } else { (ar as f64, ac as f64) };
+    let theta = if hs == 0.0 && hc == 0.0 { ao as f64 * step } else { hs.atan2(hc).rem_euclid(std::f64::consts::TAU) };
+    let rbar = if l0 > 0.0 { (hs.hypot(hc) / l0).min(1.0) } else { 0.0 };
+    let circ_var = if rbar > 0.0 { -2.0 * rbar.ln() } else { f64::INFINITY };
+    let heading_std_rad = (circ_var + step * step / 12.0).sqrt().min(std::f64::consts::PI);
+    let local_covariance_m2 = {
+        let c = cov_of(l0, lx, ly, lxx, lyy, lxy);
+        // Moments were in cells: convert (the quantisation term q is in metres² already).
+        [[(c[0][0] - q) * cs * cs + q, c[0][1] * cs * cs], [c[1][0] * cs * cs, (c[1][1] - q) * cs * cs + q]]
+    };
+
+    // Mass near the sub-cell pose.
+    let mut near = 0f64;
+    for r in (prow.round() as i64 - rad)..=(prow.round() as i64 + rad) {
+        for c in (pcol.round() as i64 - rad)..=(pcol.round() as i64 + rad) {
+            if in_w(r, c) && ((r as f64 - prow).powi(2) + (c as f64 - pcol).powi(2)) <= r2 {
+                near += s.marg[(r as usize - w.r0) * ncols + (c as usize - w.c0)] as f64;
+            }
+        }
+    }
+
+    // Separated modes by suppression.
+    s.claimed.clear();
+    s.claimed.resize(ncells, false);
+    let sep = (cfg.mode_separation_m / cs).ceil() as i64;
+    let sep2 = (cfg.mode_separation_m / cs).powi(2);
+    let mut modes = Vec::with_capacity(cfg.modes);
+    for _ in 0..cfg.modes {
+        let mut bk = usize::MAX;
+        let mut bv = 0f32;
+        for (k, v) in s.maxv[..ncells].iter().enumerate() {
+            if *v > bv && !s.claimed[k] {
+                bv = *v;
+                bk = k;
+            }
+        }
+        if bk == usize::MAX {
+            break;
+        }
+        let (mr, mc) = ((w.r0 + bk / ncols) as i64, (w.c0 + bk % ncols) as i64);
+        let mut mass = 0f64;
+        for r in (mr - sep)..=(mr + sep) {
+            for c in (mc - sep)..=(mc + sep) {
+                if in_w(r, c) && (((r - mr).pow(2) + (c - mc).pow(2)) as f64) <= sep2 {
+                    let k = (r as usize - w.r0) * ncols + (c as usize - w.c0);
+                    if !s.claimed[k] {
+                        s.claimed[k] = true;
+                        mass += s.marg[k] as f64;
+                    }
+                }
+            }
+        }
+        modes.push(GridMode {
+            pose: GridPose { row: mr as f64, col: mc as f64, theta: s.argo[bk] as f64 * step },
+            mass: mass * scale,
+        });
+    }
+
+    GridEstimate {
+        argmax: (ar, ac, ao),
+        argmax_probability: bestv as f64 * scale,
+        pose: GridPose { row: prow, col: pcol, theta: wrap_angle(theta).rem_euclid(std::f64::consts::TAU) },
+        covariance_m2,
+        local_covariance_m2,
+        heading_std_rad,
+        modes,
+        mass_near_mode: (near * scale).min(1.0),
+    }
+}

@@ -1,0 +1,509 @@
+//! Occupancy floorplans: loading, validation and the world frame.
+//!
+//! A [`Floorplan`] is a grid of [`Cell`]s stored in the image's row order (row 0 is
+//! the top row of the PNG) with a resolution in metres per cell and the
+//! map_server origin: the world pose of the lower-left corner of the lower-left
+//! pixel. The world frame has x to the right of the image and y up the image, in
+//! metres; yaw is counter-clockwise from +x.
+//!
+//! Two sources are understood:
+//! * a ROS map_server YAML (`image`, `resolution`, `origin: [x, y, yaw]`, `negate`,
+//!   `occupied_thresh`, `free_thresh`, `mode: trinary | scale | raw`), see
+//!   [`Floorplan::from_yaml`];
+//! * a bare PNG with a resolution, as the reference implementation's maps are
+//!   (255 = free, anything darker = occupied), see [`Floorplan::from_png`].
+
+use std::path::{Path, PathBuf};
+
+use crate::error::{Error, Result};
+use crate::geometry::Pose2;
+
+/// What one floorplan cell holds.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+#[repr(u8)]
+pub enum Cell {
+    /// Free space: a camera may stand here and rays pass.
+    Free = 0,
+    /// A wall or other obstacle drawn in the floorplan: rays stop here.
+    Occupied = 1,
+    /// Unknown (map_server's grey, or a transparent pixel): rays stop here (the
+    /// floorplan says nothing about it) and no probability is ever put here.
+    Unknown = 2,
+}
+
+/// Limits applied while loading maps and building structures on them.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct MemoryBudget {
+    /// The most memory, in bytes, that a floorplan together with its DESDF and
+    /// one histogram filter on it may need. Maps that would need more are refused
+    /// before anything large is allocated.
+    pub max_bytes: u64,
+    /// The number of orientations assumed when estimating a DESDF's and a
+    /// filter's size at load time (the DESDF builder checks again with its own).
+    pub orientations: usize,
+}
+
+impl Default for MemoryBudget {
+    /// 1 GiB and 36 orientations.
+    fn default() -> Self {
+        MemoryBudget { max_bytes: 1 << 30, orientations: 36 }
+    }
+}
+
+impl MemoryBudget {
+    /// Bytes per map cell of the floorplan, its DESDF (u16 per orientation) and a
+    /// histogram filter (f32 per orientation plus a few per-cell planes), at
+    /// `orientations` orientations and `cells_per_desdf_cell` map cells per DESDF cell.
+    pub(crate) fn bytes_for(&self, map_cells: u64, desdf_cells: u64, orientations: usize) -> u64 {
+        map_cells * 2 + desdf_cells * (orientations as u64 * 6 + 16)
+    }
+
+    pub(crate) fn check(&self, what: impl FnOnce() -> String, needed: u64) -> Result<()> {
+        if needed > self.max_bytes {
+            return Err(Error::MemoryBudget {
+                what: what(),
+                needed_mb: needed as f64 / 1e6,
+                budget_mb: self.max_bytes as f64 / 1e6,
+            });
+        }
+        Ok(())
+    }
+}
+
+/// How map_server interprets pixel values (`mode` in the YAML).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum MapMode {
+    /// Occupied above `occupied_thresh`, free below `free_thresh`, unknown between.
+    Trinary,
+    /// As trinary for our purposes: values between the thresholds are unknown.
+    Scale,
+    /// The pixel value is the occupancy in percent (0–100); other values are unknown.
+    Raw,
+}
+
+/// An occupancy floorplan with its place in the world.
+#[derive(Debug, Clone)]
+pub struct Floorplan {
+    name: String,
+    width: usize,
+    height: usize,
+    resolution: f64,
+    origin: Pose2,
+    cells: Vec<Cell>,
+}
+
+#[derive(serde::Deserialize)]
+struct MapYaml {
+    image: Option<String>,
+    resolution: Option<serde_yaml::Value>,
+    origin: Option<Vec<serde_yaml::Value>>,
+    #[serde(default)]
+    negate: Option<serde_yaml::Value>,
+    occupied_thresh: Option<serde_yaml::Value>,
+    free_thresh: Option<serde_yaml::Value>,
+    mode: Option<String>,
+}
+
+fn yaml_number(path: &Path, field: &'static str, v: &serde_yaml::Value) -> Result<f64> {
+    v.as_f64().ok_or_else(|| Error::MapField {
+        path: path.to_path_buf(),
+        field,
+        message: format!("expected a number, found {}", serde_yaml::to_string(v).unwrap_or_default().trim()),
+    })
+}
+
+impl Floorplan {
+    /// A floorplan from cells in image row order (row 0 at the top, `width`
+    /// cells per row), `resolution` metres per cell and the map_server `origin`
+    /// (world pose of the lower-left corner of the lower-left cell).
+    pub fn from_cells(
+        name: impl Into<String>,
+        width: usize,
+        height: usize,
+        resolution: f64,
+        origin: Pose2,
+        cells: Vec<Cell>,
+    ) -> Result<Floorplan> {
+        if width == 0 || height == 0 {
+            return Err(Error::invalid("width/height", format!("a floorplan needs at least one cell, got {width} x {height}")));
+        }
+        if cells.len() != width * height {
+            return Err(Error::invalid("cells", format!("expected {} cells for {width} x {height}, got {}", width * height, cells.len())));
+        }
+        check_resolution(resolution).map_err(|m| Error::invalid("resolution", m))?;
+        if !origin.is_finite() {
+            return Err(Error::invalid("origin", "must be finite"));
+        }
+        Ok(Floorplan { name: name.into(), width, height, resolution, origin, cells })
+    }
+
+    /// Loads a map from a map_server YAML, or from a PNG when `png_resolution`
+    /// is given (metres per pixel). Chooses by the file's extension.
+    pub fn load(path: impl AsRef<Path>, png_resolution: Option<f64>, budget: &MemoryBudget) -> Result<Floorplan> {
+        let path = path.as_ref();
+        let ext = path.extension().and_then(|e| e.to_str()).unwrap_or("").to_ascii_lowercase();
+        match ext.as_str() {
+            "yaml" | "yml" => Floorplan::from_yaml(path, budget),
+            _ => {
+                let res = png_resolution.ok_or_else(|| {
+                    Error::invalid("resolution", format!("{}: a bare image needs a resolution in metres per pixel", path.display()))
+                })?;
+                Floorplan::from_png(path, res, budget)
+            }
+        }
+    }
+
+    /// Loads a ROS map_server YAML and its image (the image path is relative to
+    /// the YAML's folder). Cells are free when the occupancy probability
+    /// `p = (255 − v) / 255` (or `v / 255` with `negate: 1`) is below
+    /// `free_thresh`, occupied above `occupied_thresh`, unknown otherwise;
+    /// fully transparent pixels are unknown.
+    pub fn from_yaml(path: impl AsRef<Path>, budget: &MemoryBudget) -> Result<Floorplan> {
+        let path = path.as_ref();
+        let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
+        let y: MapYaml = serde_yaml::from_str(&text).map_err(|e| Error::MapField {
+            path: path.to_path_buf(),
+            field: "(document)",
+            message: format!("not a map_server YAML: {e}"),
+        })?;
+        let field = |field: &'static str, message: String| Error::MapField { path: path.to_path_buf(), field, message };
+        let image = y.image.ok_or_else(|| field("image", "missing".into()))?;
+        let resolution = yaml_number(path, "resolution", y.resolution.as_ref().ok_or_else(|| field("resolution", "missing".into()))?)?;
+        check_resolution(resolution).map_err(|m| field("resolution", m))?;
+        let origin_v = y.origin.ok_or_else(|| field("origin", "missing".into()))?;
+        if origin_v.len() != 3 {
+            return Err(field("origin", format!("expected [x, y, yaw], found {} values", origin_v.len())));
+        }
+        let mut o = [0.0; 3];
+        for (k, v) in origin_v.iter().enumerate() {
+            o[k] = yaml_number(path, "origin", v)?;
+            if !o[k].is_finite() {
+                return Err(field("origin", "values must be finite".into()));
+            }
+        }
+        let negate = match &y.negate {
+            None => false,
+            Some(serde_yaml::Value::Bool(b)) => *b,
+            Some(v) => match v.as_i64() {
+                Some(0) => false,
+                Some(1) => true,
+                _ => return Err(field("negate", "expected 0 or 1".into())),
+            },
+        };
+        let occ = match &y.occupied_thresh {
+            Some(v) => yaml_number(path, "occupied_thresh", v)?,
+            None => 0.65,
+        };
+        let free = match &y.free_thresh {
+            Some(v) => yaml_number(path, "free_thresh", v)?,
+            None => 0.196,
+        };
+        if !(0.0..=1.0).contains(&occ) {
+            return Err(field("occupied_thresh", format!("{occ} is outside [0, 1]")));
+        }
+        if !(0.0..=1.0).contains(&free) {
+            return Err(field("free_thresh", format!("{free} is outside [0, 1]")));
+        }
+        if free > occ {
+            return Err(field("free_thresh", format!("{free} is above occupied_thresh {occ}")));
+        }
+        let mode = match y.mode.as_deref() {
+            None | Some("trinary") => MapMode::Trinary,
+            Some("scale") => MapMode::Scale,
+            Some("raw") => MapMode::Raw,
+            Some(m) => return Err(field("mode", format!("`{m}` is not one of trinary, scale, raw"))),
+        };
+        let image_path = path.parent().unwrap_or(Path::new(".")).join(&image);
+        let img = decode_image(&image_path, budget)?;
+        let cells = classify(&img, |v, a| {
+            if a == 0 {
+                return Cell::Unknown;
+            }
+            match mode {
+                MapMode::Raw => {
+                    let pct = v as f64;
+                    if pct > 100.0 {
+                        Cell::Unknown
+                    } else if pct >= occ * 100.0 {
+                        Cell::Occupied
+                    } else if pct <= free * 100.0 {
+                        Cell::Free
+                    } else {
+                        Cell::Unknown
+                    }
+                }
+                MapMode::Trinary | MapMode::Scale => {
+                    let p = if negate { v as f64 / 255.0 } else { (255.0 - v as f64) / 255.0 };
+                    if p > occ {
+                        Cell::Occupied
+                    } else if p < free {
+                        Cell::Free
+                    } else {
+                        Cell::Unknown
+                    }
+                }
+            }
+        });
+        let name = path.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
+        Ok(Floorplan { name, width: img.width, height: img.height, resolution, origin: Pose2::new(o[0], o[1], o[2]), cells })
+    }
+
+    /// Loads a bare occupancy PNG as the reference implementation reads it:
+    /// 255 is free, any darker value is occupied (fully transparent pixels are
+    /// unknown); `resolution` metres per pixel; origin at (0, 0, 0).
+    pub fn from_png(path: impl AsRef<Path>, resolution: f64, budget: &MemoryBudget) -> Result<Floorplan> {
+        let path = path.as_ref();
+        check_resolution(resolution).map_err(|m| Error::invalid("resolution", format!("{}: {m}", path.display())))?;
+        let img = decode_image(path, budget)?;
+        let cells = classify(&img, |v, a| {
+            if a == 0 {
+                Cell::Unknown
+            } else if v == 255 {
+                Cell::Free
+            } else {
+                Cell::Occupied
+            }
+        });
+        let name = path.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
+        Ok(Floorplan { name, width: img.width, height: img.height, resolution, origin: Pose2::default(), cells })
+    }
+
+    /// The file name it was loaded from (or the name given to [`Floorplan::from_cells`]).
+    pub fn name(&self) -> &str {
+        &self.name
+    }
+    /// Cells per row (image width).
+    pub fn width(&self) -> usize {
+        self.width
+    }
+    /// Rows (image height).
+    pub fn height(&self) -> usize {
+        self.height
+    }
+    /// Metres per cell.
+    pub fn resolution(&self) -> f64 {
+        self.resolution
+    }
+    /// World pose of the lower-left corner of the lower-left cell (map_server `origin`).
+    pub fn origin(&self) -> Pose2 {
+        self.origin
+    }
+    /// Width in metres.
+    pub fn width_m(&self) -> f64 {
+        self.width as f64 * self.resolution
+    }
+    /// Height in metres.
+    pub fn height_m(&self) -> f64 {
+        self.height as f64 * self.resolution
+    }
+    /// All cells, image row order (row 0 at the top), `width` per row.
+    pub fn cells(&self) -> &[Cell] {
+        &self.cells
+    }
+    /// The cell at image row `row` (0 = top) and column `col`.
+    #[inline]
+    pub fn cell(&self, row: usize, col: usize) -> Cell {
+        self.cells[row * self.width + col]
+    }
+    /// Fraction of cells that are free.
+    pub fn free_fraction(&self) -> f64 {
+        self.cells.iter().filter(|c| **c == Cell::Free).count() as f64 / self.cells.len() as f64
+    }
+
+    /// The world position (metres) of the centre of the cell at image row `row`
+    /// and column `col`.
+    pub fn cell_center(&self, row: usize, col: usize) -> (f64, f64) {
+        let lx = (col as f64 + 0.5) * self.resolution;
+        let ly = (self.height as f64 - row as f64 - 0.5) * self.resolution;
+        self.local_to_world(lx, ly)
+    }
+
+    /// The image (row, col) of the cell holding world point (x, y) in metres, or
+    /// `None` outside the map.
+    pub fn world_to_cell(&self, x: f64, y: f64) -> Option<(usize, usize)> {
+        let (lx, ly) = self.world_to_local(x, y);
+        let col = (lx / self.resolution).floor();
+        let row_up = (ly / self.resolution).floor();
+        if col < 0.0 || row_up < 0.0 || col >= self.width as f64 || row_up >= self.height as f64 {
+            return None;
+        }
+        Some((self.height - 1 - row_up as usize, col as usize))
+    }
+
+    /// Map-local coordinates (metres from the lower-left corner, along the image
+    /// axes) to world coordinates.
+    pub fn local_to_world(&self, lx: f64, ly: f64) -> (f64, f64) {
+        let (s, c) = self.origin.yaw.sin_cos();
+        (self.origin.x + c * lx - s * ly, self.origin.y + s * lx + c * ly)
+    }
+
+    /// World coordinates to map-local coordinates (inverse of [`Self::local_to_world`]).
+    pub fn world_to_local(&self, x: f64, y: f64) -> (f64, f64) {
+        let (s, c) = self.origin.yaw.sin_cos();
+        let dx = x - self.origin.x;
+        let dy = y - self.origin.y;
+        (c * dx + s * dy, -s * dx + c * dy)
+    }
+
+    /// A checksum of the cells, size and resolution: DESDF caches record it to
+    /// detect that they belong to another map.
+    pub fn checksum(&self) -> u32 {
+        let mut h = crc32fast::Hasher::new();
+        h.update(&(self.width as u64).to_le_bytes());
+        h.update(&(self.height as u64).to_le_bytes());
+        h.update(&self.resolution.to_le_bytes());
+        let bytes: Vec<u8> = self.cells.iter().map(|c| *c as u8).collect();
+        h.update(&bytes);
+        h.finalize()
+    }
+}
+
+fn check_resolution(r: f64) -> std::result::Result<(), String> {
+    if !r.is_finite() || r <= 0.0 {
+        return Err(format!("{r} is not a positive, finite number of metres per pixel"));
+    }
+    if !(1e-4..=10.0).contains(&r) {
+        return Err(format!("{r} m per pixel is outside the supported 0.0001 .. 10"));
+    }
+    Ok(())
+}
+
+struct Grey {
+    width: usize,
+    height: usize,
+    /// (value, alpha) per pixel.
+    px: Vec<(u8, u8)>,
+}
+
+fn classify(img: &Grey, f: impl Fn(u8, u8) -> Cell) -> Vec<Cell> {
+    img.px.iter().map(|&(v, a)| f(v, a)).collect()
+}
+
+fn decode_image(path: &Path, budget: &MemoryBudget) -> Result<Grey> {
+    let p: PathBuf = path.to_path_buf();
+    let bad = |m: String| Error::MapImage { path: p.clone(), message: m };
+    let reader = image::ImageReader::open(path)
+        .map_err(|e| Error::io(path, e))?
+        .with_guessed_format()
+        .map_err(|e| Error::io(path, e))?;
+    if reader.format().is_none() {
+        return Err(bad("not an image (expected PNG or JPEG bytes)".into()));
+    }
+    let (w, h) = reader.into_dimensions().map_err(|e| bad(format!("cannot read the image header: {e}")))?;
+    let cells = w as u64 * h as u64;
+    if cells == 0 {
+        return Err(bad(format!("the image is empty ({w} x {h})")));
+    }
+    // Decoding needs up to 8 bytes a pixel (RGBA16); the DESDF and filter come after.
+    let needed = cells * 8 + budget.bytes_for(cells, cells, budget.orientations);
+    budget.check(|| format!("the floorplan {} ({w} x {h} cells)", path.display()), needed)?;
+    let mut reader = image::ImageReader::open(path)
+        .map_err(|e| Error::io(path, e))?
+        .with_guessed_format()
+        .map_err(|e| Error::io(path, e))?;
+    let mut limits = image::Limits::default();
+    limits.max_alloc = Some(budget.max_bytes);
+    reader.limits(limits);
+    let img = reader.decode().map_err(|e| bad(format!("cannot decode: {e}")))?;
+    let has_alpha = img.color().has_alpha();
+    let px: Vec<(u8, u8)> = if has_alpha {
+        img.to_luma_alpha8().pixels().map(|p| (p.0[0], p.0[1])).collect()
+    } else {
+        img.to_luma8().pixels().map(|p| (p.0[0], 255)).collect()
+    };
+    Ok(Grey { width: w as usize, height: h as usize, px })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn write_png(dir: &Path, name: &str, w: u32, h: u32, f: impl Fn(u32, u32) -> u8) -> PathBuf {
+        let img = image::GrayImage::from_fn(w, h, |x, y| image::Luma([f(x, y)]));
+        let p = dir.join(name);
+        img.save(&p).unwrap();
+        p
+    }
+
+    #[test]
+    fn yaml_trinary_and_world_frame() {
+        let dir = tempfile::tempdir().unwrap();
+        // 4 x 3 image: top row black (occupied), middle grey (unknown), bottom white.
+        write_png(dir.path(), "m.png", 4, 3, |_, y| [0u8, 128, 255][y as usize]);
+        std::fs::write(
+            dir.path().join("m.yaml"),
+            "image: m.png\nresolution: 0.5\norigin: [1.0, 2.0, 0.0]\nnegate: 0\noccupied_thresh: 0.65\nfree_thresh: 0.196\n",
+        )
+        .unwrap();
+        let m = Floorplan::from_yaml(dir.path().join("m.yaml"), &MemoryBudget::default()).unwrap();
+        assert_eq!((m.width(), m.height()), (4, 3));
+        assert_eq!(m.cell(0, 0), Cell::Occupied);
+        assert_eq!(m.cell(1, 2), Cell::Unknown);
+        assert_eq!(m.cell(2, 3), Cell::Free);
+        // The bottom-left cell's centre is half a cell from the origin.
+        assert_eq!(m.cell_center(2, 0), (1.25, 2.25));
+        assert_eq!(m.world_to_cell(1.25, 2.25), Some((2, 0)));
+        assert_eq!(m.world_to_cell(0.9, 2.25), None);
+    }
+
+    #[test]
+    fn yaml_errors_name_the_field() {
+        let dir = tempfile::tempdir().unwrap();
+        write_png(dir.path(), "m.png", 2, 2, |_, _| 255);
+        let cases = [
+            ("image: m.png\norigin: [0,0,0]\n", "resolution"),
+            ("image: m.png\nresolution: -1\norigin: [0,0,0]\n", "resolution"),
+            ("image: m.png\nresolution: .nan\norigin: [0,0,0]\n", "resolution"),
+            ("image: m.png\nresolution: 0.1\norigin: [0,0]\n", "origin"),
+            ("image: m.png\nresolution: 0.1\norigin: [0,0,0]\noccupied_thresh: 1.5\n", "occupied_thresh"),
+            ("image: m.png\nresolution: 0.1\norigin: [0,0,0]\nfree_thresh: 0.9\n", "free_thresh"),
+            ("image: m.png\nresolution: 0.1\norigin: [0,0,0]\nmode: fancy\n", "mode"),
+            ("resolution: 0.1\norigin: [0,0,0]\n", "image"),
+        ];
+        for (text, field) in cases {
+            std::fs::write(dir.path().join("bad.yaml"), text).unwrap();
+            let e = Floorplan::from_yaml(dir.path().join("bad.yaml"), &MemoryBudget::default()).unwrap_err();
+            let msg = e.to_string();
+            assert!(msg.contains(field) && msg.contains("bad.yaml"), "{text:?} gave {msg}");
+        }
+    }
+
+    #[test]
+    fn missing_and_corrupt_images() {
+        let dir = tempfile::tempdir().unwrap();
+        let e = Floorplan::from_png(dir.path().join("nope.png"), 0.1, &MemoryBudget::default()).unwrap_err();
+        assert!(matches!(e, Error::Io { .. }), "{e}");
+        std::fs::write(dir.path().join("junk.png"), b"this is not a png at all").unwrap();
+        let e = Floorplan::from_png(dir.path().join("junk.png"), 0.1, &MemoryBudget::default()).unwrap_err();
+        assert!(e.to_string().contains("junk.png"), "{e}");
+        // A PNG signature with a truncated body.
+        let p = write_png(dir.path(), "t.png", 64, 64, |x, _| x as u8);
+        let bytes = std::fs::read(&p).unwrap();
+        std::fs::write(&p, &bytes[..bytes.len() / 2]).unwrap();
+        let e = Floorplan::from_png(&p, 0.1, &MemoryBudget::default()).unwrap_err();
+        assert!(e.to_string().contains("t.png"), "{e}");
+    }
+
+    #[test]
+    fn memory_budget_refuses_before_decoding() {
+        let dir = tempfile::tempdir().unwrap();
+        let p = write_png(dir.path(), "big.png", 2000, 1000, |_, _| 255);
+        let tight = MemoryBudget { max_bytes: 10_000_000, orientations: 36 };
+        let e = Floorplan::from_png(&p, 0.1, &tight).unwrap_err();
+        match e {
+            Error::MemoryBudget { needed_mb, budget_mb, .. } => {
+                assert!(needed_mb > 400.0 && (budget_mb - 10.0).abs() < 1e-9)
+            }
+            other => panic!("{other}"),
+        }
+    }
+
+    #[test]
+    fn png_reference_semantics() {
+        let dir = tempfile::tempdir().unwrap();
+        let p = write_png(dir.path(), "r.png", 3, 1, |x, _| [255u8, 254, 0][x as usize]);
+        let m = Floorplan::from_png(&p, 0.1, &MemoryBudget::default()).unwrap();
+        assert_eq!(m.cells(), &[Cell::Free, Cell::Occupied, Cell::Occupied]);
+        assert!(Floorplan::from_png(&p, 0.0, &MemoryBudget::default()).is_err());
+    }
+}
