@@ -481,7 +481,7 @@ impl Blocking {
         };
         loop {
             let t;
-            if (t_x - t_y).abs() <= 1e-9 * t_x.max(1.0) {
+            if t_x.is_finite() && (t_x - t_y).abs() <= 1e-9 * t_x.max(1.0) {
                 // Through a corner: stop if either side cell blocks.
                 t = t_x;
                 if t >= max {
