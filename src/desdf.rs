@@ -49,7 +49,12 @@ pub struct DesdfParams {
 
 impl Default for DesdfParams {
     fn default() -> Self {
-        DesdfParams { orientations: 36, max_range_m: 10.0, cell_size_m: 0.1, convention: Convention::Centre }
+        DesdfParams {
+            orientations: 36,
+            max_range_m: 10.0,
+            cell_size_m: 0.1,
+            convention: Convention::Centre,
+        }
     }
 }
 
@@ -57,18 +62,30 @@ impl DesdfParams {
     /// The reference implementation's parameters: 36 orientations, 10 m, the
     /// reference convention.
     pub fn reference() -> Self {
-        DesdfParams { convention: Convention::Reference, ..Default::default() }
+        DesdfParams {
+            convention: Convention::Reference,
+            ..Default::default()
+        }
     }
 
     fn validate(&self) -> Result<()> {
         if self.orientations < 4 || self.orientations > 720 {
-            return Err(Error::invalid("orientations", format!("{} is outside 4 ..= 720", self.orientations)));
+            return Err(Error::invalid(
+                "orientations",
+                format!("{} is outside 4 ..= 720", self.orientations),
+            ));
         }
         if !(self.max_range_m.is_finite() && self.max_range_m > 0.0 && self.max_range_m <= 65.0) {
-            return Err(Error::invalid("max_range_m", format!("{} m is outside (0, 65]", self.max_range_m)));
+            return Err(Error::invalid(
+                "max_range_m",
+                format!("{} m is outside (0, 65]", self.max_range_m),
+            ));
         }
         if !(self.cell_size_m.is_finite() && self.cell_size_m > 0.0) {
-            return Err(Error::invalid("cell_size_m", format!("{} is not a positive number of metres", self.cell_size_m)));
+            return Err(Error::invalid(
+                "cell_size_m",
+                format!("{} is not a positive number of metres", self.cell_size_m),
+            ));
         }
         Ok(())
     }
@@ -127,15 +144,36 @@ impl Desdf {
     ) -> Result<Desdf> {
         params.validate()?;
         let factor = params.factor_for(map.resolution());
-        let geometry = GridGeometry::for_floorplan(map, factor, params.orientations, params.convention);
+        let geometry =
+            GridGeometry::for_floorplan(map, factor, params.orientations, params.convention);
         if geometry.rows == 0 || geometry.cols == 0 {
             return Err(Error::invalid(
                 "cell_size_m",
-                format!("the {} x {} map is smaller than one {} m cell", map.width(), map.height(), geometry.cell_size),
+                format!(
+                    "the {} x {} map is smaller than one {} m cell",
+                    map.width(),
+                    map.height(),
+                    geometry.cell_size
+                ),
             ));
         }
-        let needed = budget.bytes_for((map.width() * map.height()) as u64, geometry.cells() as u64, params.orientations);
-        budget.check(|| format!("the DESDF of {} ({} x {} x {})", map.name(), geometry.rows, geometry.cols, params.orientations), needed)?;
+        let needed = budget.bytes_for(
+            (map.width() * map.height()) as u64,
+            geometry.cells() as u64,
+            params.orientations,
+        );
+        budget.check(
+            || {
+                format!(
+                    "the DESDF of {} ({} x {} x {})",
+                    map.name(),
+                    geometry.rows,
+                    geometry.cols,
+                    params.orientations
+                )
+            },
+            needed,
+        )?;
 
         let (rows, cols, o_n) = (geometry.rows, geometry.cols, params.orientations);
         let mut data = vec![0u16; rows * cols * o_n];
@@ -174,13 +212,19 @@ impl Desdf {
                     for (j, v) in out.iter_mut().enumerate() {
                         let pos = [(i * factor) as f64, (j * factor) as f64];
                         let d = blk.cast_reference(pos, theta, max_px);
-                        *v = ((d.min(max_px) * map.resolution() * 1000.0).round() as u16).min(max_mm);
+                        *v = ((d.min(max_px) * map.resolution() * 1000.0).round() as u16)
+                            .min(max_mm);
                     }
                     tick(&done, every, total, progress);
                 });
             }
         }
-        Ok(Desdf { geometry, max_range_m: params.max_range_m, map_checksum: map.checksum(), data: Data::Mm(data) })
+        Ok(Desdf {
+            geometry,
+            max_range_m: params.max_range_m,
+            map_checksum: map.checksum(),
+            data: Data::Mm(data),
+        })
     }
 
     /// A DESDF from distances in metres laid out (H, W, O) as the reference's
@@ -189,10 +233,20 @@ impl Desdf {
     pub fn from_metres_hwo(geometry: GridGeometry, max_range_m: f64, hwo: &[f64]) -> Result<Desdf> {
         let (h, w, o) = (geometry.rows, geometry.cols, geometry.orientations);
         if hwo.len() != h * w * o {
-            return Err(Error::invalid("hwo", format!("expected {h} x {w} x {o} = {} values, got {}", h * w * o, hwo.len())));
+            return Err(Error::invalid(
+                "hwo",
+                format!(
+                    "expected {h} x {w} x {o} = {} values, got {}",
+                    h * w * o,
+                    hwo.len()
+                ),
+            ));
         }
         if let Some(bad) = hwo.iter().find(|v| !v.is_finite() || **v < 0.0) {
-            return Err(Error::invalid("hwo", format!("distances must be finite and non-negative, found {bad}")));
+            return Err(Error::invalid(
+                "hwo",
+                format!("distances must be finite and non-negative, found {bad}"),
+            ));
         }
         let mut data = vec![0f32; h * w * o];
         for r in 0..h {
@@ -202,7 +256,12 @@ impl Desdf {
                 }
             }
         }
-        Ok(Desdf { geometry, max_range_m, map_checksum: 0, data: Data::M(data) })
+        Ok(Desdf {
+            geometry,
+            max_range_m,
+            map_checksum: 0,
+            data: Data::M(data),
+        })
     }
 
     /// The grid this DESDF covers.
@@ -265,8 +324,14 @@ impl Desdf {
         let file = std::fs::File::create(path).map_err(|e| Error::io(path, e))?;
         let mut w = std::io::BufWriter::new(file);
         let shape = [g.rows as u64, g.cols as u64, g.orientations as u64];
-        let mut npy = npyz::WriteOptions::<f32>::new().default_dtype().shape(&shape).writer(&mut w).begin_nd().map_err(|e| Error::io(path, e))?;
-        npy.extend(self.to_hwo_metres()).map_err(|e| Error::io(path, e))?;
+        let mut npy = npyz::WriteOptions::<f32>::new()
+            .default_dtype()
+            .shape(&shape)
+            .writer(&mut w)
+            .begin_nd()
+            .map_err(|e| Error::io(path, e))?;
+        npy.extend(self.to_hwo_metres())
+            .map_err(|e| Error::io(path, e))?;
         npy.finish().map_err(|e| Error::io(path, e))?;
         w.flush().map_err(|e| Error::io(path, e))
     }
@@ -276,7 +341,11 @@ impl Desdf {
         let path = path.as_ref();
         let mm: std::borrow::Cow<'_, [u16]> = match &self.data {
             Data::Mm(v) => std::borrow::Cow::Borrowed(v),
-            Data::M(v) => std::borrow::Cow::Owned(v.iter().map(|m| (m * 1000.0).round().clamp(0.0, 65535.0) as u16).collect()),
+            Data::M(v) => std::borrow::Cow::Owned(
+                v.iter()
+                    .map(|m| (m * 1000.0).round().clamp(0.0, 65535.0) as u16)
+                    .collect(),
+            ),
         };
         let mut payload = Vec::with_capacity(mm.len() * 2);
         for v in mm.iter() {
@@ -310,17 +379,23 @@ impl Desdf {
     /// nothing of a bad file is ever used.
     pub fn load_cache(path: impl AsRef<Path>, budget: &MemoryBudget) -> Result<Desdf> {
         let path = path.as_ref();
-        let bad = |m: String| Error::DesdfCache { path: path.to_path_buf(), message: m };
+        let bad = |m: String| Error::DesdfCache {
+            path: path.to_path_buf(),
+            message: m,
+        };
         let mut f = std::fs::File::open(path).map_err(|e| Error::io(path, e))?;
         let file_len = f.metadata().map_err(|e| Error::io(path, e))?.len();
         let mut pre = [0u8; 16];
-        f.read_exact(&mut pre).map_err(|_| bad("truncated: shorter than its 16-byte preamble".into()))?;
+        f.read_exact(&mut pre)
+            .map_err(|_| bad("truncated: shorter than its 16-byte preamble".into()))?;
         if &pre[..8] != CACHE_MAGIC {
             return Err(bad("not an f3loc DESDF cache (bad magic)".into()));
         }
         let version = u32::from_le_bytes(pre[8..12].try_into().unwrap());
         if version != CACHE_VERSION {
-            return Err(bad(format!("format version {version}, this build reads version {CACHE_VERSION}")));
+            return Err(bad(format!(
+                "format version {version}, this build reads version {CACHE_VERSION}"
+            )));
         }
         let hlen = u32::from_le_bytes(pre[12..16].try_into().unwrap()) as u64;
         if hlen > 1 << 16 || 16 + hlen > file_len {
@@ -328,15 +403,25 @@ impl Desdf {
         }
         let mut hbuf = vec![0u8; hlen as usize];
         f.read_exact(&mut hbuf).map_err(|e| Error::io(path, e))?;
-        let header: CacheHeader = serde_json::from_slice(&hbuf).map_err(|e| bad(format!("corrupt header: {e}")))?;
+        let header: CacheHeader =
+            serde_json::from_slice(&hbuf).map_err(|e| bad(format!("corrupt header: {e}")))?;
         let g = header.geometry;
-        let n = (g.rows as u64).checked_mul(g.cols as u64).and_then(|v| v.checked_mul(g.orientations as u64));
+        let n = (g.rows as u64)
+            .checked_mul(g.cols as u64)
+            .and_then(|v| v.checked_mul(g.orientations as u64));
         let n = n.ok_or_else(|| bad("corrupt header: grid size overflows".into()))?;
         if header.payload_bytes != n * 2 {
-            return Err(bad(format!("header says {} payload bytes for a {} x {} x {} grid", header.payload_bytes, g.rows, g.cols, g.orientations)));
+            return Err(bad(format!(
+                "header says {} payload bytes for a {} x {} x {} grid",
+                header.payload_bytes, g.rows, g.cols, g.orientations
+            )));
         }
         if file_len != 16 + hlen + header.payload_bytes {
-            return Err(bad(format!("truncated: {} bytes, expected {}", file_len, 16 + hlen + header.payload_bytes)));
+            return Err(bad(format!(
+                "truncated: {} bytes, expected {}",
+                file_len,
+                16 + hlen + header.payload_bytes
+            )));
         }
         budget.check(|| format!("the DESDF cache {}", path.display()), n * 2)?;
         let mut payload = vec![0u8; header.payload_bytes as usize];
@@ -344,12 +429,22 @@ impl Desdf {
         if crc32fast::hash(&payload) != header.payload_crc32 {
             return Err(bad("checksum mismatch: the file is corrupt".into()));
         }
-        let data: Vec<u16> = payload.chunks_exact(2).map(|b| u16::from_le_bytes([b[0], b[1]])).collect();
+        let data: Vec<u16> = payload
+            .chunks_exact(2)
+            .map(|b| u16::from_le_bytes([b[0], b[1]]))
+            .collect();
         let max_mm = (header.max_range_m * 1000.0).round();
-        if !(header.max_range_m > 0.0 && max_mm <= 65535.0) || data.iter().any(|v| *v as f64 > max_mm) {
+        if !(header.max_range_m > 0.0 && max_mm <= 65535.0)
+            || data.iter().any(|v| *v as f64 > max_mm)
+        {
             return Err(bad("distances exceed the recorded maximum range".into()));
         }
-        Ok(Desdf { geometry: g, max_range_m: header.max_range_m, map_checksum: header.map_checksum, data: Data::Mm(data) })
+        Ok(Desdf {
+            geometry: g,
+            max_range_m: header.max_range_m,
+            map_checksum: header.map_checksum,
+            data: Data::Mm(data),
+        })
     }
 
     /// Loads the cache at `path` if it exists and belongs to `map` and
@@ -365,7 +460,9 @@ impl Desdf {
     ) -> Result<(Desdf, bool)> {
         let path = path.as_ref();
         if path.exists() {
-            match Desdf::load_cache(path, budget).and_then(|d| d.check_matches(map, params).map(|_| d)) {
+            match Desdf::load_cache(path, budget)
+                .and_then(|d| d.check_matches(map, params).map(|_| d))
+            {
                 Ok(d) => return Ok((d, true)),
                 Err(e) => log::warn!("{e}; rebuilding"),
             }
@@ -379,12 +476,17 @@ impl Desdf {
     pub fn check_matches(&self, map: &Floorplan, params: &DesdfParams) -> Result<()> {
         let factor = params.factor_for(map.resolution());
         let want = GridGeometry::for_floorplan(map, factor, params.orientations, params.convention);
-        let mismatch = |what: &str| Error::DesdfCache { path: Default::default(), message: format!("built for another {what}") };
+        let mismatch = |what: &str| Error::DesdfCache {
+            path: Default::default(),
+            message: format!("built for another {what}"),
+        };
         if self.map_checksum != map.checksum() {
             return Err(mismatch("floorplan (checksum differs)"));
         }
         if self.geometry != want {
-            return Err(mismatch("grid (size, cell, origin, orientations or convention differ)"));
+            return Err(mismatch(
+                "grid (size, cell, origin, orientations or convention differ)",
+            ));
         }
         if (self.max_range_m - params.max_range_m).abs() > 1e-9 {
             return Err(mismatch("maximum range"));
@@ -405,7 +507,12 @@ struct CacheHeader {
     payload_crc32: u32,
 }
 
-fn tick(done: &AtomicUsize, every: usize, total: usize, progress: Option<&(dyn Fn(Progress) + Sync)>) {
+fn tick(
+    done: &AtomicUsize,
+    every: usize,
+    total: usize,
+    progress: Option<&(dyn Fn(Progress) + Sync)>,
+) {
     let d = done.fetch_add(1, Ordering::Relaxed) + 1;
     if let Some(p) = progress {
         if d % every == 0 || d == total {
@@ -436,7 +543,15 @@ impl Blocking {
 
     /// Image row order (the reference's array).
     fn down(map: &Floorplan) -> Blocking {
-        Blocking { w: map.width(), h: map.height(), b: map.cells().iter().map(|c| (*c != Cell::Free) as u8).collect() }
+        Blocking {
+            w: map.width(),
+            h: map.height(),
+            b: map
+                .cells()
+                .iter()
+                .map(|c| (*c != Cell::Free) as u8)
+                .collect(),
+        }
     }
 
     #[inline]
@@ -463,8 +578,16 @@ impl Blocking {
         let sy = if s.abs() < EPS { 0.0 } else { s };
         let step_x: i64 = if cx > 0.0 { 1 } else { -1 };
         let step_y: i64 = if sy > 0.0 { 1 } else { -1 };
-        let t_dx = if cx != 0.0 { 1.0 / cx.abs() } else { f64::INFINITY };
-        let t_dy = if sy != 0.0 { 1.0 / sy.abs() } else { f64::INFINITY };
+        let t_dx = if cx != 0.0 {
+            1.0 / cx.abs()
+        } else {
+            f64::INFINITY
+        };
+        let t_dy = if sy != 0.0 {
+            1.0 / sy.abs()
+        } else {
+            f64::INFINITY
+        };
         let mut t_x = if cx > 0.0 {
             (ix as f64 + 1.0 - x0) * t_dx
         } else if cx < 0.0 {
@@ -567,8 +690,16 @@ impl Blocking {
         let up = s > 0.0;
         let right = c > 0.0;
         let mut corner = [
-            if up { (pos[0] + 1.0).floor() } else { (pos[0] - 1.0).ceil() },
-            if right { (pos[1] + 1.0).floor() } else { (pos[1] - 1.0).ceil() },
+            if up {
+                (pos[0] + 1.0).floor()
+            } else {
+                (pos[0] - 1.0).ceil()
+            },
+            if right {
+                (pos[1] + 1.0).floor()
+            } else {
+                (pos[1] - 1.0).ceil()
+            },
         ];
         let dr = if up { 1.0 } else { -1.0 };
         let dc = if right { 1.0 } else { -1.0 };
@@ -579,8 +710,16 @@ impl Blocking {
             let corner_ang = dh / dw;
             // Which line is crossed first; the comparison flips with the quadrant
             // exactly as in the reference.
-            let row_first = if up == right { t > corner_ang } else { t < corner_ang };
-            let col_first = if up == right { t < corner_ang } else { t > corner_ang };
+            let row_first = if up == right {
+                t > corner_ang
+            } else {
+                t < corner_ang
+            };
+            let col_first = if up == right {
+                t < corner_ang
+            } else {
+                t > corner_ang
+            };
             if row_first {
                 cur = [corner[0], cur[1] + dh / t];
                 corner[0] += dr;
@@ -592,7 +731,8 @@ impl Blocking {
                 corner[0] += dr;
                 corner[1] += dc;
             }
-            let out = (if up { cur[0] >= h } else { cur[0] < 0.0 }) || (if right { cur[1] >= w } else { cur[1] < 0.0 });
+            let out = (if up { cur[0] >= h } else { cur[0] < 0.0 })
+                || (if right { cur[1] >= w } else { cur[1] < 0.0 });
             if out {
                 return max;
             }
@@ -629,20 +769,29 @@ mod tests {
 
     #[test]
     fn centre_distances_in_a_room() {
-        let d = Desdf::build(&room(), &DesdfParams::default(), &MemoryBudget::default(), None).unwrap();
+        let d = Desdf::build(
+            &room(),
+            &DesdfParams::default(),
+            &MemoryBudget::default(),
+            None,
+        )
+        .unwrap();
         // Cell (row 4 from the bottom, col 5): centre at (5.5, 4.5) cells. Walls
         // start at x = 19 and x = 1, y = 9 and y = 1.
         assert!((d.get(4, 5, 0) - 1.35).abs() < 1e-3, "{}", d.get(4, 5, 0)); // +x: 19 − 5.5
         assert!((d.get(4, 5, 18) - 0.45).abs() < 1e-3); // −x: 5.5 − 1
         assert!((d.get(4, 5, 9) - 0.45).abs() < 1e-3); // +y: 9 − 4.5
         assert!((d.get(4, 5, 27) - 0.35).abs() < 1e-3); // −y: 4.5 − 1
-        // Inside a wall: zero.
+                                                        // Inside a wall: zero.
         assert_eq!(d.get(0, 0, 0), 0.0);
     }
 
     #[test]
     fn max_range_truncates() {
-        let p = DesdfParams { max_range_m: 0.5, ..Default::default() };
+        let p = DesdfParams {
+            max_range_m: 0.5,
+            ..Default::default()
+        };
         let d = Desdf::build(&room(), &p, &MemoryBudget::default(), None).unwrap();
         assert!((d.get(4, 5, 0) - 0.5).abs() < 1e-6);
     }
@@ -651,9 +800,26 @@ mod tests {
     fn diagonal_walls_do_not_leak() {
         // A one-pixel-thick diagonal wall (8-connected staircase).
         let n = 12;
-        let cells = (0..n * n).map(|k| if k / n == k % n { Cell::Occupied } else { Cell::Free }).collect();
+        let cells = (0..n * n)
+            .map(|k| {
+                if k / n == k % n {
+                    Cell::Occupied
+                } else {
+                    Cell::Free
+                }
+            })
+            .collect();
         let m = Floorplan::from_cells("diag", n, n, 0.1, Pose2::default(), cells).unwrap();
-        let d = Desdf::build(&m, &DesdfParams { orientations: 8, ..Default::default() }, &MemoryBudget::default(), None).unwrap();
+        let d = Desdf::build(
+            &m,
+            &DesdfParams {
+                orientations: 8,
+                ..Default::default()
+            },
+            &MemoryBudget::default(),
+            None,
+        )
+        .unwrap();
         // In the up-ordered grid the wall runs from top-left to bottom-right; a ray at
         // 45° (o = 1) from below the wall must hit it, not slip through a corner.
         let g = d.geometry();
@@ -672,7 +838,13 @@ mod tests {
     fn progress_reaches_total() {
         let seen = std::sync::Mutex::new(Vec::new());
         let cb = |p: Progress| seen.lock().unwrap().push(p);
-        Desdf::build(&room(), &DesdfParams::default(), &MemoryBudget::default(), Some(&cb)).unwrap();
+        Desdf::build(
+            &room(),
+            &DesdfParams::default(),
+            &MemoryBudget::default(),
+            Some(&cb),
+        )
+        .unwrap();
         let v = seen.into_inner().unwrap();
         assert!(v.iter().any(|p| p.done == p.total && p.total == 10 * 36));
     }
@@ -700,20 +872,32 @@ mod tests {
         assert!(e.to_string().contains("checksum"), "{e}");
         // Truncate.
         std::fs::write(&path, &good[..good.len() - 10]).unwrap();
-        assert!(Desdf::load_cache(&path, &budget).unwrap_err().to_string().contains("truncated"));
+        assert!(Desdf::load_cache(&path, &budget)
+            .unwrap_err()
+            .to_string()
+            .contains("truncated"));
         // Bad magic.
         std::fs::write(&path, b"PNG....................").unwrap();
-        assert!(Desdf::load_cache(&path, &budget).unwrap_err().to_string().contains("magic"));
+        assert!(Desdf::load_cache(&path, &budget)
+            .unwrap_err()
+            .to_string()
+            .contains("magic"));
         // Other version.
         let mut bytes = good.clone();
         bytes[8] = 99;
         std::fs::write(&path, &bytes).unwrap();
-        assert!(Desdf::load_cache(&path, &budget).unwrap_err().to_string().contains("version"));
+        assert!(Desdf::load_cache(&path, &budget)
+            .unwrap_err()
+            .to_string()
+            .contains("version"));
         // A corrupt file is rebuilt by load_or_build.
         let (_, cached) = Desdf::load_or_build(&map, &params, &budget, &path, None).unwrap();
         assert!(!cached);
         // Mismatched parameters are detected and rebuilt.
-        let p2 = DesdfParams { orientations: 24, ..params };
+        let p2 = DesdfParams {
+            orientations: 24,
+            ..params
+        };
         let (d3, cached) = Desdf::load_or_build(&map, &p2, &budget, &path, None).unwrap();
         assert!(!cached);
         assert_eq!(d3.geometry().orientations, 24);
@@ -729,11 +913,26 @@ mod tests {
         let m = room();
         let b = MemoryBudget::default();
         for p in [
-            DesdfParams { orientations: 0, ..Default::default() },
-            DesdfParams { max_range_m: f64::NAN, ..Default::default() },
-            DesdfParams { max_range_m: 100.0, ..Default::default() },
-            DesdfParams { cell_size_m: -1.0, ..Default::default() },
-            DesdfParams { cell_size_m: 5.0, ..Default::default() },
+            DesdfParams {
+                orientations: 0,
+                ..Default::default()
+            },
+            DesdfParams {
+                max_range_m: f64::NAN,
+                ..Default::default()
+            },
+            DesdfParams {
+                max_range_m: 100.0,
+                ..Default::default()
+            },
+            DesdfParams {
+                cell_size_m: -1.0,
+                ..Default::default()
+            },
+            DesdfParams {
+                cell_size_m: 5.0,
+                ..Default::default()
+            },
         ] {
             assert!(Desdf::build(&m, &p, &b, None).is_err(), "{p:?}");
         }

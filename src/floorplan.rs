@@ -46,7 +46,10 @@ pub struct MemoryBudget {
 impl Default for MemoryBudget {
     /// 1 GiB and 36 orientations.
     fn default() -> Self {
-        MemoryBudget { max_bytes: 1 << 30, orientations: 36 }
+        MemoryBudget {
+            max_bytes: 1 << 30,
+            orientations: 36,
+        }
     }
 }
 
@@ -108,7 +111,10 @@ fn yaml_number(path: &Path, field: &'static str, v: &serde_yaml::Value) -> Resul
     v.as_f64().ok_or_else(|| Error::MapField {
         path: path.to_path_buf(),
         field,
-        message: format!("expected a number, found {}", serde_yaml::to_string(v).unwrap_or_default().trim()),
+        message: format!(
+            "expected a number, found {}",
+            serde_yaml::to_string(v).unwrap_or_default().trim()
+        ),
     })
 }
 
@@ -125,28 +131,59 @@ impl Floorplan {
         cells: Vec<Cell>,
     ) -> Result<Floorplan> {
         if width == 0 || height == 0 {
-            return Err(Error::invalid("width/height", format!("a floorplan needs at least one cell, got {width} x {height}")));
+            return Err(Error::invalid(
+                "width/height",
+                format!("a floorplan needs at least one cell, got {width} x {height}"),
+            ));
         }
         if cells.len() != width * height {
-            return Err(Error::invalid("cells", format!("expected {} cells for {width} x {height}, got {}", width * height, cells.len())));
+            return Err(Error::invalid(
+                "cells",
+                format!(
+                    "expected {} cells for {width} x {height}, got {}",
+                    width * height,
+                    cells.len()
+                ),
+            ));
         }
         check_resolution(resolution).map_err(|m| Error::invalid("resolution", m))?;
         if !origin.is_finite() {
             return Err(Error::invalid("origin", "must be finite"));
         }
-        Ok(Floorplan { name: name.into(), width, height, resolution, origin, cells })
+        Ok(Floorplan {
+            name: name.into(),
+            width,
+            height,
+            resolution,
+            origin,
+            cells,
+        })
     }
 
     /// Loads a map from a map_server YAML, or from a PNG when `png_resolution`
     /// is given (metres per pixel). Chooses by the file's extension.
-    pub fn load(path: impl AsRef<Path>, png_resolution: Option<f64>, budget: &MemoryBudget) -> Result<Floorplan> {
+    pub fn load(
+        path: impl AsRef<Path>,
+        png_resolution: Option<f64>,
+        budget: &MemoryBudget,
+    ) -> Result<Floorplan> {
         let path = path.as_ref();
-        let ext = path.extension().and_then(|e| e.to_str()).unwrap_or("").to_ascii_lowercase();
+        let ext = path
+            .extension()
+            .and_then(|e| e.to_str())
+            .unwrap_or("")
+            .to_ascii_lowercase();
         match ext.as_str() {
             "yaml" | "yml" => Floorplan::from_yaml(path, budget),
             _ => {
                 let res = png_resolution.ok_or_else(|| {
-                    Error::invalid("resolution", format!("{}: a bare image needs a resolution in metres per pixel", path.display()))
+                    Error::invalid(
+                        "resolution",
+                        format!(
+                            "{}: a bare image needs a resolution in metres per pixel",
+                            path.display()
+                        ),
+                    )
                 })?;
                 Floorplan::from_png(path, res, budget)
             }
@@ -166,13 +203,26 @@ impl Floorplan {
             field: "(document)",
             message: format!("not a map_server YAML: {e}"),
         })?;
-        let field = |field: &'static str, message: String| Error::MapField { path: path.to_path_buf(), field, message };
+        let field = |field: &'static str, message: String| Error::MapField {
+            path: path.to_path_buf(),
+            field,
+            message,
+        };
         let image = y.image.ok_or_else(|| field("image", "missing".into()))?;
-        let resolution = yaml_number(path, "resolution", y.resolution.as_ref().ok_or_else(|| field("resolution", "missing".into()))?)?;
+        let resolution = yaml_number(
+            path,
+            "resolution",
+            y.resolution
+                .as_ref()
+                .ok_or_else(|| field("resolution", "missing".into()))?,
+        )?;
         check_resolution(resolution).map_err(|m| field("resolution", m))?;
         let origin_v = y.origin.ok_or_else(|| field("origin", "missing".into()))?;
         if origin_v.len() != 3 {
-            return Err(field("origin", format!("expected [x, y, yaw], found {} values", origin_v.len())));
+            return Err(field(
+                "origin",
+                format!("expected [x, y, yaw], found {} values", origin_v.len()),
+            ));
         }
         let mut o = [0.0; 3];
         for (k, v) in origin_v.iter().enumerate() {
@@ -205,13 +255,21 @@ impl Floorplan {
             return Err(field("free_thresh", format!("{free} is outside [0, 1]")));
         }
         if free > occ {
-            return Err(field("free_thresh", format!("{free} is above occupied_thresh {occ}")));
+            return Err(field(
+                "free_thresh",
+                format!("{free} is above occupied_thresh {occ}"),
+            ));
         }
         let mode = match y.mode.as_deref() {
             None | Some("trinary") => MapMode::Trinary,
             Some("scale") => MapMode::Scale,
             Some("raw") => MapMode::Raw,
-            Some(m) => return Err(field("mode", format!("`{m}` is not one of trinary, scale, raw"))),
+            Some(m) => {
+                return Err(field(
+                    "mode",
+                    format!("`{m}` is not one of trinary, scale, raw"),
+                ))
+            }
         };
         let image_path = path.parent().unwrap_or(Path::new(".")).join(&image);
         let img = decode_image(&image_path, budget)?;
@@ -233,7 +291,11 @@ impl Floorplan {
                     }
                 }
                 MapMode::Trinary | MapMode::Scale => {
-                    let p = if negate { v as f64 / 255.0 } else { (255.0 - v as f64) / 255.0 };
+                    let p = if negate {
+                        v as f64 / 255.0
+                    } else {
+                        (255.0 - v as f64) / 255.0
+                    };
                     if p > occ {
                         Cell::Occupied
                     } else if p < free {
@@ -244,16 +306,31 @@ impl Floorplan {
                 }
             }
         });
-        let name = path.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
-        Ok(Floorplan { name, width: img.width, height: img.height, resolution, origin: Pose2::new(o[0], o[1], o[2]), cells })
+        let name = path
+            .file_name()
+            .map(|n| n.to_string_lossy().into_owned())
+            .unwrap_or_default();
+        Ok(Floorplan {
+            name,
+            width: img.width,
+            height: img.height,
+            resolution,
+            origin: Pose2::new(o[0], o[1], o[2]),
+            cells,
+        })
     }
 
     /// Loads a bare occupancy PNG as the reference implementation reads it:
     /// 255 is free, any darker value is occupied (fully transparent pixels are
     /// unknown); `resolution` metres per pixel; origin at (0, 0, 0).
-    pub fn from_png(path: impl AsRef<Path>, resolution: f64, budget: &MemoryBudget) -> Result<Floorplan> {
+    pub fn from_png(
+        path: impl AsRef<Path>,
+        resolution: f64,
+        budget: &MemoryBudget,
+    ) -> Result<Floorplan> {
         let path = path.as_ref();
-        check_resolution(resolution).map_err(|m| Error::invalid("resolution", format!("{}: {m}", path.display())))?;
+        check_resolution(resolution)
+            .map_err(|m| Error::invalid("resolution", format!("{}: {m}", path.display())))?;
         let img = decode_image(path, budget)?;
         let cells = classify(&img, |v, a| {
             if a == 0 {
@@ -264,8 +341,18 @@ impl Floorplan {
                 Cell::Occupied
             }
         });
-        let name = path.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
-        Ok(Floorplan { name, width: img.width, height: img.height, resolution, origin: Pose2::default(), cells })
+        let name = path
+            .file_name()
+            .map(|n| n.to_string_lossy().into_owned())
+            .unwrap_or_default();
+        Ok(Floorplan {
+            name,
+            width: img.width,
+            height: img.height,
+            resolution,
+            origin: Pose2::default(),
+            cells,
+        })
     }
 
     /// The file name it was loaded from (or the name given to [`Floorplan::from_cells`]).
@@ -334,7 +421,10 @@ impl Floorplan {
     /// axes) to world coordinates.
     pub fn local_to_world(&self, lx: f64, ly: f64) -> (f64, f64) {
         let (s, c) = self.origin.yaw.sin_cos();
-        (self.origin.x + c * lx - s * ly, self.origin.y + s * lx + c * ly)
+        (
+            self.origin.x + c * lx - s * ly,
+            self.origin.y + s * lx + c * ly,
+        )
     }
 
     /// World coordinates to map-local coordinates (inverse of [`Self::local_to_world`]).
@@ -360,10 +450,14 @@ impl Floorplan {
 
 fn check_resolution(r: f64) -> std::result::Result<(), String> {
     if !r.is_finite() || r <= 0.0 {
-        return Err(format!("{r} is not a positive, finite number of metres per pixel"));
+        return Err(format!(
+            "{r} is not a positive, finite number of metres per pixel"
+        ));
     }
     if !(1e-4..=10.0).contains(&r) {
-        return Err(format!("{r} m per pixel is outside the supported 0.0001 .. 10"));
+        return Err(format!(
+            "{r} m per pixel is outside the supported 0.0001 .. 10"
+        ));
     }
     Ok(())
 }
@@ -381,7 +475,10 @@ fn classify(img: &Grey, f: impl Fn(u8, u8) -> Cell) -> Vec<Cell> {
 
 fn decode_image(path: &Path, budget: &MemoryBudget) -> Result<Grey> {
     let p: PathBuf = path.to_path_buf();
-    let bad = |m: String| Error::MapImage { path: p.clone(), message: m };
+    let bad = |m: String| Error::MapImage {
+        path: p.clone(),
+        message: m,
+    };
     let reader = image::ImageReader::open(path)
         .map_err(|e| Error::io(path, e))?
         .with_guessed_format()
@@ -389,14 +486,19 @@ fn decode_image(path: &Path, budget: &MemoryBudget) -> Result<Grey> {
     if reader.format().is_none() {
         return Err(bad("not an image (expected PNG or JPEG bytes)".into()));
     }
-    let (w, h) = reader.into_dimensions().map_err(|e| bad(format!("cannot read the image header: {e}")))?;
+    let (w, h) = reader
+        .into_dimensions()
+        .map_err(|e| bad(format!("cannot read the image header: {e}")))?;
     let cells = w as u64 * h as u64;
     if cells == 0 {
         return Err(bad(format!("the image is empty ({w} x {h})")));
     }
     // Decoding needs up to 8 bytes a pixel (RGBA16); the DESDF and filter come after.
     let needed = cells * 8 + budget.bytes_for(cells, cells, budget.orientations);
-    budget.check(|| format!("the floorplan {} ({w} x {h} cells)", path.display()), needed)?;
+    budget.check(
+        || format!("the floorplan {} ({w} x {h} cells)", path.display()),
+        needed,
+    )?;
     let mut reader = image::ImageReader::open(path)
         .map_err(|e| Error::io(path, e))?
         .with_guessed_format()
@@ -404,14 +506,23 @@ fn decode_image(path: &Path, budget: &MemoryBudget) -> Result<Grey> {
     let mut limits = image::Limits::default();
     limits.max_alloc = Some(budget.max_bytes);
     reader.limits(limits);
-    let img = reader.decode().map_err(|e| bad(format!("cannot decode: {e}")))?;
+    let img = reader
+        .decode()
+        .map_err(|e| bad(format!("cannot decode: {e}")))?;
     let has_alpha = img.color().has_alpha();
     let px: Vec<(u8, u8)> = if has_alpha {
-        img.to_luma_alpha8().pixels().map(|p| (p.0[0], p.0[1])).collect()
+        img.to_luma_alpha8()
+            .pixels()
+            .map(|p| (p.0[0], p.0[1]))
+            .collect()
     } else {
         img.to_luma8().pixels().map(|p| (p.0[0], 255)).collect()
     };
-    Ok(Grey { width: w as usize, height: h as usize, px })
+    Ok(Grey {
+        width: w as usize,
+        height: h as usize,
+        px,
+    })
 }
 
 #[cfg(test)]
@@ -429,7 +540,9 @@ mod tests {
     fn yaml_trinary_and_world_frame() {
         let dir = tempfile::tempdir().unwrap();
         // 4 x 3 image: top row black (occupied), middle grey (unknown), bottom white.
-        write_png(dir.path(), "m.png", 4, 3, |_, y| [0u8, 128, 255][y as usize]);
+        write_png(dir.path(), "m.png", 4, 3, |_, y| {
+            [0u8, 128, 255][y as usize]
+        });
         std::fs::write(
             dir.path().join("m.yaml"),
             "image: m.png\nresolution: 0.5\norigin: [1.0, 2.0, 0.0]\nnegate: 0\noccupied_thresh: 0.65\nfree_thresh: 0.196\n",
@@ -452,29 +565,50 @@ mod tests {
         write_png(dir.path(), "m.png", 2, 2, |_, _| 255);
         let cases = [
             ("image: m.png\norigin: [0,0,0]\n", "resolution"),
-            ("image: m.png\nresolution: -1\norigin: [0,0,0]\n", "resolution"),
-            ("image: m.png\nresolution: .nan\norigin: [0,0,0]\n", "resolution"),
+            (
+                "image: m.png\nresolution: -1\norigin: [0,0,0]\n",
+                "resolution",
+            ),
+            (
+                "image: m.png\nresolution: .nan\norigin: [0,0,0]\n",
+                "resolution",
+            ),
             ("image: m.png\nresolution: 0.1\norigin: [0,0]\n", "origin"),
-            ("image: m.png\nresolution: 0.1\norigin: [0,0,0]\noccupied_thresh: 1.5\n", "occupied_thresh"),
-            ("image: m.png\nresolution: 0.1\norigin: [0,0,0]\nfree_thresh: 0.9\n", "free_thresh"),
-            ("image: m.png\nresolution: 0.1\norigin: [0,0,0]\nmode: fancy\n", "mode"),
+            (
+                "image: m.png\nresolution: 0.1\norigin: [0,0,0]\noccupied_thresh: 1.5\n",
+                "occupied_thresh",
+            ),
+            (
+                "image: m.png\nresolution: 0.1\norigin: [0,0,0]\nfree_thresh: 0.9\n",
+                "free_thresh",
+            ),
+            (
+                "image: m.png\nresolution: 0.1\norigin: [0,0,0]\nmode: fancy\n",
+                "mode",
+            ),
             ("resolution: 0.1\norigin: [0,0,0]\n", "image"),
         ];
         for (text, field) in cases {
             std::fs::write(dir.path().join("bad.yaml"), text).unwrap();
-            let e = Floorplan::from_yaml(dir.path().join("bad.yaml"), &MemoryBudget::default()).unwrap_err();
+            let e = Floorplan::from_yaml(dir.path().join("bad.yaml"), &MemoryBudget::default())
+                .unwrap_err();
             let msg = e.to_string();
-            assert!(msg.contains(field) && msg.contains("bad.yaml"), "{text:?} gave {msg}");
+            assert!(
+                msg.contains(field) && msg.contains("bad.yaml"),
+                "{text:?} gave {msg}"
+            );
         }
     }
 
     #[test]
     fn missing_and_corrupt_images() {
         let dir = tempfile::tempdir().unwrap();
-        let e = Floorplan::from_png(dir.path().join("nope.png"), 0.1, &MemoryBudget::default()).unwrap_err();
+        let e = Floorplan::from_png(dir.path().join("nope.png"), 0.1, &MemoryBudget::default())
+            .unwrap_err();
         assert!(matches!(e, Error::Io { .. }), "{e}");
         std::fs::write(dir.path().join("junk.png"), b"this is not a png at all").unwrap();
-        let e = Floorplan::from_png(dir.path().join("junk.png"), 0.1, &MemoryBudget::default()).unwrap_err();
+        let e = Floorplan::from_png(dir.path().join("junk.png"), 0.1, &MemoryBudget::default())
+            .unwrap_err();
         assert!(e.to_string().contains("junk.png"), "{e}");
         // A PNG signature with a truncated body.
         let p = write_png(dir.path(), "t.png", 64, 64, |x, _| x as u8);
@@ -488,10 +622,17 @@ mod tests {
     fn memory_budget_refuses_before_decoding() {
         let dir = tempfile::tempdir().unwrap();
         let p = write_png(dir.path(), "big.png", 2000, 1000, |_, _| 255);
-        let tight = MemoryBudget { max_bytes: 10_000_000, orientations: 36 };
+        let tight = MemoryBudget {
+            max_bytes: 10_000_000,
+            orientations: 36,
+        };
         let e = Floorplan::from_png(&p, 0.1, &tight).unwrap_err();
         match e {
-            Error::MemoryBudget { needed_mb, budget_mb, .. } => {
+            Error::MemoryBudget {
+                needed_mb,
+                budget_mb,
+                ..
+            } => {
                 assert!(needed_mb > 400.0 && (budget_mb - 10.0).abs() < 1e-9)
             }
             other => panic!("{other}"),
@@ -501,7 +642,9 @@ mod tests {
     #[test]
     fn png_reference_semantics() {
         let dir = tempfile::tempdir().unwrap();
-        let p = write_png(dir.path(), "r.png", 3, 1, |x, _| [255u8, 254, 0][x as usize]);
+        let p = write_png(dir.path(), "r.png", 3, 1, |x, _| {
+            [255u8, 254, 0][x as usize]
+        });
         let m = Floorplan::from_png(&p, 0.1, &MemoryBudget::default()).unwrap();
         assert_eq!(m.cells(), &[Cell::Free, Cell::Occupied, Cell::Occupied]);
         assert!(Floorplan::from_png(&p, 0.0, &MemoryBudget::default()).is_err());

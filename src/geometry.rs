@@ -57,7 +57,11 @@ impl Pose2 {
         let (s, c) = self.yaw.sin_cos();
         let dx = other.x - self.x;
         let dy = other.y - self.y;
-        Motion2 { forward: c * dx + s * dy, left: -s * dx + c * dy, yaw: wrap_angle(other.yaw - self.yaw) }
+        Motion2 {
+            forward: c * dx + s * dy,
+            left: -s * dx + c * dy,
+            yaw: wrap_angle(other.yaw - self.yaw),
+        }
     }
 
     /// Euclidean distance between the positions, metres.
@@ -141,7 +145,11 @@ impl GridMotion {
         let (s, c) = reference[2].sin_cos();
         let dx = src[0] - reference[0];
         let dy = src[1] - reference[1];
-        GridMotion { x: c * dx + s * dy, y: -s * dx + c * dy, theta: src[2] - reference[2] }
+        GridMotion {
+            x: c * dx + s * dy,
+            y: -s * dx + c * dy,
+            theta: src[2] - reference[2],
+        }
     }
 
     /// True when every component is finite.
@@ -178,7 +186,8 @@ mod tests {
 
     #[test]
     fn forward_motion_moves_along_heading() {
-        let p = Pose2::new(0.0, 0.0, std::f64::consts::FRAC_PI_2).compose(&Motion2::new(1.0, 0.0, 0.0));
+        let p =
+            Pose2::new(0.0, 0.0, std::f64::consts::FRAC_PI_2).compose(&Motion2::new(1.0, 0.0, 0.0));
         assert!(p.x.abs() < 1e-12 && (p.y - 1.0).abs() < 1e-12);
     }
 }

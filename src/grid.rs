@@ -69,7 +69,12 @@ pub struct GridGeometry {
 
 impl GridGeometry {
     /// The grid of `convention` with cells of `factor` × `factor` map cells over `map`.
-    pub fn for_floorplan(map: &Floorplan, factor: usize, orientations: usize, convention: Convention) -> GridGeometry {
+    pub fn for_floorplan(
+        map: &Floorplan,
+        factor: usize,
+        orientations: usize,
+        convention: Convention,
+    ) -> GridGeometry {
         GridGeometry {
             rows: map.height() / factor,
             cols: map.width() / factor,
@@ -134,7 +139,11 @@ impl GridGeometry {
     pub fn grid_to_world(&self, p: &GridPose) -> Pose2 {
         let (lx, ly) = self.grid_to_local(p.row, p.col);
         let (s, c) = self.origin.yaw.sin_cos();
-        let yaw_local = if self.is_right_handed() { p.theta } else { -p.theta };
+        let yaw_local = if self.is_right_handed() {
+            p.theta
+        } else {
+            -p.theta
+        };
         Pose2 {
             x: self.origin.x + c * lx - s * ly,
             y: self.origin.y + s * lx + c * ly,
@@ -150,17 +159,33 @@ impl GridGeometry {
         let (lx, ly) = (c * dx + s * dy, -s * dx + c * dy);
         let (row, col) = self.local_to_grid(lx, ly);
         let yaw_local = wrap_angle(p.yaw - self.origin.yaw);
-        let theta = if self.is_right_handed() { yaw_local } else { -yaw_local };
-        GridPose { row, col, theta: theta.rem_euclid(std::f64::consts::TAU) }
+        let theta = if self.is_right_handed() {
+            yaw_local
+        } else {
+            -yaw_local
+        };
+        GridPose {
+            row,
+            col,
+            theta: theta.rem_euclid(std::f64::consts::TAU),
+        }
     }
 
     /// A body-frame world motion in this grid's terms (mirrored for a
     /// left-handed grid).
     pub fn motion_to_grid(&self, m: &Motion2) -> GridMotion {
         if self.is_right_handed() {
-            GridMotion { x: m.forward, y: m.left, theta: m.yaw }
+            GridMotion {
+                x: m.forward,
+                y: m.left,
+                theta: m.yaw,
+            }
         } else {
-            GridMotion { x: m.forward, y: -m.left, theta: -m.yaw }
+            GridMotion {
+                x: m.forward,
+                y: -m.left,
+                theta: -m.yaw,
+            }
         }
     }
 
@@ -175,7 +200,11 @@ impl GridGeometry {
 
     /// The continuous grid pose of orientation bin `o` at cell (row, col).
     pub fn cell_pose(&self, row: usize, col: usize, o: usize) -> GridPose {
-        GridPose { row: row as f64, col: col as f64, theta: o as f64 * self.orientation_step() }
+        GridPose {
+            row: row as f64,
+            col: col as f64,
+            theta: o as f64 * self.orientation_step(),
+        }
     }
 }
 
@@ -185,17 +214,32 @@ mod tests {
     use crate::floorplan::Cell;
 
     fn map() -> Floorplan {
-        Floorplan::from_cells("t", 10, 8, 0.1, Pose2::new(5.0, -3.0, 0.4), vec![Cell::Free; 80]).unwrap()
+        Floorplan::from_cells(
+            "t",
+            10,
+            8,
+            0.1,
+            Pose2::new(5.0, -3.0, 0.4),
+            vec![Cell::Free; 80],
+        )
+        .unwrap()
     }
 
     #[test]
     fn world_grid_round_trip_both_conventions() {
         for conv in [Convention::Reference, Convention::Centre] {
             let g = GridGeometry::for_floorplan(&map(), 1, 36, conv);
-            let p = GridPose { row: 3.3, col: 7.1, theta: 1.2 };
+            let p = GridPose {
+                row: 3.3,
+                col: 7.1,
+                theta: 1.2,
+            };
             let w = g.grid_to_world(&p);
             let q = g.world_to_grid(&w);
-            assert!((p.row - q.row).abs() < 1e-9 && (p.col - q.col).abs() < 1e-9, "{conv}");
+            assert!(
+                (p.row - q.row).abs() < 1e-9 && (p.col - q.col).abs() < 1e-9,
+                "{conv}"
+            );
             assert!(wrap_angle(p.theta - q.theta).abs() < 1e-9, "{conv}");
         }
     }
@@ -204,7 +248,11 @@ mod tests {
     fn centre_grid_row_zero_is_the_bottom_row() {
         let m = map();
         let g = GridGeometry::for_floorplan(&m, 1, 36, Convention::Centre);
-        let w = g.grid_to_world(&GridPose { row: 0.0, col: 0.0, theta: 0.0 });
+        let w = g.grid_to_world(&GridPose {
+            row: 0.0,
+            col: 0.0,
+            theta: 0.0,
+        });
         let (x, y) = m.cell_center(m.height() - 1, 0);
         assert!((w.x - x).abs() < 1e-12 && (w.y - y).abs() < 1e-12);
         assert!((w.yaw - 0.4).abs() < 1e-12);
@@ -212,10 +260,15 @@ mod tests {
 
     #[test]
     fn reference_grid_is_mirrored() {
-        let m = Floorplan::from_cells("t", 10, 8, 0.1, Pose2::default(), vec![Cell::Free; 80]).unwrap();
+        let m =
+            Floorplan::from_cells("t", 10, 8, 0.1, Pose2::default(), vec![Cell::Free; 80]).unwrap();
         let g = GridGeometry::for_floorplan(&m, 1, 36, Convention::Reference);
         // θ = +90° points to +row, i.e. down the image: world yaw −90°.
-        let w = g.grid_to_world(&GridPose { row: 0.0, col: 0.0, theta: std::f64::consts::FRAC_PI_2 });
+        let w = g.grid_to_world(&GridPose {
+            row: 0.0,
+            col: 0.0,
+            theta: std::f64::consts::FRAC_PI_2,
+        });
         assert!((w.yaw + std::f64::consts::FRAC_PI_2).abs() < 1e-12);
         assert!((w.y - 0.8).abs() < 1e-12 && w.x.abs() < 1e-12);
         let gm = g.motion_to_grid(&Motion2::new(1.0, 0.5, 0.2));

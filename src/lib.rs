@@ -23,7 +23,9 @@ pub mod grid;
 
 pub use desdf::{Desdf, DesdfParams, Progress};
 pub use error::{Error, Result};
-pub use filter::{Estimate, FilterConfig, GridEstimate, HistogramFilter, MassMask, MotionNoise, TransitionModel};
+pub use filter::{
+    Estimate, FilterConfig, GridEstimate, HistogramFilter, MassMask, MotionNoise, TransitionModel,
+};
 pub use floorplan::{Cell, Floorplan, MemoryBudget};
 pub use geometry::{GridMotion, GridPose, Motion2, Pose2};
 pub use grid::{Convention, GridGeometry};

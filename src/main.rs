@@ -1,1 +1,202 @@
-fn main(){}
+//! The `f3loc` command-line tool. `main` is `run(parse())`: argument checks here,
+//! the work in the library.
+
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+use clap::{Parser, Subcommand};
+use f3loc::{Convention, Desdf, DesdfParams, Floorplan, MemoryBudget};
+
+#[derive(Parser)]
+#[command(
+    name = "f3loc",
+    version,
+    about = "Floorplan localization from a camera (F3Loc)"
+)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Build the directional distance field (DESDF) of a floorplan.
+    Desdf {
+        /// A map_server YAML, or a PNG with --resolution.
+        map: PathBuf,
+        /// Output: `.npy` writes (H, W, O) float32 metres; any other name the cache format.
+        #[arg(long)]
+        out: PathBuf,
+        /// Metres per pixel, for a bare PNG.
+        #[arg(long)]
+        resolution: Option<f64>,
+        /// Orientation bins over 360°.
+        #[arg(long, default_value_t = 36)]
+        orientations: usize,
+        /// Maximum range, metres.
+        #[arg(long = "max-range", default_value_t = 10.0)]
+        max_range: f64,
+        /// Grid cell size, metres (rounded to a multiple of the map's resolution).
+        #[arg(long = "cell-size", default_value_t = 0.1)]
+        cell_size: f64,
+        /// `reference` (the reference implementation's arrays) or `centre`.
+        #[arg(long, default_value = "centre")]
+        convention: Convention,
+        /// Memory budget, MB.
+        #[arg(long = "memory-budget-mb", default_value_t = 1024.0)]
+        memory_budget_mb: f64,
+    },
+    /// Measure the DESDF build and one filter step (median time, peak memory).
+    Bench {
+        /// A map_server YAML, or a PNG with --resolution.
+        #[arg(long)]
+        map: PathBuf,
+        /// Metres per pixel, for a bare PNG.
+        #[arg(long)]
+        resolution: Option<f64>,
+        /// Print one JSON object per line and figure.
+        #[arg(long)]
+        json: bool,
+        /// Timed DESDF builds per thread count.
+        #[arg(long = "desdf-runs", default_value_t = 3)]
+        desdf_runs: usize,
+        /// Timed filter steps per figure.
+        #[arg(long = "step-runs", default_value_t = 15)]
+        step_runs: usize,
+    },
+}
+
+fn budget(mb: f64) -> Result<MemoryBudget, String> {
+    if !(mb.is_finite() && mb > 0.0) {
+        return Err(format!("--memory-budget-mb: {mb} is not a positive number"));
+    }
+    Ok(MemoryBudget {
+        max_bytes: (mb * 1e6) as u64,
+        ..Default::default()
+    })
+}
+
+fn run(cli: Cli) -> Result<(), String> {
+    match cli.command {
+        Command::Desdf {
+            map,
+            out,
+            resolution,
+            orientations,
+            max_range,
+            cell_size,
+            convention,
+            memory_budget_mb,
+        } => {
+            let budget = budget(memory_budget_mb)?;
+            let fp = Floorplan::load(&map, resolution, &budget).map_err(|e| e.to_string())?;
+            let params = DesdfParams {
+                orientations,
+                max_range_m: max_range,
+                cell_size_m: cell_size,
+                convention,
+            };
+            let t = std::time::Instant::now();
+            let progress = |p: f3loc::Progress| {
+                if p.done == p.total || p.done % (p.total / 10).max(1) == 0 {
+                    log::info!("DESDF {:.0} %", 100.0 * p.done as f64 / p.total as f64);
+                }
+            };
+            let d =
+                Desdf::build(&fp, &params, &budget, Some(&progress)).map_err(|e| e.to_string())?;
+            let dt = t.elapsed();
+            let npy = out
+                .extension()
+                .is_some_and(|e| e.eq_ignore_ascii_case("npy"));
+            if npy {
+                d.write_npy(&out).map_err(|e| e.to_string())?;
+            } else {
+                d.save_cache(&out).map_err(|e| e.to_string())?;
+            }
+            let g = d.geometry();
+            eprintln!(
+                "{}: {} x {} cells x {} orientations ({} convention, {} m cells) in {:.3} s -> {}",
+                fp.name(),
+                g.rows,
+                g.cols,
+                g.orientations,
+                g.convention,
+                g.cell_size,
+                dt.as_secs_f64(),
+                out.display()
+            );
+            Ok(())
+        }
+        Command::Bench {
+            map,
+            resolution,
+            json,
+            desdf_runs,
+            step_runs,
+        } => {
+            let fp = Floorplan::load(&map, resolution, &MemoryBudget::default())
+                .map_err(|e| e.to_string())?;
+            let opts = f3loc::bench::BenchOptions {
+                desdf_runs,
+                step_runs,
+                ..Default::default()
+            };
+            if !json {
+                println!(
+                    "{:<12} {:<15} {:>7} {:>11} {:>10} {:>9} {:>12} {:>9}",
+                    "map",
+                    "what",
+                    "threads",
+                    "median ms",
+                    "min ms",
+                    "peak MB",
+                    "reference ms",
+                    "speedup"
+                );
+            }
+            f3loc::bench::run(&fp, &opts, |f| {
+                if json {
+                    println!("{}", serde_json::to_string(f).expect("figure serialises"));
+                } else {
+                    let opt = |v: Option<f64>, p: usize| {
+                        v.map(|v| format!("{v:.p$}")).unwrap_or_else(|| "-".into())
+                    };
+                    println!(
+                        "{:<12} {:<15} {:>7} {:>11.3} {:>10.3} {:>9} {:>12} {:>9}",
+                        f.map,
+                        f.what,
+                        f.threads,
+                        f.median_ms,
+                        f.min_ms,
+                        opt(f.peak_mb, 1),
+                        opt(f.reference_ms, 0),
+                        opt(f.speedup, 0)
+                    );
+                    if let Some(mb) = f.memory_bound_ms {
+                        println!(
+                            "{:<28} {:>7} memory-traffic bound {:.3} ms ({:.0} % of it), {} voxels",
+                            "",
+                            "",
+                            mb,
+                            100.0 * mb / f.median_ms,
+                            f.voxels.unwrap_or(0)
+                        );
+                    }
+                }
+            })
+            .map_err(|e| e.to_string())?;
+            Ok(())
+        }
+    }
+}
+
+fn main() -> ExitCode {
+    env_logger::Builder::from_env(env_logger::Env::default().default_filter_or("warn")).init();
+    match run(Cli::parse()) {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("f3loc: {e}");
+            ExitCode::FAILURE
+        }
+    }
+}

@@ -4,7 +4,7 @@
 
 use rayon::prelude::*;
 
-use super::HistogramFilter;
+use super::{HistogramFilter, Window};
 use crate::error::{Error, Result};
 use crate::geometry::{wrap_angle, GridPose, Pose2};
 use crate::grid::GridGeometry;
@@ -24,18 +24,31 @@ pub struct EstimateConfig {
 
 impl Default for EstimateConfig {
     fn default() -> Self {
-        EstimateConfig { modes: 5, mode_separation_m: 1.0, local_radius_m: 1.0 }
+        EstimateConfig {
+            modes: 5,
+            mode_separation_m: 1.0,
+            local_radius_m: 1.0,
+        }
     }
 }
 
 impl EstimateConfig {
     pub(crate) fn validate(&self) -> Result<()> {
         if self.modes == 0 || self.modes > 64 {
-            return Err(Error::invalid("estimate.modes", format!("{} is outside 1 ..= 64", self.modes)));
+            return Err(Error::invalid(
+                "estimate.modes",
+                format!("{} is outside 1 ..= 64", self.modes),
+            ));
         }
-        for (name, v) in [("estimate.mode_separation_m", self.mode_separation_m), ("estimate.local_radius_m", self.local_radius_m)] {
+        for (name, v) in [
+            ("estimate.mode_separation_m", self.mode_separation_m),
+            ("estimate.local_radius_m", self.local_radius_m),
+        ] {
             if !(v.is_finite() && v > 0.0) {
-                return Err(Error::invalid(name, format!("{v} is not a positive number of metres")));
+                return Err(Error::invalid(
+                    name,
+                    format!("{v} is not a positive number of metres"),
+                ));
             }
         }
         Ok(())
@@ -109,7 +122,9 @@ fn rotate_cov(c: [[f64; 2]; 2], yaw: f64, mirror: bool) -> [[f64; 2]; 2] {
     let mut out = [[0.0; 2]; 2];
     for i in 0..2 {
         for j in 0..2 {
-            out[i][j] = (0..2).map(|a| (0..2).map(|b| r[i][a] * l[a][b] * r[j][b]).sum::<f64>()).sum();
+            out[i][j] = (0..2)
+                .map(|a| (0..2).map(|b| r[i][a] * l[a][b] * r[j][b]).sum::<f64>())
+                .sum();
         }
     }
     out
@@ -136,23 +151,46 @@ impl GridEstimate {
             horizontal_accuracy_m: max_eig(cov).sqrt(),
             local_accuracy_m: max_eig(local).sqrt(),
             heading_std_rad: self.heading_std_rad,
-            modes: self.modes.iter().map(|m| (g.grid_to_world(&m.pose), m.mass)).collect(),
+            modes: self
+                .modes
+                .iter()
+                .map(|m| (g.grid_to_world(&m.pose), m.mass))
+                .collect(),
             mass_near_mode: self.mass_near_mode,
         }
     }
 }
 
-/// Per-cell planes reused between estimates.
+/// Per-cell planes over a window: the sum over orientations, the largest value
+/// and its orientation (stored units). The observation update fills them as it
+/// goes; otherwise [`compute`] does.
 #[derive(Default)]
 pub(crate) struct Scratch {
-    marg: Vec<f32>,
-    maxv: Vec<f32>,
-    argo: Vec<u16>,
+    pub(crate) marg: Vec<f32>,
+    pub(crate) maxv: Vec<f32>,
+    pub(crate) argo: Vec<u32>,
     claimed: Vec<bool>,
+    /// The window the planes cover.
+    pub(crate) window: Window,
+    /// The planes describe the current belief.
+    pub(crate) valid: bool,
+    /// Probability per stored unit when they were filled.
+    pub(crate) scale: f64,
 }
 impl Scratch {
     pub(crate) fn heap_bytes(&self) -> usize {
-        self.marg.len() * 4 + self.maxv.len() * 4 + self.argo.len() * 2 + self.claimed.len()
+        self.marg.capacity() * 4
+            + self.maxv.capacity() * 4
+            + self.argo.capacity() * 4
+            + self.claimed.capacity()
+    }
+    pub(crate) fn resize(&mut self, w: Window) {
+        let n = w.cells();
+        self.marg.resize(n, 0.0);
+        self.maxv.resize(n, 0.0);
+        self.argo.resize(n, 0);
+        self.window = w;
+        self.valid = false;
     }
 }
 
@@ -176,35 +214,34 @@ pub(crate) fn compute(f: &mut HistogramFilter) -> GridEstimate {
             mass_near_mode: 0.0,
         };
     }
+    let belief = &f.belief;
+    let s = &mut f.est;
+    if !s.valid {
+        s.resize(w);
+        let ncols = w.c1 - w.c0;
+        s.marg
+            .par_chunks_mut(ncols)
+            .zip(s.maxv.par_chunks_mut(ncols))
+            .zip(s.argo.par_chunks_mut(ncols))
+            .enumerate()
+            .for_each(|(ri, ((m, mx), ao))| {
+                let i = w.r0 + ri;
+                m.fill(0.0);
+                mx.fill(-1.0);
+                for o in 0..on {
+                    let row = &belief[(o * rows + i) * cols + w.c0..(o * rows + i) * cols + w.c1];
+                    super::kernels::marginal_row(row, o as u32, m, mx, ao);
+                }
+            });
+        s.scale = scale;
+        s.valid = true;
+    }
+    // The planes may cover a window larger than the active one (after an update
+    // they cover the window it read): every cell of it holds its true value.
+    let w = s.window;
+    let scale = s.scale;
     let ncols = w.c1 - w.c0;
     let ncells = w.cells();
-    let s = &mut f.est;
-    s.marg.resize(ncells, 0.0);
-    s.maxv.resize(ncells, 0.0);
-    s.argo.resize(ncells, 0);
-    let belief = &f.belief;
-    // Per row: sum and max over orientations.
-    s.marg[..ncells]
-        .par_chunks_mut(ncols)
-        .zip(s.maxv[..ncells].par_chunks_mut(ncols))
-        .zip(s.argo[..ncells].par_chunks_mut(ncols))
-        .enumerate()
-        .for_each(|(ri, ((m, mx), ao))| {
-            let i = w.r0 + ri;
-            m.fill(0.0);
-            mx.fill(-1.0);
-            for o in 0..on {
-                let row = &belief[(o * rows + i) * cols + w.c0..(o * rows + i) * cols + w.c1];
-                for j in 0..ncols {
-                    let v = row[j];
-                    m[j] += v;
-                    if v > mx[j] {
-                        mx[j] = v;
-                        ao[j] = o as u16;
-                    }
-                }
-            }
-        });
     // Argmax cell: first maximum in row-major order.
     let mut best = 0usize;
     let mut bestv = f32::NEG_INFINITY;
@@ -257,7 +294,8 @@ pub(crate) fn compute(f: &mut HistogramFilter) -> GridEstimate {
     let r2 = (cfg.local_radius_m / cs).powi(2);
     let (mut l0, mut lx, mut ly, mut lxx, mut lyy, mut lxy) = (0f64, 0f64, 0f64, 0f64, 0f64, 0f64);
     let (mut hs, mut hc) = (0f64, 0f64);
-    let in_w = |r: i64, c: i64| r >= w.r0 as i64 && r < w.r1 as i64 && c >= w.c0 as i64 && c < w.c1 as i64;
+    let in_w =
+        |r: i64, c: i64| r >= w.r0 as i64 && r < w.r1 as i64 && c >= w.c0 as i64 && c < w.c1 as i64;
     for r in (ar as i64 - rad)..=(ar as i64 + rad) {
         for c in (ac as i64 - rad)..=(ac as i64 + rad) {
             if !in_w(r, c) || ((r - ar as i64).pow(2) + (c - ac as i64).pow(2)) as f64 > r2 {
@@ -285,15 +323,36 @@ pub(crate) fn compute(f: &mut HistogramFilter) -> GridEstimate {
             }
         }
     }
-    let (prow, pcol) = if l0 > 0.0 { (ly / l0, lx / l0) } else { (ar as f64, ac as f64) };
-    let theta = if hs == 0.0 && hc == 0.0 { ao as f64 * step } else { hs.atan2(hc).rem_euclid(std::f64::consts::TAU) };
-    let rbar = if l0 > 0.0 { (hs.hypot(hc) / l0).min(1.0) } else { 0.0 };
-    let circ_var = if rbar > 0.0 { -2.0 * rbar.ln() } else { f64::INFINITY };
-    let heading_std_rad = (circ_var + step * step / 12.0).sqrt().min(std::f64::consts::PI);
+    let (prow, pcol) = if l0 > 0.0 {
+        (ly / l0, lx / l0)
+    } else {
+        (ar as f64, ac as f64)
+    };
+    let theta = if hs == 0.0 && hc == 0.0 {
+        ao as f64 * step
+    } else {
+        hs.atan2(hc).rem_euclid(std::f64::consts::TAU)
+    };
+    let rbar = if l0 > 0.0 {
+        (hs.hypot(hc) / l0).min(1.0)
+    } else {
+        0.0
+    };
+    let circ_var = if rbar > 0.0 {
+        -2.0 * rbar.ln()
+    } else {
+        f64::INFINITY
+    };
+    let heading_std_rad = (circ_var + step * step / 12.0)
+        .sqrt()
+        .min(std::f64::consts::PI);
     let local_covariance_m2 = {
         let c = cov_of(l0, lx, ly, lxx, lyy, lxy);
         // Moments were in cells: convert (the quantisation term q is in metres² already).
-        [[(c[0][0] - q) * cs * cs + q, c[0][1] * cs * cs], [c[1][0] * cs * cs, (c[1][1] - q) * cs * cs + q]]
+        [
+            [(c[0][0] - q) * cs * cs + q, c[0][1] * cs * cs],
+            [c[1][0] * cs * cs, (c[1][1] - q) * cs * cs + q],
+        ]
     };
 
     // Mass near the sub-cell pose.
@@ -338,7 +397,11 @@ pub(crate) fn compute(f: &mut HistogramFilter) -> GridEstimate {
             }
         }
         modes.push(GridMode {
-            pose: GridPose { row: mr as f64, col: mc as f64, theta: s.argo[bk] as f64 * step },
+            pose: GridPose {
+                row: mr as f64,
+                col: mc as f64,
+                theta: s.argo[bk] as f64 * step,
+            },
             mass: mass * scale,
         });
     }
@@ -346,7 +409,11 @@ pub(crate) fn compute(f: &mut HistogramFilter) -> GridEstimate {
     GridEstimate {
         argmax: (ar, ac, ao),
         argmax_probability: bestv as f64 * scale,
-        pose: GridPose { row: prow, col: pcol, theta: wrap_angle(theta).rem_euclid(std::f64::consts::TAU) },
+        pose: GridPose {
+            row: prow,
+            col: pcol,
+            theta: wrap_angle(theta).rem_euclid(std::f64::consts::TAU),
+        },
         covariance_m2,
         local_covariance_m2,
         heading_std_rad,

@@ -2,21 +2,47 @@
 //! vectorises them, with a runtime switch to AVX2 + FMA on x86-64 (other
 //! targets, e.g. aarch64 with NEON, use the portable build).
 
+/// `a · b + c`, fused where the target has FMA (`FMA` is a compile-time switch
+/// so that the portable build never calls a software `fmaf`).
+#[inline(always)]
+fn fmadd<const FMA: bool>(a: f32, b: f32, c: f32) -> f32 {
+    if FMA {
+        a.mul_add(b, c)
+    } else {
+        a * b + c
+    }
+}
+
+/// Whether the portable build may use fused multiply-add instructions.
+const PORTABLE_FMA: bool = cfg!(any(target_arch = "aarch64", target_feature = "fma"));
+
 /// `exp(x)` for `x` in about [−87, 88], relative error below 2·10⁻⁷, branch-free
-/// so that it vectorises. Inputs below −87 give ≈ 1.6·10⁻³⁸, never a denormal.
+/// so that it vectorises (Cephes' `expf` polynomial). Inputs below −87 give
+/// ≈ 1.6·10⁻³⁸, never a denormal.
 #[inline(always)]
 pub fn fast_exp(x: f32) -> f32 {
+    fast_exp_impl::<PORTABLE_FMA>(x)
+}
+
+#[inline(always)]
+fn fast_exp_impl<const FMA: bool>(x: f32) -> f32 {
     const LOG2E: f32 = std::f32::consts::LOG2_E;
-    const LN2_HI: f32 = 0.693_145_75;
-    const LN2_LO: f32 = 1.428_606_8e-6;
+    const LN2_HI: f32 = 0.693_359_4;
+    const LN2_LO: f32 = -2.121_944_4e-4;
     const ROUND: f32 = 12_582_912.0; // 1.5 · 2^23: adding and subtracting rounds to nearest.
     let x = x.clamp(-87.0, 88.0);
-    let n = (x * LOG2E + ROUND) - ROUND;
-    let r = x - n * LN2_HI - n * LN2_LO;
-    let p = 1.0
-        + r * (1.0 + r * (0.5 + r * (1.0 / 6.0 + r * (1.0 / 24.0 + r * (1.0 / 120.0 + r * (1.0 / 720.0 + r * (1.0 / 5040.0)))))));
-    let bits = ((n as i32 + 127) as u32) << 23;
-    p * f32::from_bits(bits)
+    let n = fmadd::<FMA>(x, LOG2E, ROUND) - ROUND;
+    let r = fmadd::<FMA>(-n, LN2_LO, fmadd::<FMA>(-n, LN2_HI, x));
+    let mut p = 1.987_569_1e-4f32;
+    p = fmadd::<FMA>(p, r, 1.398_199_9e-3);
+    p = fmadd::<FMA>(p, r, 8.333_452e-3);
+    p = fmadd::<FMA>(p, r, 4.166_579_6e-2);
+    p = fmadd::<FMA>(p, r, 1.666_666_5e-1);
+    p = fmadd::<FMA>(p, r, 5.000_000_1e-1);
+    let e = fmadd::<FMA>(p, r * r, r + 1.0);
+    // SAFETY: n is integral and within [−126, 127] after the clamp.
+    let ni: i32 = unsafe { n.to_int_unchecked() };
+    e * f32::from_bits(((ni + 127) as u32) << 23)
 }
 
 /// A DESDF sample type: converts to metres.
@@ -37,62 +63,265 @@ impl Sample for f32 {
     }
 }
 
-/// `acc[j] = Σ_k |rays[k] − planes[k][j]|`, then `out[j] = exp(−acc[j] · inv_lambda)`.
-/// `acc` and `out` are scratch/output of the row's length.
+const LANES: usize = 16;
+
+/// `out[j] = exp(−inv_lambda · Σ_k |rays[k] − d[starts[k] + j]|)` for `j < out.len()`.
 #[inline(always)]
-fn likelihood_row_impl<T: Sample>(planes: &[&[T]], rays: &[f32], inv_lambda: f32, acc: &mut [f32], out: &mut [f32]) {
+fn likelihood_row_impl<T: Sample, const FMA: bool>(
+    d: &[T],
+    starts: &[usize],
+    rays: &[f32],
+    inv_lambda: f32,
+    out: &mut [f32],
+) {
     let n = out.len();
-    let acc = &mut acc[..n];
-    acc.fill(0.0);
-    for (p, &r) in planes.iter().zip(rays) {
-        let p = &p[..n];
-        for j in 0..n {
-            acc[j] += (r - p[j].metres()).abs();
-        }
+    let v = starts.len().min(rays.len());
+    for &s in &starts[..v] {
+        assert!(s + n <= d.len());
     }
-    for j in 0..n {
-        out[j] = fast_exp(-acc[j] * inv_lambda);
+    if n < LANES {
+        for j in 0..n {
+            let mut a = 0f32;
+            for k in 0..v {
+                a += (rays[k] - d[starts[k] + j].metres()).abs();
+            }
+            out[j] = fast_exp_impl::<FMA>(-a * inv_lambda);
+        }
+        return;
+    }
+    // Full chunks; the last one overlaps the one before when n is not a
+    // multiple of LANES (the values are written, not accumulated).
+    let mut j0 = 0;
+    loop {
+        let mut acc = [0f32; LANES];
+        for k in 0..v {
+            let r = rays[k];
+            let p = &d[starts[k] + j0..starts[k] + j0 + LANES];
+            for l in 0..LANES {
+                acc[l] += (r - p[l].metres()).abs();
+            }
+        }
+        let o = &mut out[j0..j0 + LANES];
+        for l in 0..LANES {
+            o[l] = fast_exp_impl::<FMA>(-acc[l] * inv_lambda);
+        }
+        if j0 + LANES == n {
+            break;
+        }
+        j0 = (j0 + LANES).min(n - LANES);
     }
 }
 
-/// `dst[j] += w · src[j]`.
+/// `dst[j] (+)= Σ_t weights[t] · srcs[t][j]`; every source at least `dst.len()` long.
 #[inline(always)]
-fn axpy_impl(dst: &mut [f32], src: &[f32], w: f32) {
-    let n = dst.len().min(src.len());
-    let (dst, src) = (&mut dst[..n], &src[..n]);
-    for j in 0..n {
-        dst[j] += w * src[j];
+#[inline(always)]
+fn weighted_chunk<const FMA: bool>(
+    dst: &mut [f32],
+    srcs: &[&[f32]],
+    weights: &[f32],
+    m: usize,
+    j0: usize,
+    accumulate: bool,
+) {
+    let mut acc = [0f32; LANES];
+    if accumulate {
+        acc.copy_from_slice(&dst[j0..j0 + LANES]);
     }
+    for t in 0..m {
+        let w = weights[t];
+        let s = &srcs[t][j0..j0 + LANES];
+        for l in 0..LANES {
+            acc[l] = fmadd::<FMA>(w, s[l], acc[l]);
+        }
+    }
+    dst[j0..j0 + LANES].copy_from_slice(&acc);
+}
+
+#[inline(always)]
+fn weighted_sum_impl<const FMA: bool>(
+    dst: &mut [f32],
+    srcs: &[&[f32]],
+    weights: &[f32],
+    accumulate: bool,
+) {
+    let n = dst.len();
+    let m = srcs.len().min(weights.len());
+    for s in &srcs[..m] {
+        assert!(s.len() >= n);
+    }
+    let mut j0 = 0;
+    while j0 + LANES <= n {
+        weighted_chunk::<FMA>(dst, srcs, weights, m, j0, accumulate);
+        j0 += LANES;
+    }
+    if j0 < n {
+        if !accumulate && n >= LANES {
+            // Overlap the last full chunk: the sources do not alias `dst`, so
+            // recomputing a few outputs gives the same values.
+            weighted_chunk::<FMA>(dst, srcs, weights, m, n - LANES, false);
+        } else {
+            for j in j0..n {
+                let mut a = if accumulate { dst[j] } else { 0.0 };
+                for t in 0..m {
+                    a = fmadd::<FMA>(weights[t], srcs[t][j], a);
+                }
+                dst[j] = a;
+            }
+        }
+    }
+}
+
+/// `marg[j] += v[j]`; `maxv`/`argo` keep the largest value and its orientation
+/// `o` (the first on ties).
+#[inline(always)]
+fn marginal_row_impl<const FMA: bool>(
+    v: &[f32],
+    o: u32,
+    marg: &mut [f32],
+    maxv: &mut [f32],
+    argo: &mut [u32],
+) {
+    let n = v.len();
+    let (marg, maxv, argo) = (&mut marg[..n], &mut maxv[..n], &mut argo[..n]);
+    for j in 0..n {
+        let x = v[j];
+        marg[j] += x;
+        let gt = x > maxv[j];
+        maxv[j] = if gt { x } else { maxv[j] };
+        argo[j] = if gt { o } else { argo[j] };
+    }
+}
+
+/// Σ v, with lane-wise partial sums so that it vectorises.
+#[inline(always)]
+fn lane_sum(v: &[f32]) -> f32 {
+    let mut acc = [0f32; LANES];
+    let mut chunks = v.chunks_exact(LANES);
+    for c in &mut chunks {
+        for l in 0..LANES {
+            acc[l] += c[l];
+        }
+    }
+    let mut s = chunks.remainder().iter().sum::<f32>();
+    for a in acc {
+        s += a;
+    }
+    s
+}
+
+/// `b[j] *= lik[j] · scale · mask[j]`, returning Σ b and updating the per-cell
+/// marginal (see `marginal_row`) and the first/last column with `b ≥ thr`.
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+fn posterior_row_impl<const FMA: bool>(
+    b: &mut [f32],
+    lik: &[f32],
+    mask: &[f32],
+    scale: f32,
+    thr: f32,
+    o: u32,
+    marg: &mut [f32],
+    maxv: &mut [f32],
+    argo: &mut [u32],
+) -> (f32, usize, usize) {
+    let n = b.len();
+    let (lik, mask) = (&lik[..n], &mask[..n]);
+    for j in 0..n {
+        b[j] = b[j] * lik[j] * scale * mask[j];
+    }
+    marginal_row_impl::<FMA>(b, o, marg, maxv, argo);
+    let (lo, hi) = extent(b, thr);
+    (lane_sum(b), lo, hi)
+}
+
+/// The first index with `b ≥ thr` and one past the last (n, 0 when none).
+#[inline(always)]
+fn extent(b: &[f32], thr: f32) -> (usize, usize) {
+    let lo = b.iter().position(|v| *v >= thr).unwrap_or(b.len());
+    let hi = if lo == b.len() {
+        0
+    } else {
+        b.iter().rposition(|v| *v >= thr).unwrap() + 1
+    };
+    (lo, hi)
+}
+
+/// `b[j] = src[j] · mask[j]`, returning Σ b and the extent of `b ≥ thr`.
+#[inline(always)]
+fn masked_store_impl<const FMA: bool>(
+    b: &mut [f32],
+    src: &[f32],
+    mask: &[f32],
+    thr: f32,
+) -> (f32, usize, usize) {
+    let n = b.len();
+    let (src, mask) = (&src[..n], &mask[..n]);
+    for j in 0..n {
+        b[j] = src[j] * mask[j];
+    }
+    let (lo, hi) = extent(b, thr);
+    (lane_sum(b), lo, hi)
 }
 
 macro_rules! dispatch {
-    ($(#[$m:meta])* pub fn $name:ident $(<$g:ident : $b:ident>)? ($($a:ident : $t:ty),*) => $imp:ident;) => {
+    ($(#[$m:meta])* pub fn $name:ident $(<$g:ident : $b:ident>)? ($($a:ident : $t:ty),*) $(-> $r:ty)? => $imp:ident;) => {
         $(#[$m])*
         #[inline]
-        pub fn $name $(<$g: $b>)? ($($a: $t),*) {
+        #[allow(clippy::too_many_arguments)]
+        pub fn $name $(<$g: $b>)? ($($a: $t),*) $(-> $r)? {
             #[cfg(target_arch = "x86_64")]
             {
                 #[target_feature(enable = "avx2,fma")]
-                unsafe fn avx2 $(<$g: $b>)? ($($a: $t),*) { $imp($($a),*) }
+                #[allow(clippy::too_many_arguments)]
+                unsafe fn avx2 $(<$g: $b>)? ($($a: $t),*) $(-> $r)? { $imp::<$($g,)? true>($($a),*) }
                 if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma") {
                     // SAFETY: the CPU supports the features `avx2` was compiled for.
                     unsafe { return avx2($($a),*) }
                 }
             }
-            $imp($($a),*)
+            $imp::<$($g,)? PORTABLE_FMA>($($a),*)
         }
     };
 }
 
 dispatch! {
-    /// One row of the likelihood: `out[j] = exp(−Σ_k |rays[k] − planes[k][j]| / λ)`
-    /// with `inv_lambda = 1/λ`; `planes[k]` is the DESDF row that ray `k` is compared with.
-    pub fn likelihood_row<T: Sample>(planes: &[&[T]], rays: &[f32], inv_lambda: f32, acc: &mut [f32], out: &mut [f32]) => likelihood_row_impl;
+    /// One row of the likelihood: `out[j] = exp(−Σ_k |rays[k] − d[starts[k] + j]| / λ)`
+    /// with `inv_lambda = 1/λ`; `starts[k]` is where the DESDF row that ray `k` is
+    /// compared with begins.
+    pub fn likelihood_row<T: Sample>(d: &[T], starts: &[usize], rays: &[f32], inv_lambda: f32, out: &mut [f32]) => likelihood_row_impl;
 }
 
 dispatch! {
-    /// `dst[j] += w · src[j]` over the shorter of the two.
-    pub fn axpy(dst: &mut [f32], src: &[f32], w: f32) => axpy_impl;
+    /// `dst[j] = Σ_t weights[t] · srcs[t][j]` (added to `dst` when `accumulate`).
+    pub fn weighted_sum(dst: &mut [f32], srcs: &[&[f32]], weights: &[f32], accumulate: bool) => weighted_sum_impl;
+}
+
+dispatch! {
+    /// The posterior row update, see the implementation's comment.
+    pub fn posterior_row(b: &mut [f32], lik: &[f32], mask: &[f32], scale: f32, thr: f32, o: u32, marg: &mut [f32], maxv: &mut [f32], argo: &mut [u32]) -> (f32, usize, usize) => posterior_row_impl;
+}
+
+/// Millimetres to metres.
+#[inline(always)]
+fn mm_to_m_impl<const FMA: bool>(src: &[u16], dst: &mut [f32]) {
+    for (d, s) in dst.iter_mut().zip(src) {
+        *d = *s as f32 * 0.001;
+    }
+}
+
+dispatch! {
+    /// `dst[j] = src[j] / 1000`: millimetres to metres.
+    pub fn mm_to_m(src: &[u16], dst: &mut [f32]) => mm_to_m_impl;
+}
+
+dispatch! {
+    /// `marg[j] += v[j]`, and `maxv`/`argo` the largest value so far and its orientation `o`.
+    pub fn marginal_row(v: &[f32], o: u32, marg: &mut [f32], maxv: &mut [f32], argo: &mut [u32]) => marginal_row_impl;
+}
+
+dispatch! {
+    /// `b[j] = src[j] · mask[j]`; returns Σ b and the extent of `b ≥ thr`.
+    pub fn masked_store(b: &mut [f32], src: &[f32], mask: &[f32], thr: f32) -> (f32, usize, usize) => masked_store_impl;
 }
 
 #[cfg(test)]
@@ -115,13 +344,26 @@ mod tests {
     }
 
     #[test]
+    fn weighted_sum_matches_scalar() {
+        let a: Vec<f32> = (0..41).map(|k| k as f32).collect();
+        let b: Vec<f32> = (0..41).map(|k| (k * k) as f32 * 0.01).collect();
+        let mut dst = vec![1.0; 37];
+        weighted_sum(&mut dst, &[&a[2..], &b[..]], &[0.5, 2.0], true);
+        for j in 0..37 {
+            assert!((dst[j] - (1.0 + 0.5 * a[j + 2] + 2.0 * b[j])).abs() < 1e-4);
+        }
+        weighted_sum(&mut dst, &[&a[..]], &[1.0], false);
+        assert_eq!(dst[36], 36.0);
+    }
+
+    #[test]
     fn likelihood_row_matches_scalar() {
         let a: Vec<u16> = (0..37).map(|k| (k * 271 % 10000) as u16).collect();
         let b: Vec<u16> = (0..37).map(|k| (k * 97 % 10000) as u16).collect();
+        let d: Vec<u16> = a.iter().chain(&b).copied().collect();
         let rays = [1.5f32, 2.5];
-        let mut acc = vec![0.0; 37];
         let mut out = vec![0.0; 37];
-        likelihood_row(&[&a[..], &b[..]], &rays, 1.0 / 40.0, &mut acc, &mut out);
+        likelihood_row(&d, &[0, 37], &rays, 1.0 / 40.0, &mut out);
         for j in 0..37 {
             let l1 = (1.5 - a[j] as f64 * 0.001).abs() + (2.5 - b[j] as f64 * 0.001).abs();
             let want = (-l1 / 40.0).exp();

@@ -26,7 +26,6 @@ use crate::floorplan::{Cell, Floorplan};
 use crate::geometry::GridMotion;
 use crate::grid::{Convention, GridGeometry};
 pub use estimate::{Estimate, EstimateConfig, GridEstimate, GridMode};
-use kernels::Sample;
 pub use transition::{MotionNoise, TransitionModel};
 
 /// Which cells may ever hold probability.
@@ -39,7 +38,10 @@ pub struct MassMask {
 impl MassMask {
     /// Every cell (the reference's behaviour).
     pub fn everywhere(g: &GridGeometry) -> MassMask {
-        MassMask { allowed: vec![1.0; g.cells()], count: g.cells() }
+        MassMask {
+            allowed: vec![1.0; g.cells()],
+            count: g.cells(),
+        }
     }
 
     /// Cells where a camera can be: the map cell under the sample point is free,
@@ -61,7 +63,9 @@ impl MassMask {
                 if map.cell(r_img, c_img) != Cell::Free || exterior[r_img * map.width() + c_img] {
                     continue;
                 }
-                if min_clearance_m > 0.0 && (0..g.orientations).any(|o| (desdf.get(i, j, o) as f64) < min_clearance_m) {
+                if min_clearance_m > 0.0
+                    && (0..g.orientations).any(|o| (desdf.get(i, j, o) as f64) < min_clearance_m)
+                {
                     continue;
                 }
                 allowed[i * g.cols + j] = 1.0;
@@ -154,20 +158,34 @@ impl FilterConfig {
     /// The reference evaluation's filter: λ = 40, its transition with σ = 0.1,
     /// 7 × 7 and 7 (use with [`MassMask::everywhere`] to match it exactly).
     pub fn reference() -> Self {
-        FilterConfig { transition: TransitionModel::reference_eval(), ..Default::default() }
+        FilterConfig {
+            transition: TransitionModel::reference_eval(),
+            ..Default::default()
+        }
     }
 
     fn validate(&self, g: &GridGeometry) -> Result<()> {
         if !(self.lambda.is_finite() && self.lambda > 0.0) {
-            return Err(Error::invalid("lambda", format!("{} is not a positive number of metres", self.lambda)));
+            return Err(Error::invalid(
+                "lambda",
+                format!("{} is not a positive number of metres", self.lambda),
+            ));
         }
         if self.ray_step_bins == 0 || self.ray_step_bins > g.orientations {
-            return Err(Error::invalid("ray_step_bins", format!("{} is outside 1 ..= {}", self.ray_step_bins, g.orientations)));
+            return Err(Error::invalid(
+                "ray_step_bins",
+                format!("{} is outside 1 ..= {}", self.ray_step_bins, g.orientations),
+            ));
         }
         if !(self.prune_below.is_finite() && (0.0..1e-3).contains(&self.prune_below)) {
-            return Err(Error::invalid("prune_below", format!("{} is outside [0, 1e-3)", self.prune_below)));
+            return Err(Error::invalid(
+                "prune_below",
+                format!("{} is outside [0, 1e-3)", self.prune_below),
+            ));
         }
-        self.transition.validate().map_err(|m| Error::invalid("transition", m))?;
+        self.transition
+            .validate()
+            .map_err(|m| Error::invalid("transition", m))?;
         self.estimate.validate()
     }
 }
@@ -192,7 +210,7 @@ pub struct PredictReport {
 }
 
 /// A rectangle of cells, half-open: rows `r0..r1`, cols `c0..c1`.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 pub struct Window {
     /// First row.
     pub r0: usize,
@@ -217,7 +235,12 @@ impl Window {
         }
     }
     fn grow(&self, dr: usize, dc: usize, rows: usize, cols: usize) -> Window {
-        Window { r0: self.r0.saturating_sub(dr), r1: (self.r1 + dr).min(rows), c0: self.c0.saturating_sub(dc), c1: (self.c1 + dc).min(cols) }
+        Window {
+            r0: self.r0.saturating_sub(dr),
+            r1: (self.r1 + dr).min(rows),
+            c0: self.c0.saturating_sub(dc),
+            c1: (self.c1 + dc).min(cols),
+        }
     }
 }
 
@@ -250,7 +273,12 @@ struct Lease<'a> {
 }
 impl Pool {
     fn lease(&self, n: usize) -> Lease<'_> {
-        let mut buf = self.0.lock().unwrap_or_else(|e| e.into_inner()).pop().unwrap_or_default();
+        let mut buf = self
+            .0
+            .lock()
+            .unwrap_or_else(|e| e.into_inner())
+            .pop()
+            .unwrap_or_default();
         if buf.len() < n {
             buf.resize(n, 0.0);
         }
@@ -260,7 +288,11 @@ impl Pool {
 impl Drop for Lease<'_> {
     fn drop(&mut self) {
         let b = std::mem::take(&mut self.buf);
-        self.pool.0.lock().unwrap_or_else(|e| e.into_inner()).push(b);
+        self.pool
+            .0
+            .lock()
+            .unwrap_or_else(|e| e.into_inner())
+            .push(b);
     }
 }
 
@@ -273,17 +305,39 @@ pub struct HistogramFilter {
     belief: Vec<f32>,
     /// Probability = stored value × scale.
     scale: f64,
+    /// The cells that hold the mass: every pass reads only these; values
+    /// outside are treated as zero.
     active: Window,
+    /// The cells where stored values may be non-zero (⊇ `active`).
+    dirty: Window,
+    /// The last normaliser (Σ of stored values after a step, in units of the
+    /// previous probabilities), used to place the pruning threshold.
+    last_z: f64,
     kernels: transition::TransitionKernels,
     pool: Pool,
-    est: estimate::Scratch,
+    pub(crate) est: estimate::Scratch,
 }
 
 impl std::fmt::Debug for HistogramFilter {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.debug_struct("HistogramFilter").field("geometry", &self.g).field("config", &self.config).field("active", &self.active).finish()
+        f.debug_struct("HistogramFilter")
+            .field("geometry", &self.g)
+            .field("config", &self.config)
+            .field("active", &self.active)
+            .finish()
     }
 }
+
+const EMPTY: Window = Window {
+    r0: 0,
+    r1: 0,
+    c0: 0,
+    c1: 0,
+};
+/// Column block of the rotation pass.
+const BLOCK: usize = 64;
+/// Most taps handed to one weighted sum (longer kernels are split).
+const MAX_TAPS: usize = 64;
 
 impl HistogramFilter {
     /// A filter over `desdf`'s grid with mass allowed where `mask` says, starting
@@ -292,10 +346,16 @@ impl HistogramFilter {
         let g = *desdf.geometry();
         config.validate(&g)?;
         if mask.allowed.len() != g.cells() {
-            return Err(Error::invalid("mask", format!("has {} cells, the grid {}", mask.allowed.len(), g.cells())));
+            return Err(Error::invalid(
+                "mask",
+                format!("has {} cells, the grid {}", mask.allowed.len(), g.cells()),
+            ));
         }
         if mask.count == 0 {
-            return Err(Error::invalid("mask", "no cell of the floorplan can hold the camera (no free cell)"));
+            return Err(Error::invalid(
+                "mask",
+                "no cell of the floorplan can hold the camera (no free cell)",
+            ));
         }
         let n = g.cells() * g.orientations;
         let mut f = HistogramFilter {
@@ -305,7 +365,9 @@ impl HistogramFilter {
             mask,
             belief: vec![0.0; n],
             scale: 1.0,
-            active: Window { r0: 0, r1: 0, c0: 0, c1: 0 },
+            active: EMPTY,
+            dirty: EMPTY,
+            last_z: 1.0,
             kernels: Default::default(),
             pool: Pool::default(),
             est: estimate::Scratch::default(),
@@ -326,14 +388,42 @@ impl HistogramFilter {
     pub fn desdf(&self) -> &Arc<Desdf> {
         &self.desdf
     }
-    /// The rectangle of cells that holds all the mass.
+    /// The mask of cells that may hold mass.
+    pub fn mask(&self) -> &MassMask {
+        &self.mask
+    }
+    /// The rectangle of cells that holds all the mass (outside it every
+    /// probability is below the pruning threshold and counts as zero).
     pub fn active_window(&self) -> Window {
         self.active
     }
     /// Bytes held by the belief and scratch buffers (not the DESDF).
     pub fn heap_bytes(&self) -> usize {
-        let pool: usize = self.pool.0.lock().map(|p| p.iter().map(|b| b.len() * 4).sum()).unwrap_or(0);
+        let pool: usize = self
+            .pool
+            .0
+            .lock()
+            .map(|p| p.iter().map(|b| b.len() * 4).sum())
+            .unwrap_or(0);
         self.belief.len() * 4 + self.mask.allowed.len() * 4 + pool + self.est.heap_bytes()
+    }
+
+    fn full(&self) -> Window {
+        Window {
+            r0: 0,
+            r1: self.g.rows,
+            c0: 0,
+            c1: self.g.cols,
+        }
+    }
+
+    /// Sets the belief from stored values already written to `self.belief`.
+    fn adopt_belief(&mut self, total: f64) {
+        self.scale = 1.0 / total;
+        self.dirty = self.full();
+        self.active = self.bounding_window();
+        self.last_z = 1.0;
+        self.est.valid = false;
     }
 
     /// Uniform over the allowed cells and all orientations.
@@ -342,25 +432,30 @@ impl HistogramFilter {
         for o in 0..self.g.orientations {
             self.belief[o * cells..(o + 1) * cells].copy_from_slice(&self.mask.allowed);
         }
-        self.scale = 1.0 / (self.mask.count as f64 * self.g.orientations as f64);
-        self.active = self.bounding_window();
+        self.adopt_belief(self.mask.count as f64 * self.g.orientations as f64);
     }
 
     /// Replaces the belief with a Gaussian around a grid pose: position σ in
     /// metres, heading σ in radians (restricted to the allowed cells). Fails,
     /// leaving the belief as it was, when no allowed cell is within 3σ.
-    pub fn set_gaussian(&mut self, center: &crate::geometry::GridPose, sigma_m: f64, sigma_rad: f64) -> Result<()> {
+    pub fn set_gaussian(
+        &mut self,
+        center: &crate::geometry::GridPose,
+        sigma_m: f64,
+        sigma_rad: f64,
+    ) -> Result<()> {
         if !(center.row.is_finite() && center.col.is_finite() && center.theta.is_finite()) {
             return Err(Error::invalid("center", "must be finite"));
         }
         if !(sigma_m.is_finite() && sigma_m > 0.0 && sigma_rad.is_finite() && sigma_rad > 0.0) {
-            return Err(Error::invalid("sigma", "standard deviations must be positive and finite"));
+            return Err(Error::invalid(
+                "sigma",
+                "standard deviations must be positive and finite",
+            ));
         }
         let (rows, cols, on) = (self.g.rows, self.g.cols, self.g.orientations);
         let sc = (sigma_m / self.g.cell_size).max(0.3);
         let step = self.g.orientation_step();
-        let mut new = vec![0f32; self.belief.len()];
-        let mut total = 0f64;
         let ow: Vec<f64> = (0..on)
             .map(|o| {
                 let d = crate::geometry::wrap_angle(o as f64 * step - center.theta);
@@ -369,27 +464,30 @@ impl HistogramFilter {
             .collect();
         let reach = (3.0 * sc).ceil() as i64 + 1;
         let (rc, cc) = (center.row.round() as i64, center.col.round() as i64);
+        let mut cells = Vec::new();
         for r in (rc - reach).max(0)..(rc + reach + 1).min(rows as i64) {
             for c in (cc - reach).max(0)..(cc + reach + 1).min(cols as i64) {
                 let (r, c) = (r as usize, c as usize);
-                if self.mask.allowed[r * cols + c] == 0.0 {
-                    continue;
-                }
-                let d2 = (r as f64 - center.row).powi(2) + (c as f64 - center.col).powi(2);
-                let wp = (-0.5 * d2 / (sc * sc)).exp();
-                for o in 0..on {
-                    let v = wp * ow[o];
-                    new[(o * rows + r) * cols + c] = v as f32;
-                    total += v;
+                if self.mask.allowed[r * cols + c] != 0.0 {
+                    let d2 = (r as f64 - center.row).powi(2) + (c as f64 - center.col).powi(2);
+                    cells.push((r, c, (-0.5 * d2 / (sc * sc)).exp()));
                 }
             }
         }
+        let total: f64 = cells.iter().map(|c| c.2).sum::<f64>() * ow.iter().sum::<f64>();
         if !(total > 0.0) {
-            return Err(Error::invalid("center", "no cell that can hold the camera lies within 3 sigma"));
+            return Err(Error::invalid(
+                "center",
+                "no cell that can hold the camera lies within 3 sigma",
+            ));
         }
-        self.belief = new;
-        self.scale = 1.0 / total;
-        self.active = self.bounding_window();
+        self.belief.fill(0.0);
+        for (r, c, wp) in cells {
+            for o in 0..on {
+                self.belief[(o * rows + r) * cols + c] = (wp * ow[o]) as f32;
+            }
+        }
+        self.adopt_belief(total);
         Ok(())
     }
 
@@ -400,34 +498,56 @@ impl HistogramFilter {
     pub fn set_belief_hwo(&mut self, hwo: &[f32]) -> Result<()> {
         let g = self.g;
         if hwo.len() != self.belief.len() {
-            return Err(Error::invalid("hwo", format!("expected {} values, got {}", self.belief.len(), hwo.len())));
+            return Err(Error::invalid(
+                "hwo",
+                format!("expected {} values, got {}", self.belief.len(), hwo.len()),
+            ));
         }
         if hwo.iter().any(|v| !v.is_finite() || *v < 0.0) {
-            return Err(Error::invalid("hwo", "values must be finite and non-negative"));
+            return Err(Error::invalid(
+                "hwo",
+                "values must be finite and non-negative",
+            ));
         }
-        let mut total = 0f64;
-        let mut new = vec![0f32; self.belief.len()];
+        let total: f64 = (0..g.cells())
+            .map(|k| {
+                self.mask.allowed[k] as f64
+                    * hwo[k * g.orientations..(k + 1) * g.orientations]
+                        .iter()
+                        .map(|v| *v as f64)
+                        .sum::<f64>()
+            })
+            .sum();
+        if !(total > 0.0) {
+            return Err(Error::invalid(
+                "hwo",
+                "no mass on cells that can hold the camera",
+            ));
+        }
         for r in 0..g.rows {
             for c in 0..g.cols {
                 let a = self.mask.allowed[r * g.cols + c];
                 for o in 0..g.orientations {
-                    let v = hwo[(r * g.cols + c) * g.orientations + o] * a;
-                    new[(o * g.rows + r) * g.cols + c] = v;
-                    total += v as f64;
+                    self.belief[(o * g.rows + r) * g.cols + c] =
+                        hwo[(r * g.cols + c) * g.orientations + o] * a;
                 }
             }
         }
-        if !(total > 0.0) {
-            return Err(Error::invalid("hwo", "no mass on cells that can hold the camera"));
-        }
-        self.belief = new;
-        self.scale = 1.0 / total;
-        self.active = self.bounding_window();
+        self.adopt_belief(total);
         Ok(())
+    }
+
+    #[inline]
+    fn in_active(&self, row: usize, col: usize) -> bool {
+        let w = self.active;
+        row >= w.r0 && row < w.r1 && col >= w.c0 && col < w.c1
     }
 
     /// Probability of the voxel (row, col, orientation `o`).
     pub fn probability(&self, row: usize, col: usize, o: usize) -> f64 {
+        if !self.in_active(row, col) {
+            return 0.0;
+        }
         self.belief[(o * self.g.rows + row) * self.g.cols + col] as f64 * self.scale
     }
 
@@ -436,19 +556,31 @@ impl HistogramFilter {
     pub fn belief_hwo(&self) -> Vec<f32> {
         let g = &self.g;
         let mut out = vec![0f32; self.belief.len()];
-        for o in 0..g.orientations {
-            for r in 0..g.rows {
-                for c in 0..g.cols {
-                    out[(r * g.cols + c) * g.orientations + o] = (self.belief[(o * g.rows + r) * g.cols + c] as f64 * self.scale) as f32;
+        for r in self.active.r0..self.active.r1 {
+            for c in self.active.c0..self.active.c1 {
+                for o in 0..g.orientations {
+                    out[(r * g.cols + c) * g.orientations + o] =
+                        (self.belief[(o * g.rows + r) * g.cols + c] as f64 * self.scale) as f32;
                 }
             }
         }
         out
     }
 
-    /// Sum of the belief (1 up to rounding).
+    /// Sum of the belief (1 up to rounding and pruning).
     pub fn total_mass(&self) -> f64 {
-        self.belief.iter().map(|v| *v as f64).sum::<f64>() * self.scale
+        let (w, g) = (self.active, &self.g);
+        let mut s = 0f64;
+        for o in 0..g.orientations {
+            for r in w.r0..w.r1 {
+                s += self.belief
+                    [(o * g.rows + r) * g.cols + w.c0..(o * g.rows + r) * g.cols + w.c1]
+                    .iter()
+                    .map(|v| *v as f64)
+                    .sum::<f64>();
+            }
+        }
+        s * self.scale
     }
 
     /// The observation update with a ray scan: `rays[k]` in metres, left to right
@@ -462,91 +594,115 @@ impl HistogramFilter {
         let w = self.active;
         if w.is_empty() {
             self.reset_uniform();
-            return Ok(UpdateReport { evidence: 0.0, collapsed: true });
+            return Ok(UpdateReport {
+                evidence: 0.0,
+                collapsed: true,
+            });
         }
         let (rows, cols, on) = (self.g.rows, self.g.cols, self.g.orientations);
         let n = w.c1 - w.c0;
-        let planes = Planes { ptr: self.belief.as_mut_ptr(), len: self.belief.len() };
+        let ncells = w.cells();
+        let planes = Planes {
+            ptr: self.belief.as_mut_ptr(),
+            len: self.belief.len(),
+        };
         let scale = self.scale as f32;
-        let thr = self.config.prune_below as f32;
+        // Threshold in stored units: the new stored values are p·L and sum to z ≈ last_z.
+        let thr = (self.config.prune_below * self.last_z) as f32;
         let allowed = &self.mask.allowed;
         let pool = &self.pool;
         let desdf = &self.desdf;
-        let row_stats = |i: usize| -> RowStat {
-            let mut lease = pool.lease(2 * n);
-            let (acc, lik) = lease.buf.split_at_mut(n);
-            let lik = &mut lik[..n];
-            let mut st = RowStat::empty();
-            let arow = &allowed[i * cols + w.c0..i * cols + w.c1];
-            for o in 0..on {
-                match desdf.data() {
-                    DesdfData::Millimetres(d) => lik_row(d, rows, cols, on, i, w.c0, n, o, &offs, rays, inv_lambda, acc, lik),
-                    DesdfData::Metres(d) => lik_row(d, rows, cols, on, i, w.c0, n, o, &offs, rays, inv_lambda, acc, lik),
-                }
-                // SAFETY: row i of plane o is touched by this task only.
-                let b = unsafe { planes.slice((o * rows + i) * cols + w.c0, n) };
-                let mut sum = 0f32;
-                for j in 0..n {
-                    let v = b[j] * lik[j] * scale * arow[j];
-                    b[j] = v;
-                    sum += v;
-                }
-                st.sum += sum as f64;
-            }
-            st
-        };
-        let stats: Vec<RowStat> = (w.r0..w.r1).into_par_iter().map(row_stats).collect();
-        let z: f64 = stats.iter().map(|s| s.sum).sum();
-        if !(z.is_finite() && z > 0.0) {
-            self.reset_uniform();
-            return Ok(UpdateReport { evidence: 0.0, collapsed: true });
-        }
-        self.scale = 1.0 / z;
-        self.prune_and_shrink(thr * z as f32);
-        Ok(UpdateReport { evidence: z, collapsed: false })
-    }
-
-    /// Zeroes values below `thr` (stored units) inside the active window and
-    /// shrinks the window to the rows and columns that still hold mass.
-    fn prune_and_shrink(&mut self, thr: f32) {
-        let w = self.active;
-        let (rows, cols, on) = (self.g.rows, self.g.cols, self.g.orientations);
-        let planes = Planes { ptr: self.belief.as_mut_ptr(), len: self.belief.len() };
-        let stats: Vec<(usize, RowStat)> = (w.r0..w.r1)
-            .into_par_iter()
-            .map(|i| {
-                let mut st = RowStat::empty();
-                for o in 0..on {
-                    // SAFETY: row i of plane o is touched by this task only.
-                    let b = unsafe { planes.slice((o * rows + i) * cols + w.c0, w.c1 - w.c0) };
-                    for (j, v) in b.iter_mut().enumerate() {
-                        if *v < thr {
-                            *v = 0.0;
-                        } else {
-                            st.lo = st.lo.min(w.c0 + j);
-                            st.hi = st.hi.max(w.c0 + j + 1);
+        let est = &mut self.est;
+        est.resize(w);
+        let rows_out: Vec<RowStat> = est
+            .marg
+            .par_chunks_mut(n)
+            .zip(est.maxv.par_chunks_mut(n))
+            .zip(est.argo.par_chunks_mut(n))
+            .enumerate()
+            .map(|(ri, ((marg, maxv), argo))| {
+                let i = w.r0 + ri;
+                // The row of every orientation plane in metres (converted once, read V times).
+                let mut lease = pool.lease(n * (on + 1));
+                let (lik, conv) = lease.buf.split_at_mut(n);
+                let lik = &mut lik[..n];
+                let (src, stride): (&[f32], usize) = match desdf.data() {
+                    DesdfData::Millimetres(d) => {
+                        for o in 0..on {
+                            let row =
+                                &d[(o * rows + i) * cols + w.c0..(o * rows + i) * cols + w.c1];
+                            kernels::mm_to_m(row, &mut conv[o * n..(o + 1) * n]);
                         }
+                        (&conv[..on * n], n)
                     }
+                    DesdfData::Metres(d) => (&d[i * cols + w.c0..], rows * cols),
+                };
+                let mut st = RowStat::empty();
+                marg.fill(0.0);
+                maxv.fill(-1.0);
+                let arow = &allowed[i * cols + w.c0..i * cols + w.c1];
+                let mut starts = [0usize; 64];
+                for o in 0..on {
+                    for (k, off) in offs.iter().enumerate() {
+                        starts[k] = ((o + off) % on) * stride;
+                    }
+                    kernels::likelihood_row(src, &starts[..offs.len()], rays, inv_lambda, lik);
+                    // SAFETY: row i of plane o is touched by this task only.
+                    let b = unsafe { planes.slice((o * rows + i) * cols + w.c0, n) };
+                    let (sum, lo, hi) = kernels::posterior_row(
+                        b, lik, arow, scale, thr, o as u32, marg, maxv, argo,
+                    );
+                    st.add(sum, w.c0 + lo, w.c0 + hi);
                 }
-                (i, st)
+                st
             })
             .collect();
-        let mut nw = Window { r0: usize::MAX, r1: 0, c0: usize::MAX, c1: 0 };
-        for (i, st) in stats {
-            if st.hi > st.lo {
-                nw.r0 = nw.r0.min(i);
-                nw.r1 = nw.r1.max(i + 1);
-                nw.c0 = nw.c0.min(st.lo);
-                nw.c1 = nw.c1.max(st.hi);
-            }
+        debug_assert_eq!(rows_out.len() * n, ncells);
+        let z: f64 = rows_out.iter().map(|s| s.sum).sum();
+        if !(z.is_finite() && z > 0.0) {
+            self.reset_uniform();
+            return Ok(UpdateReport {
+                evidence: 0.0,
+                collapsed: true,
+            });
         }
-        self.active = if nw.r1 > nw.r0 { nw } else { Window { r0: 0, r1: 0, c0: 0, c1: 0 } };
+        self.scale = 1.0 / z;
+        self.last_z = z;
+        self.active = window_of(w.r0, &rows_out);
+        self.est.scale = self.scale;
+        self.est.valid = true;
+        Ok(UpdateReport {
+            evidence: z,
+            collapsed: false,
+        })
     }
 
     fn bounding_window(&self) -> Window {
-        let w = Window { r0: 0, r1: self.g.rows, c0: 0, c1: self.g.cols };
-        let mut me = HistogramFilterWindow { belief: &self.belief, g: &self.g };
-        me.shrink(w)
+        let (rows, cols) = (self.g.rows, self.g.cols);
+        let mut nw = Window {
+            r0: usize::MAX,
+            r1: 0,
+            c0: usize::MAX,
+            c1: 0,
+        };
+        let d = self.dirty;
+        for o in 0..self.g.orientations {
+            for i in d.r0..d.r1 {
+                let row = &self.belief[(o * rows + i) * cols + d.c0..(o * rows + i) * cols + d.c1];
+                if let Some(first) = row.iter().position(|v| *v != 0.0) {
+                    let last = row.iter().rposition(|v| *v != 0.0).unwrap();
+                    nw.r0 = nw.r0.min(i);
+                    nw.r1 = nw.r1.max(i + 1);
+                    nw.c0 = nw.c0.min(d.c0 + first);
+                    nw.c1 = nw.c1.max(d.c0 + last + 1);
+                }
+            }
+        }
+        if nw.r1 > nw.r0 {
+            nw
+        } else {
+            EMPTY
+        }
     }
 
     /// The motion update for a grid-frame motion (metres and radians, see
@@ -558,72 +714,115 @@ impl HistogramFilter {
             return Err(Error::invalid("motion", "components must be finite"));
         }
         let (rows, cols, on) = (self.g.rows, self.g.cols, self.g.orientations);
-        transition::build(&self.config.transition, motion, self.g.cell_size, on, &mut self.kernels);
+        transition::build(
+            &self.config.transition,
+            motion,
+            self.g.cell_size,
+            on,
+            &mut self.kernels,
+        );
         let win = self.active;
         if win.is_empty() {
             self.reset_uniform();
-            return Ok(PredictReport { kept: 0.0, collapsed: true });
+            return Ok(PredictReport {
+                kept: 0.0,
+                collapsed: true,
+            });
         }
+        self.est.valid = false;
         let rx = self.kernels.x.iter().map(|k| k.reach()).max().unwrap_or(0) as usize;
         let ry = self.kernels.y.iter().map(|k| k.reach()).max().unwrap_or(0) as usize;
         let wout = win.grow(ry, rx, rows, cols);
+        let dirty = self.dirty;
         let cells = rows * cols;
         let scale = self.scale as f32;
         let kx = &self.kernels.x;
         let ky = &self.kernels.y;
         let pool = &self.pool;
-        // Translation, one orientation plane at a time.
-        self.belief.par_chunks_mut(cells).enumerate().for_each(|(o, plane)| {
-            let (ncols, nrows_in) = (wout.c1 - wout.c0, win.r1 - win.r0);
-            let mut lease = pool.lease(nrows_in * ncols);
-            let tmp = &mut lease.buf[..nrows_in * ncols];
-            tmp.fill(0.0);
-            let k = &kx[o];
-            // x-pass: plane rows in `win` → tmp (cols of `wout`).
-            for (ri, i) in (win.r0..win.r1).enumerate() {
-                let src = &plane[i * cols..(i + 1) * cols];
-                let dst = &mut tmp[ri * ncols..(ri + 1) * ncols];
-                for (t, &wt) in k.taps.iter().enumerate() {
-                    let sh = k.start + t as i64;
-                    // dst col j (absolute) takes src col j − sh, both in range.
-                    let j_lo = (win.c0 as i64 + sh).max(wout.c0 as i64);
-                    let j_hi = (win.c1 as i64 + sh).min(wout.c1 as i64);
-                    if j_hi <= j_lo {
-                        continue;
+        // Translation, one orientation plane at a time: x-pass from the rows of
+        // `win` into a scratch image over the columns of `wout`, y-pass back into
+        // the rows of `wout`.
+        self.belief
+            .par_chunks_mut(cells)
+            .enumerate()
+            .for_each(|(o, plane)| {
+                let (ncols, nrows_in) = (wout.c1 - wout.c0, win.r1 - win.r0);
+                let k = &kx[o];
+                // Padded source row, zero outside `win`: output columns reach `rx`
+                // beyond `win` and each tap shifts by up to `rx` more.
+                let pad = 2 * rx + 1;
+                let plen = (win.c1 - win.c0) + 2 * pad + ncols;
+                let mut lease = pool.lease(nrows_in * ncols + plen);
+                let (tmp, padded) = lease.buf.split_at_mut(nrows_in * ncols);
+                let padded = &mut padded[..plen];
+                padded.fill(0.0);
+                let mut w_buf = [0f32; MAX_TAPS];
+                for (ri, i) in (win.r0..win.r1).enumerate() {
+                    padded[pad..pad + (win.c1 - win.c0)]
+                        .copy_from_slice(&plane[i * cols + win.c0..i * cols + win.c1]);
+                    let mut s_buf: [&[f32]; MAX_TAPS] = [&[]; MAX_TAPS];
+                    let dst = &mut tmp[ri * ncols..(ri + 1) * ncols];
+                    // dst col j (absolute, from wout.c0) takes source col j − sh, which
+                    // sits at padded[j − sh − win.c0 + pad].
+                    let mut first = true;
+                    for (chunk_i, chunk) in k.taps.chunks(MAX_TAPS).enumerate() {
+                        let mut m = 0;
+                        for (t, &wt) in chunk.iter().enumerate() {
+                            let sh = k.start + (chunk_i * MAX_TAPS + t) as i64;
+                            let base = wout.c0 as i64 - sh - win.c0 as i64 + pad as i64;
+                            debug_assert!(base >= 0 && base as usize + ncols <= plen);
+                            w_buf[m] = wt * scale;
+                            s_buf[m] = &padded[base as usize..base as usize + ncols];
+                            m += 1;
+                        }
+                        kernels::weighted_sum(dst, &s_buf[..m], &w_buf[..m], !first);
+                        first = false;
                     }
-                    let s0 = (j_lo - sh) as usize;
-                    let d0 = j_lo as usize - wout.c0;
-                    let len = (j_hi - j_lo) as usize;
-                    kernels::axpy(&mut dst[d0..d0 + len], &src[s0..s0 + len], wt * scale);
                 }
-            }
-            // y-pass: tmp → plane rows of `wout`.
-            for i in wout.r0..wout.r1 {
-                plane[i * cols + wout.c0..i * cols + wout.c1].fill(0.0);
-            }
-            let k = &ky[o];
-            for (t, &wt) in k.taps.iter().enumerate() {
-                let sh = k.start + t as i64;
-                let i_lo = (win.r0 as i64 + sh).max(wout.r0 as i64);
-                let i_hi = (win.r1 as i64 + sh).min(wout.r1 as i64);
-                for i in i_lo..i_hi {
-                    let ri = (i - sh) as usize - win.r0;
-                    let i = i as usize;
-                    kernels::axpy(&mut plane[i * cols + wout.c0..i * cols + wout.c1], &tmp[ri * ncols..(ri + 1) * ncols], wt);
+                // y-pass.
+                let k = &ky[o];
+                let mut s_buf: [&[f32]; MAX_TAPS] = [&[]; MAX_TAPS];
+                for i in wout.r0..wout.r1 {
+                    let dst = &mut plane[i * cols + wout.c0..i * cols + wout.c1];
+                    let mut m = 0;
+                    let mut first = true;
+                    for (t, &wt) in k.taps.iter().enumerate() {
+                        let src_i = i as i64 - (k.start + t as i64);
+                        if src_i < win.r0 as i64 || src_i >= win.r1 as i64 {
+                            continue;
+                        }
+                        let ri = src_i as usize - win.r0;
+                        w_buf[m] = wt;
+                        s_buf[m] = &tmp[ri * ncols..(ri + 1) * ncols];
+                        m += 1;
+                        if m == MAX_TAPS {
+                            kernels::weighted_sum(dst, &s_buf[..m], &w_buf[..m], !first);
+                            first = false;
+                            m = 0;
+                        }
+                    }
+                    if m > 0 || first {
+                        kernels::weighted_sum(dst, &s_buf[..m], &w_buf[..m], !first);
+                    }
                 }
-            }
-        });
+                clear_outside(plane, cols, dirty, wout);
+            });
         // Rotation, per row over all orientations, in column blocks.
         let rot = &self.kernels.rot;
-        let planes = Planes { ptr: self.belief.as_mut_ptr(), len: self.belief.len() };
+        let planes = Planes {
+            ptr: self.belief.as_mut_ptr(),
+            len: self.belief.len(),
+        };
         let allowed = &self.mask.allowed;
-        const BLOCK: usize = 256;
-        let sums: Vec<f64> = (wout.r0..wout.r1)
+        let rot_sum: f64 = rot.taps.iter().map(|t| *t as f64).sum();
+        let thr = (self.config.prune_below * rot_sum) as f32;
+        let rows_out: Vec<RowStat> = (wout.r0..wout.r1)
             .into_par_iter()
             .map(|i| {
                 let mut lease = pool.lease(on * BLOCK * 2);
                 let (inp, out) = lease.buf.split_at_mut(on * BLOCK);
-                let mut sum = 0f64;
+                let mut st = RowStat::empty();
+                let mut w_buf = [0f32; MAX_TAPS];
                 let mut c = wout.c0;
                 while c < wout.c1 {
                     let n = BLOCK.min(wout.c1 - c);
@@ -632,45 +831,52 @@ impl HistogramFilter {
                         let b = unsafe { planes.slice((o * rows + i) * cols + c, n) };
                         inp[o * BLOCK..o * BLOCK + n].copy_from_slice(b);
                     }
-                    out[..on * BLOCK].fill(0.0);
-                    for o in 0..on {
-                        let dst = &mut out[o * BLOCK..o * BLOCK + n];
-                        for (t, &wt) in rot.taps.iter().enumerate() {
-                            let src_o = (o as i64 - rot.start - t as i64).rem_euclid(on as i64) as usize;
-                            kernels::axpy(dst, &inp[src_o * BLOCK..src_o * BLOCK + n], wt);
-                        }
-                    }
                     let arow = &allowed[i * cols + c..i * cols + c + n];
+                    let mut s_buf: [&[f32]; MAX_TAPS] = [&[]; MAX_TAPS];
                     for o in 0..on {
+                        let dst = &mut out[..n];
+                        let mut first = true;
+                        for (chunk_i, chunk) in rot.taps.chunks(MAX_TAPS).enumerate() {
+                            for (t, &wt) in chunk.iter().enumerate() {
+                                let sh = rot.start + (chunk_i * MAX_TAPS + t) as i64;
+                                let src_o = (o as i64 - sh).rem_euclid(on as i64) as usize;
+                                w_buf[t] = wt;
+                                s_buf[t] = &inp[src_o * BLOCK..src_o * BLOCK + n];
+                            }
+                            kernels::weighted_sum(
+                                dst,
+                                &s_buf[..chunk.len()],
+                                &w_buf[..chunk.len()],
+                                !first,
+                            );
+                            first = false;
+                        }
                         // SAFETY: as above.
                         let b = unsafe { planes.slice((o * rows + i) * cols + c, n) };
-                        let src = &out[o * BLOCK..o * BLOCK + n];
-                        let mut s = 0f32;
-                        for j in 0..n {
-                            let v = src[j] * arow[j];
-                            b[j] = v;
-                            s += v;
-                        }
-                        sum += s as f64;
+                        let (sum, lo, hi) = kernels::masked_store(b, dst, arow, thr);
+                        st.add(sum, c + lo, c + hi);
                     }
                     c += n;
                 }
-                sum
+                st
             })
             .collect();
-        let z: f64 = sums.iter().sum();
-        self.active = wout;
+        let z: f64 = rows_out.iter().map(|s| s.sum).sum();
+        self.dirty = wout;
         if !(z.is_finite() && z > 0.0) {
             self.reset_uniform();
-            return Ok(PredictReport { kept: 0.0, collapsed: true });
+            return Ok(PredictReport {
+                kept: 0.0,
+                collapsed: true,
+            });
         }
-        // Mass kept: the translation kernels sum to 1 per orientation (exact mode), so
-        // z relative to the rotation kernel's sum is what stayed inside.
-        let rot_sum: f64 = rot.taps.iter().map(|t| *t as f64).sum();
         self.scale = 1.0 / z;
-        let thr = (self.config.prune_below * z) as f32;
-        self.prune_and_shrink(thr);
-        Ok(PredictReport { kept: (z / rot_sum).min(1.0), collapsed: false })
+        self.last_z = 1.0;
+        self.active = window_of(wout.r0, &rows_out);
+        Ok(PredictReport {
+            kept: (z / rot_sum).min(1.0),
+            collapsed: false,
+        })
     }
 
     /// The estimate from the current belief (see [`GridEstimate`]).
@@ -679,50 +885,66 @@ impl HistogramFilter {
     }
 }
 
-struct HistogramFilterWindow<'a> {
-    belief: &'a [f32],
-    g: &'a GridGeometry,
-}
-impl HistogramFilterWindow<'_> {
-    fn shrink(&mut self, w: Window) -> Window {
-        let (rows, cols) = (self.g.rows, self.g.cols);
-        let mut nw = Window { r0: usize::MAX, r1: 0, c0: usize::MAX, c1: 0 };
-        for o in 0..self.g.orientations {
-            for i in w.r0..w.r1 {
-                let row = &self.belief[(o * rows + i) * cols..(o * rows + i + 1) * cols];
-                if let Some(first) = row[w.c0..w.c1].iter().position(|v| *v != 0.0) {
-                    let last = row[w.c0..w.c1].iter().rposition(|v| *v != 0.0).unwrap();
-                    nw.r0 = nw.r0.min(i);
-                    nw.r1 = nw.r1.max(i + 1);
-                    nw.c0 = nw.c0.min(w.c0 + first);
-                    nw.c1 = nw.c1.max(w.c0 + last + 1);
-                }
-            }
-        }
-        if nw.r1 > nw.r0 {
-            nw
+/// Zeroes the cells of `dirty` outside `keep` in one plane.
+fn clear_outside(plane: &mut [f32], cols: usize, dirty: Window, keep: Window) {
+    for i in dirty.r0..dirty.r1 {
+        let row = &mut plane[i * cols..(i + 1) * cols];
+        if i < keep.r0 || i >= keep.r1 {
+            row[dirty.c0..dirty.c1].fill(0.0);
         } else {
-            Window { r0: 0, r1: 0, c0: 0, c1: 0 }
+            if dirty.c0 < keep.c0 {
+                row[dirty.c0..keep.c0.min(dirty.c1)].fill(0.0);
+            }
+            if dirty.c1 > keep.c1 {
+                row[keep.c1.max(dirty.c0)..dirty.c1].fill(0.0);
+            }
         }
     }
 }
 
+/// The window of rows `r0 + k` whose stats hold a non-empty column extent.
+fn window_of(r0: usize, rows: &[RowStat]) -> Window {
+    let mut nw = Window {
+        r0: usize::MAX,
+        r1: 0,
+        c0: usize::MAX,
+        c1: 0,
+    };
+    for (k, st) in rows.iter().enumerate() {
+        if st.hi > st.lo {
+            nw.r0 = nw.r0.min(r0 + k);
+            nw.r1 = nw.r1.max(r0 + k + 1);
+            nw.c0 = nw.c0.min(st.lo);
+            nw.c1 = nw.c1.max(st.hi);
+        }
+    }
+    if nw.r1 > nw.r0 {
+        nw
+    } else {
+        EMPTY
+    }
+}
 
 /// For each ray k (left to right), the orientation offset (c − k)·step mod O of
 /// the DESDF plane it is compared with; validates the rays.
 fn ray_offsets(rays: &[f32], on: usize, step: usize) -> Result<Vec<usize>> {
     let v = rays.len();
-    if v == 0 || v % 2 == 0 || (v - 1) * step >= on {
+    if v == 0 || v % 2 == 0 || v > 63 || (v - 1) * step >= on {
         return Err(Error::invalid(
             "rays",
-            format!("{v} rays: expected an odd number whose span (V − 1) × {step} bins is under {on} orientations"),
+            format!("{v} rays: expected an odd number (at most 63) whose span (V − 1) × {step} bins is under {on} orientations"),
         ));
     }
     if let Some(bad) = rays.iter().find(|r| !r.is_finite() || **r < 0.0) {
-        return Err(Error::invalid("rays", format!("distances must be finite and non-negative metres, found {bad}")));
+        return Err(Error::invalid(
+            "rays",
+            format!("distances must be finite and non-negative metres, found {bad}"),
+        ));
     }
     let c = (v as i64 - 1) / 2;
-    Ok((0..v).map(|k| ((c - k as i64) * step as i64).rem_euclid(on as i64) as usize).collect())
+    Ok((0..v)
+        .map(|k| ((c - k as i64) * step as i64).rem_euclid(on as i64) as usize)
+        .collect())
 }
 
 #[derive(Clone, Copy)]
@@ -733,55 +955,50 @@ struct RowStat {
 }
 impl RowStat {
     fn empty() -> Self {
-        RowStat { sum: 0.0, lo: usize::MAX, hi: 0 }
+        RowStat {
+            sum: 0.0,
+            lo: usize::MAX,
+            hi: 0,
+        }
     }
-}
-
-#[allow(clippy::too_many_arguments)]
-#[inline]
-fn lik_row<T: Sample>(
-    d: &[T],
-    rows: usize,
-    cols: usize,
-    on: usize,
-    i: usize,
-    c0: usize,
-    n: usize,
-    o: usize,
-    offs: &[usize],
-    rays: &[f32],
-    inv_lambda: f32,
-    acc: &mut [f32],
-    lik: &mut [f32],
-) {
-    let mut planes: [&[T]; 64] = [&[]; 64];
-    let v = offs.len().min(64);
-    for k in 0..v {
-        let po = (o + offs[k]) % on;
-        let start = (po * rows + i) * cols + c0;
-        planes[k] = &d[start..start + n];
+    fn add(&mut self, sum: f32, lo: usize, hi: usize) {
+        self.sum += sum as f64;
+        if hi > lo {
+            self.lo = self.lo.min(lo);
+            self.hi = self.hi.max(hi);
+        }
     }
-    kernels::likelihood_row(&planes[..v], &rays[..v], inv_lambda, acc, lik);
 }
 
 /// The reference's `localize` likelihood volume for one ray scan: (O, rows, cols)
 /// values `exp(−Σ_k |rays[k] − D[(o + (c − k)·step) mod O]| / λ)`.
-pub fn likelihood_volume(desdf: &Desdf, rays: &[f32], lambda: f64, ray_step_bins: usize) -> Result<Vec<f32>> {
+pub fn likelihood_volume(
+    desdf: &Desdf,
+    rays: &[f32],
+    lambda: f64,
+    ray_step_bins: usize,
+) -> Result<Vec<f32>> {
     let g = *desdf.geometry();
     if !(lambda.is_finite() && lambda > 0.0) {
-        return Err(Error::invalid("lambda", format!("{lambda} is not a positive number of metres")));
+        return Err(Error::invalid(
+            "lambda",
+            format!("{lambda} is not a positive number of metres"),
+        ));
     }
     let offs = ray_offsets(rays, g.orientations, ray_step_bins.max(1))?;
     let (rows, cols, on) = (g.rows, g.cols, g.orientations);
     let mut out = vec![0f32; rows * cols * on];
-    let mut acc = vec![0f32; cols];
     let inv = (1.0 / lambda) as f32;
+    let mut starts = vec![0usize; offs.len()];
     for o in 0..on {
         for i in 0..rows {
+            for (k, off) in offs.iter().enumerate() {
+                starts[k] = (((o + off) % on) * rows + i) * cols;
+            }
             let dst = &mut out[(o * rows + i) * cols..(o * rows + i + 1) * cols];
             match desdf.data() {
-                DesdfData::Millimetres(d) => lik_row(d, rows, cols, on, i, 0, cols, o, &offs, rays, inv, &mut acc, dst),
-                DesdfData::Metres(d) => lik_row(d, rows, cols, on, i, 0, cols, o, &offs, rays, inv, &mut acc, dst),
+                DesdfData::Millimetres(d) => kernels::likelihood_row(d, &starts, rays, inv, dst),
+                DesdfData::Metres(d) => kernels::likelihood_row(d, &starts, rays, inv, dst),
             }
         }
     }

@@ -29,7 +29,14 @@ impl Default for MotionNoise {
     /// Tuned for phone VIO between keyframes: 5 cm + 10 % of the distance, 1.7° +
     /// 10 % of the turn.
     fn default() -> Self {
-        MotionNoise { trans_floor_m: 0.05, rot_floor_rad: 0.03, alpha1: 0.1, alpha2: 0.05, alpha3: 0.1, alpha4: 0.05 }
+        MotionNoise {
+            trans_floor_m: 0.05,
+            rot_floor_rad: 0.03,
+            alpha1: 0.1,
+            alpha2: 0.05,
+            alpha3: 0.1,
+            alpha4: 0.05,
+        }
     }
 }
 
@@ -38,13 +45,24 @@ impl MotionNoise {
     pub fn sigmas(&self, m: &GridMotion) -> (f64, f64) {
         let d = m.x.hypot(m.y);
         let r = m.theta.abs();
-        let st = (self.trans_floor_m.powi(2) + (self.alpha3 * d).powi(2) + (self.alpha4 * r).powi(2)).sqrt();
-        let sr = (self.rot_floor_rad.powi(2) + (self.alpha1 * r).powi(2) + (self.alpha2 * d).powi(2)).sqrt();
+        let st =
+            (self.trans_floor_m.powi(2) + (self.alpha3 * d).powi(2) + (self.alpha4 * r).powi(2))
+                .sqrt();
+        let sr =
+            (self.rot_floor_rad.powi(2) + (self.alpha1 * r).powi(2) + (self.alpha2 * d).powi(2))
+                .sqrt();
         (st, sr)
     }
 
     pub(crate) fn validate(&self) -> Result<(), String> {
-        let v = [self.trans_floor_m, self.rot_floor_rad, self.alpha1, self.alpha2, self.alpha3, self.alpha4];
+        let v = [
+            self.trans_floor_m,
+            self.rot_floor_rad,
+            self.alpha1,
+            self.alpha2,
+            self.alpha3,
+            self.alpha4,
+        ];
         if v.iter().any(|x| !x.is_finite() || *x < 0.0) {
             return Err("noise parameters must be finite and non-negative".into());
         }
@@ -83,17 +101,38 @@ pub enum TransitionModel {
 impl TransitionModel {
     /// The reference evaluation's parameters (σ = 0.1 m, 0.1 rad, 7 × 7, 7).
     pub fn reference_eval() -> Self {
-        TransitionModel::Reference { sig_x: 0.1, sig_y: 0.1, sig_o: 0.1, tsize: 7, rsize: 7 }
+        TransitionModel::Reference {
+            sig_x: 0.1,
+            sig_y: 0.1,
+            sig_o: 0.1,
+            tsize: 7,
+            rsize: 7,
+        }
     }
     /// The reference `transit`'s default arguments (σ = 0.05 m, 0.1 rad, 5 × 5, 5).
     pub fn reference_default() -> Self {
-        TransitionModel::Reference { sig_x: 0.05, sig_y: 0.05, sig_o: 0.1, tsize: 5, rsize: 5 }
+        TransitionModel::Reference {
+            sig_x: 0.05,
+            sig_y: 0.05,
+            sig_o: 0.1,
+            tsize: 5,
+            rsize: 5,
+        }
     }
 
     pub(crate) fn validate(&self) -> Result<(), String> {
         match self {
-            TransitionModel::Reference { sig_x, sig_y, sig_o, tsize, rsize } => {
-                if [*sig_x, *sig_y, *sig_o].iter().any(|s| !s.is_finite() || *s <= 0.0) {
+            TransitionModel::Reference {
+                sig_x,
+                sig_y,
+                sig_o,
+                tsize,
+                rsize,
+            } => {
+                if [*sig_x, *sig_y, *sig_o]
+                    .iter()
+                    .any(|s| !s.is_finite() || *s <= 0.0)
+                {
                     return Err("reference sigmas must be positive and finite".into());
                 }
                 if tsize % 2 == 0 || rsize % 2 == 0 || *tsize > 101 || *rsize > 101 {
@@ -118,7 +157,9 @@ pub struct Kernel {
 impl Kernel {
     /// The largest |shift| any tap applies.
     pub fn reach(&self) -> i64 {
-        self.start.abs().max((self.start + self.taps.len() as i64 - 1).abs())
+        self.start
+            .abs()
+            .max((self.start + self.taps.len() as i64 - 1).abs())
     }
 }
 
@@ -147,7 +188,8 @@ fn cell_integrated(n: i64, mu: f64, sigma: f64) -> f64 {
         z * cdf + phi
     };
     let n = n as f64;
-    let v = sigma * (g((n + 1.0 - mu) / sigma) - 2.0 * g((n - mu) / sigma) + g((n - 1.0 - mu) / sigma));
+    let v =
+        sigma * (g((n + 1.0 - mu) / sigma) - 2.0 * g((n - mu) / sigma) + g((n - 1.0 - mu) / sigma));
     v.max(0.0)
 }
 
@@ -157,38 +199,61 @@ fn exact_kernel(mu: f64, sigma: f64) -> Kernel {
     let mut taps: Vec<f64> = (lo..=hi).map(|n| cell_integrated(n, mu, sigma)).collect();
     // Trim negligible ends.
     let mut start = lo;
-    while taps.len() > 1 && taps[0] < 1e-9 {
+    while taps.len() > 1 && taps[0] < 1e-7 {
         taps.remove(0);
         start += 1;
     }
-    while taps.len() > 1 && *taps.last().unwrap() < 1e-9 {
+    while taps.len() > 1 && *taps.last().unwrap() < 1e-7 {
         taps.pop();
     }
     let s: f64 = taps.iter().sum();
-    Kernel { start, taps: taps.iter().map(|t| (t / s) as f32).collect() }
+    Kernel {
+        start,
+        taps: taps.iter().map(|t| (t / s) as f32).collect(),
+    }
 }
 
 /// Builds the kernels for `motion` (grid frame) on a grid of `cell_size` metres
 /// and `orientations` bins, into `out` (reusing its allocations).
-pub fn build(model: &TransitionModel, motion: &GridMotion, cell_size: f64, orientations: usize, out: &mut TransitionKernels) {
+pub fn build(
+    model: &TransitionModel,
+    motion: &GridMotion,
+    cell_size: f64,
+    orientations: usize,
+    out: &mut TransitionKernels,
+) {
     out.x.resize_with(orientations, Kernel::default);
     out.y.resize_with(orientations, Kernel::default);
     let step = std::f64::consts::TAU / orientations as f64;
     match *model {
-        TransitionModel::Reference { sig_x, sig_y, sig_o, tsize, rsize } => {
+        TransitionModel::Reference {
+            sig_x,
+            sig_y,
+            sig_o,
+            tsize,
+            rsize,
+        } => {
             // Mirrors the reference in f32, including its orientation angles.
             let c = (tsize as i64 - 1) / 2;
-            let grid: Vec<f32> = (0..tsize).map(|n| (n as i64 - c) as f32 * cell_size as f32).collect();
+            let grid: Vec<f32> = (0..tsize)
+                .map(|n| (n as i64 - c) as f32 * cell_size as f32)
+                .collect();
             let (tx, ty) = (motion.x as f32, motion.y as f32);
             for o in 0..orientations {
                 let th = o as f32 / orientations as f32 * 2.0 * std::f32::consts::PI;
                 let (s, co) = th.sin_cos();
                 let cx = tx * co - ty * s;
                 let cy = tx * s + ty * co;
-                for (k, mu, sig) in [(&mut out.x[o], cx, sig_x as f32), (&mut out.y[o], cy, sig_y as f32)] {
+                for (k, mu, sig) in [
+                    (&mut out.x[o], cx, sig_x as f32),
+                    (&mut out.y[o], cy, sig_y as f32),
+                ] {
                     k.start = -c;
                     k.taps.clear();
-                    k.taps.extend(grid.iter().map(|g| (-((g - mu) * (g - mu)) / (sig * sig)).exp()));
+                    k.taps.extend(
+                        grid.iter()
+                            .map(|g| (-((g - mu) * (g - mu)) / (sig * sig)).exp()),
+                    );
                     let sum: f32 = k.taps.iter().sum();
                     k.taps.iter_mut().for_each(|t| *t /= sum);
                 }
@@ -228,10 +293,21 @@ mod tests {
 
     #[test]
     fn cell_integrated_kernel_preserves_mass_and_mean() {
-        for (mu, sigma) in [(0.0, 0.0), (0.3, 0.0), (2.7, 0.5), (-13.2, 1.7), (0.5, 0.05)] {
+        for (mu, sigma) in [
+            (0.0, 0.0),
+            (0.3, 0.0),
+            (2.7, 0.5),
+            (-13.2, 1.7),
+            (0.5, 0.05),
+        ] {
             let k = exact_kernel(mu, sigma);
             let sum: f64 = k.taps.iter().map(|t| *t as f64).sum();
-            let mean: f64 = k.taps.iter().enumerate().map(|(t, w)| (k.start + t as i64) as f64 * *w as f64).sum();
+            let mean: f64 = k
+                .taps
+                .iter()
+                .enumerate()
+                .map(|(t, w)| (k.start + t as i64) as f64 * *w as f64)
+                .sum();
             assert!((sum - 1.0).abs() < 1e-5, "{mu} {sigma}: {sum}");
             // A unit cell [0,1) displaced by mu has its centre at mu + 0.5 and lands
             // in cell n covering [n, n+1): the mean index is mu.
@@ -243,7 +319,12 @@ mod tests {
     fn variance_adds_the_cell_width() {
         let sigma = 2.0;
         let k = exact_kernel(0.0, sigma);
-        let var: f64 = k.taps.iter().enumerate().map(|(t, w)| ((k.start + t as i64) as f64).powi(2) * *w as f64).sum();
+        let var: f64 = k
+            .taps
+            .iter()
+            .enumerate()
+            .map(|(t, w)| ((k.start + t as i64) as f64).powi(2) * *w as f64)
+            .sum();
         // Box (1/12) convolved with box (1/12) and the Gaussian.
         assert!((var - (sigma * sigma + 1.0 / 6.0)).abs() < 1e-3, "{var}");
     }

@@ -1,0 +1,37 @@
+//! Micro-benchmark of the likelihood row kernel (a development aid).
+use std::time::Instant;
+fn main() {
+    let n = 184;
+    let planes = 36;
+    let d: Vec<u16> = (0..n * planes).map(|k| (k * 37 % 9000) as u16).collect();
+    let df: Vec<f32> = d.iter().map(|v| *v as f32 * 0.001).collect();
+    let nr: usize = std::env::args()
+        .nth(1)
+        .map(|s| s.parse().unwrap())
+        .unwrap_or(11);
+    let rays = vec![2.0f32; nr];
+    let mut out = vec![0f32; n];
+    let reps = 20000;
+    let t = Instant::now();
+    for r in 0..reps {
+        let o = r % planes;
+        let starts: Vec<usize> = (0..nr).map(|k| ((o + k) % planes) * n).collect();
+        f3loc::filter::kernels::likelihood_row(&d, &starts, &rays, 0.025, &mut out);
+        std::hint::black_box(&out);
+    }
+    println!(
+        "u16: {:.3} ns per voxel",
+        t.elapsed().as_secs_f64() * 1e9 / (reps * n) as f64
+    );
+    let t = Instant::now();
+    for r in 0..reps {
+        let o = r % planes;
+        let starts: Vec<usize> = (0..nr).map(|k| ((o + k) % planes) * n).collect();
+        f3loc::filter::kernels::likelihood_row(&df, &starts, &rays, 0.025, &mut out);
+        std::hint::black_box(&out);
+    }
+    println!(
+        "f32: {:.3} ns per voxel",
+        t.elapsed().as_secs_f64() * 1e9 / (reps * n) as f64
+    );
+}
