@@ -112,8 +112,7 @@ fn likelihood_row_impl<T: Sample, const FMA: bool>(
     }
 }
 
-/// `dst[j] (+)= Σ_t weights[t] · srcs[t][j]`; every source at least `dst.len()` long.
-#[inline(always)]
+/// One LANES-wide chunk of `weighted_sum_impl` at `j0`.
 #[inline(always)]
 fn weighted_chunk<const FMA: bool>(
     dst: &mut [f32],
@@ -137,6 +136,7 @@ fn weighted_chunk<const FMA: bool>(
     dst[j0..j0 + LANES].copy_from_slice(&acc);
 }
 
+/// `dst[j] (+)= Σ_t weights[t] · srcs[t][j]`; every source at least `dst.len()` long.
 #[inline(always)]
 fn weighted_sum_impl<const FMA: bool>(
     dst: &mut [f32],

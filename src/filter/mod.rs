@@ -328,6 +328,9 @@ impl std::fmt::Debug for HistogramFilter {
     }
 }
 
+/// Observation evidence (Σ p·L) below which the belief counts as collapsed.
+pub const COLLAPSE_EVIDENCE: f64 = 1e-30;
+
 const EMPTY: Window = Window {
     r0: 0,
     r1: 0,
@@ -658,11 +661,14 @@ impl HistogramFilter {
             })
             .collect();
         debug_assert_eq!(rows_out.len() * n, ncells);
+        // Stored values are now p·L in probability units: their sum is Σ p·L.
+        // The likelihood is floored at e^−87 ≈ 1.6·10⁻³⁸: evidence below
+        // COLLAPSE_EVIDENCE means no cell explains the observation at all.
         let z: f64 = rows_out.iter().map(|s| s.sum).sum();
-        if !(z.is_finite() && z > 0.0) {
+        if !(z.is_finite() && z > COLLAPSE_EVIDENCE) {
             self.reset_uniform();
             return Ok(UpdateReport {
-                evidence: 0.0,
+                evidence: if z.is_finite() { z.max(0.0) } else { 0.0 },
                 collapsed: true,
             });
         }
