@@ -252,17 +252,23 @@ pub fn run(
             &mut figures,
         );
 
-        // Converged: walk with perfect rays until the mass is near the mode, then time.
+        // Converged: a belief concentrated around the camera (σ 0.3 m, 10°), as
+        // after tracking; perfect rays; turning in place by one bin per step.
+        drop(f);
         let mut f = HistogramFilter::new(desdf.clone(), mask.clone(), FilterConfig::default())?;
-        let mut pose = (r0 as f64, c0 as f64, 0usize);
+
         let mut times = Vec::new();
         reset_peak_memory();
         let mut voxels = 0;
-        for k in 0..200 + opts.step_runs {
-            let (ri, ci) = (pose.0.round() as usize, pose.1.round() as usize);
-            let o = pose.2;
-            let r = rays_at(&desdf, ri, ci, o, 11);
-            // Turn in place by one bin per step: stays in free space.
+        let center = crate::geometry::GridPose {
+            row: r0 as f64,
+            col: c0 as f64,
+            theta: 0.0,
+        };
+        f.set_gaussian(&center, 0.3, 10f64.to_radians())?;
+        for k in 0..opts.step_runs + 2 {
+            let o = k % g.orientations;
+            let r = rays_at(&desdf, r0, c0, o, 11);
             let m = GridMotion::new(0.0, 0.0, g.orientation_step());
             let t = Instant::now();
             let active = f.active_window().cells() * g.orientations;
@@ -273,15 +279,13 @@ pub fn run(
                 Ok(e)
             })?;
             let dt = t.elapsed().as_secs_f64() * 1e3;
-            pose.2 = (o + 1) % g.orientations;
-            if e.mass_near_mode > 0.9 && k >= 20 {
+            if k >= 2 {
+                debug_assert!(e.mass_near_mode > 0.9);
                 times.push(dt);
                 voxels = active;
-                if times.len() >= opts.step_runs {
-                    break;
-                }
             }
         }
+
         if !times.is_empty() {
             let min = times.iter().cloned().fold(f64::INFINITY, f64::min);
             let med = median(&mut times);

@@ -291,19 +291,8 @@ fn run_reference(
     let (_, rays) = npy_f64("run_rays.npy");
     let (_, trans) = npy_f64("run_transitions.npy");
     let (_, preds) = npy_f64("run_preds.npy");
-    let prune: f64 = std::env::var("F3_PRUNE")
-        .ok()
-        .map(|v| v.parse().unwrap())
-        .unwrap_or(1e-25);
-    let mut f = HistogramFilter::new(
-        desdf.clone(),
-        mask(&map, &desdf),
-        FilterConfig {
-            prune_below: prune,
-            ..FilterConfig::reference()
-        },
-    )
-    .unwrap();
+    let mut f =
+        HistogramFilter::new(desdf.clone(), mask(&map, &desdf), FilterConfig::reference()).unwrap();
     let mut out = Vec::new();
     for t in 0..40 {
         let r: Vec<f32> = rays[t * 11..(t + 1) * 11]
