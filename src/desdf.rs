@@ -3,11 +3,13 @@
 //! first blocking floorplan cell along that direction, truncated at a maximum
 //! range.
 //!
-//! Storage is `u16` millimetres in (orientation, row, col) order: one plane per
-//! orientation, row-major, so the histogram filter's likelihood reads contiguous
-//! rows. Quantisation adds at most 0.5 mm of error (the maximum range is limited
-//! to 65.535 m). Arrays imported in metres (e.g. the reference's `.npy` files)
-//! can also be kept as `f32` metres ([`Desdf::from_metres`]).
+//! Storage is `u16` millimetres laid out (row, orientation, col): for each grid
+//! row, one run of columns per orientation, so that everything the histogram
+//! filter needs for a row is one contiguous block. Quantisation adds at most
+//! 0.5 mm of error (the maximum range is limited to 65.535 m). Arrays imported in
+//! metres (e.g. the reference's `.npy` files) are kept as `f32` metres
+//! ([`Desdf::from_metres_hwo`]).
+
 //!
 //! Two ray casters ([`Convention`]):
 //! * **centre** (default): rays from the cell centre, exact grid traversal
@@ -125,9 +127,9 @@ pub struct Desdf {
 /// A borrowed plane-ordered view of DESDF distances, in the storage's units.
 #[derive(Debug, Clone, Copy)]
 pub enum DesdfData<'a> {
-    /// Millimetres, (O, rows, cols).
+    /// Millimetres, (rows, O, cols).
     Millimetres(&'a [u16]),
-    /// Metres, (O, rows, cols).
+    /// Metres, (rows, O, cols).
     Metres(&'a [f32]),
 }
 
@@ -192,7 +194,7 @@ impl Desdf {
                     })
                     .collect();
                 data.par_chunks_mut(cols).enumerate().for_each(|(k, out)| {
-                    let (o, i) = (k / rows, k % rows);
+                    let (i, o) = (k / o_n, k % o_n);
                     let (c, s) = dirs[o];
                     let y0 = (i as f64 + 0.5) * factor as f64;
                     for (j, v) in out.iter_mut().enumerate() {
@@ -207,7 +209,7 @@ impl Desdf {
                 let blk = Blocking::down(map);
                 let max_px = params.max_range_m / map.resolution();
                 data.par_chunks_mut(cols).enumerate().for_each(|(k, out)| {
-                    let (o, i) = (k / rows, k % rows);
+                    let (i, o) = (k / o_n, k % o_n);
                     let theta = o as f64 / o_n as f64 * std::f64::consts::PI * 2.0;
                     for (j, v) in out.iter_mut().enumerate() {
                         let pos = [(i * factor) as f64, (j * factor) as f64];
@@ -252,7 +254,7 @@ impl Desdf {
         for r in 0..h {
             for c in 0..w {
                 for k in 0..o {
-                    data[(k * h + r) * w + c] = hwo[(r * w + c) * o + k].min(max_range_m) as f32;
+                    data[(r * o + k) * w + c] = hwo[(r * w + c) * o + k].min(max_range_m) as f32;
                 }
             }
         }
@@ -276,7 +278,7 @@ impl Desdf {
     pub fn map_checksum(&self) -> u32 {
         self.map_checksum
     }
-    /// The distances, plane-ordered (O, rows, cols).
+    /// The distances, laid out (rows, O, cols): index `(row * O + o) * cols + col`.
     pub fn data(&self) -> DesdfData<'_> {
         match &self.data {
             Data::Mm(v) => DesdfData::Millimetres(v),
@@ -295,7 +297,7 @@ impl Desdf {
     #[inline]
     pub fn get(&self, row: usize, col: usize, o: usize) -> f32 {
         let g = &self.geometry;
-        let k = (o * g.rows + row) * g.cols + col;
+        let k = (row * g.orientations + o) * g.cols + col;
         match &self.data {
             Data::Mm(v) => v[k] as f32 * 0.001,
             Data::M(v) => v[k],

@@ -110,19 +110,13 @@ fn reference_desdf_from_golden(map: &Floorplan, name: &str) -> Desdf {
     Desdf::from_metres_hwo(g, 10.0, &raw).unwrap()
 }
 
-fn max_rel_err(got_ohw: &[f32], want_hwo: &[f64], g: &GridGeometry) -> f64 {
-    let mut worst = 0f64;
-    for r in 0..g.rows {
-        for c in 0..g.cols {
-            for o in 0..g.orientations {
-                let a = got_ohw[(o * g.rows + r) * g.cols + c] as f64;
-                let b = want_hwo[(r * g.cols + c) * g.orientations + o];
-                let e = (a - b).abs() / b.abs().max(1e-30);
-                worst = worst.max(e);
-            }
-        }
-    }
-    worst
+fn max_rel_err(got_hwo: &[f32], want_hwo: &[f64]) -> f64 {
+    assert_eq!(got_hwo.len(), want_hwo.len());
+    got_hwo
+        .iter()
+        .zip(want_hwo)
+        .map(|(a, b)| (*a as f64 - b).abs() / b.abs().max(1e-30))
+        .fold(0.0, f64::max)
 }
 
 #[test]
@@ -136,7 +130,7 @@ fn golden_localize_likelihood() {
         let rays: Vec<f32> = rays.iter().map(|v| *v as f32).collect();
         let (_, want) = npy_f64(&format!("localize_{k}_prob_vol.npy"));
         let got = likelihood_volume(&desdf, &rays, 40.0, 1).unwrap();
-        let err = max_rel_err(&got, &want, desdf.geometry());
+        let err = max_rel_err(&got, &want);
         eprintln!("localize case {k}: max relative error {err:.2e}");
         assert!(err < 1e-5, "case {k}: {err}");
 

@@ -196,7 +196,7 @@ impl Scratch {
 
 pub(crate) fn compute(f: &mut HistogramFilter) -> GridEstimate {
     let g = f.g;
-    let (rows, cols, on) = (g.rows, g.cols, g.orientations);
+    let (cols, on) = (g.cols, g.orientations);
     let w = f.active;
     let cfg = f.config.estimate;
     let scale = f.scale;
@@ -229,7 +229,8 @@ pub(crate) fn compute(f: &mut HistogramFilter) -> GridEstimate {
                 m.fill(0.0);
                 mx.fill(-1.0);
                 for o in 0..on {
-                    let row = &belief[(o * rows + i) * cols + w.c0..(o * rows + i) * cols + w.c1];
+                    let at = (i * on + o) * cols;
+                    let row = &belief[at + w.c0..at + w.c1];
                     super::kernels::marginal_row(row, o as u32, m, mx, ao);
                 }
             });
@@ -314,7 +315,7 @@ pub(crate) fn compute(f: &mut HistogramFilter) -> GridEstimate {
             lyy += v * y * y;
             lxy += v * x * y;
             for o in 0..on {
-                let p = belief[(o * rows + r as usize) * cols + c as usize] as f64;
+                let p = belief[(r as usize * on + o) * cols + c as usize] as f64;
                 if p > 0.0 {
                     let (so, co) = (o as f64 * step).sin_cos();
                     hs += p * so;

@@ -1,6 +1,6 @@
 //! The SE(2) histogram filter over a DESDF grid.
 //!
-//! The belief is a probability volume over (orientation, row, col) of the grid
+//! The belief is a probability volume over (row, orientation, col) of the grid
 //! (see [`crate::GridGeometry`]); it sums to 1. Each observation multiplies it by
 //! the likelihood of a ray scan (reference: `exp(−‖r̂ − r‖₁ / λ)`), each motion
 //! convolves it with a transition kernel per orientation, then along
@@ -8,8 +8,10 @@
 //! drifts over any number of steps; values below 10⁻²⁵ of the total are set to
 //! zero, and only the rectangle that holds mass is processed.
 //!
-//! Layout and threads: one contiguous plane per orientation (row-major), so the
-//! inner loops run over contiguous columns. Steps run on the current rayon pool
+//! Layout and threads: for each grid row, one run of columns per orientation
+//! (the DESDF's layout too), so a row of every orientation is one contiguous
+//! block and the inner loops run over contiguous columns. Steps run on the current rayon pool
+
 //! (install a one-thread pool for single-threaded use).
 
 pub mod estimate;
@@ -256,9 +258,9 @@ unsafe impl Send for Planes {}
 unsafe impl Sync for Planes {}
 impl Planes {
     /// # Safety
-    /// No other live reference may overlap `start..start + n`.
-    #[allow(clippy::mut_from_ref)]
-    unsafe fn slice(&self, start: usize, n: usize) -> &mut [f32] {
+    /// No other live reference may overlap `start..start + n`, and the slice
+    /// must not outlive the belief the pointer came from.
+    unsafe fn slice<'a>(self, start: usize, n: usize) -> &'a mut [f32] {
         assert!(start + n <= self.len);
         std::slice::from_raw_parts_mut(self.ptr.add(start), n)
     }
@@ -340,7 +342,7 @@ const EMPTY: Window = Window {
 /// Column block of the rotation pass.
 const BLOCK: usize = 64;
 /// Most taps handed to one weighted sum (longer kernels are split).
-const MAX_TAPS: usize = 64;
+const MAX_TAPS: usize = 16;
 
 impl HistogramFilter {
     /// A filter over `desdf`'s grid with mass allowed where `mask` says, starting
@@ -431,9 +433,12 @@ impl HistogramFilter {
 
     /// Uniform over the allowed cells and all orientations.
     pub fn reset_uniform(&mut self) {
-        let cells = self.g.cells();
-        for o in 0..self.g.orientations {
-            self.belief[o * cells..(o + 1) * cells].copy_from_slice(&self.mask.allowed);
+        let (on, cols) = (self.g.orientations, self.g.cols);
+        for i in 0..self.g.rows {
+            let mrow = &self.mask.allowed[i * cols..(i + 1) * cols];
+            for o in 0..on {
+                self.belief[(i * on + o) * cols..(i * on + o + 1) * cols].copy_from_slice(mrow);
+            }
         }
         self.adopt_belief(self.mask.count as f64 * self.g.orientations as f64);
     }
@@ -487,7 +492,7 @@ impl HistogramFilter {
         self.belief.fill(0.0);
         for (r, c, wp) in cells {
             for o in 0..on {
-                self.belief[(o * rows + r) * cols + c] = (wp * ow[o]) as f32;
+                self.belief[(r * on + o) * cols + c] = (wp * ow[o]) as f32;
             }
         }
         self.adopt_belief(total);
@@ -531,7 +536,7 @@ impl HistogramFilter {
             for c in 0..g.cols {
                 let a = self.mask.allowed[r * g.cols + c];
                 for o in 0..g.orientations {
-                    self.belief[(o * g.rows + r) * g.cols + c] =
+                    self.belief[(r * g.orientations + o) * g.cols + c] =
                         hwo[(r * g.cols + c) * g.orientations + o] * a;
                 }
             }
@@ -551,7 +556,7 @@ impl HistogramFilter {
         if !self.in_active(row, col) {
             return 0.0;
         }
-        self.belief[(o * self.g.rows + row) * self.g.cols + col] as f64 * self.scale
+        self.belief[(row * self.g.orientations + o) * self.g.cols + col] as f64 * self.scale
     }
 
     /// The belief as (H, W, O) probabilities (the reference's layout), for
@@ -563,7 +568,8 @@ impl HistogramFilter {
             for c in self.active.c0..self.active.c1 {
                 for o in 0..g.orientations {
                     out[(r * g.cols + c) * g.orientations + o] =
-                        (self.belief[(o * g.rows + r) * g.cols + c] as f64 * self.scale) as f32;
+                        (self.belief[(r * g.orientations + o) * g.cols + c] as f64 * self.scale)
+                            as f32;
                 }
             }
         }
@@ -576,8 +582,8 @@ impl HistogramFilter {
         let mut s = 0f64;
         for o in 0..g.orientations {
             for r in w.r0..w.r1 {
-                s += self.belief
-                    [(o * g.rows + r) * g.cols + w.c0..(o * g.rows + r) * g.cols + w.c1]
+                let at = (r * g.orientations + o) * g.cols;
+                s += self.belief[at + w.c0..at + w.c1]
                     .iter()
                     .map(|v| *v as f64)
                     .sum::<f64>();
@@ -602,13 +608,10 @@ impl HistogramFilter {
                 collapsed: true,
             });
         }
-        let (rows, cols, on) = (self.g.rows, self.g.cols, self.g.orientations);
+        let (cols, on) = (self.g.cols, self.g.orientations);
         let n = w.c1 - w.c0;
         let ncells = w.cells();
-        let planes = Planes {
-            ptr: self.belief.as_mut_ptr(),
-            len: self.belief.len(),
-        };
+        let block = on * cols;
         let scale = self.scale as f32;
         // Threshold in stored units: the new stored values are p·L and sum to z ≈ last_z.
         let thr = (self.config.prune_below * self.last_z) as f32;
@@ -617,13 +620,13 @@ impl HistogramFilter {
         let desdf = &self.desdf;
         let est = &mut self.est;
         est.resize(w);
-        let rows_out: Vec<RowStat> = est
-            .marg
-            .par_chunks_mut(n)
+        let rows_out: Vec<RowStat> = self.belief[w.r0 * block..w.r1 * block]
+            .par_chunks_mut(block)
+            .zip(est.marg.par_chunks_mut(n))
             .zip(est.maxv.par_chunks_mut(n))
             .zip(est.argo.par_chunks_mut(n))
             .enumerate()
-            .map(|(ri, ((marg, maxv), argo))| {
+            .map(|(ri, (((brow, marg), maxv), argo))| {
                 let i = w.r0 + ri;
                 // The row of every orientation plane in metres (converted once, read V times).
                 let mut lease = pool.lease(n * (on + 1));
@@ -632,13 +635,15 @@ impl HistogramFilter {
                 let (src, stride): (&[f32], usize) = match desdf.data() {
                     DesdfData::Millimetres(d) => {
                         for o in 0..on {
-                            let row =
-                                &d[(o * rows + i) * cols + w.c0..(o * rows + i) * cols + w.c1];
-                            kernels::mm_to_m(row, &mut conv[o * n..(o + 1) * n]);
+                            let at = (i * on + o) * cols;
+                            kernels::mm_to_m(
+                                &d[at + w.c0..at + w.c1],
+                                &mut conv[o * n..(o + 1) * n],
+                            );
                         }
                         (&conv[..on * n], n)
                     }
-                    DesdfData::Metres(d) => (&d[i * cols + w.c0..], rows * cols),
+                    DesdfData::Metres(d) => (&d[i * block + w.c0..], cols),
                 };
                 let mut st = RowStat::empty();
                 marg.fill(0.0);
@@ -650,8 +655,7 @@ impl HistogramFilter {
                         starts[k] = ((o + off) % on) * stride;
                     }
                     kernels::likelihood_row(src, &starts[..offs.len()], rays, inv_lambda, lik);
-                    // SAFETY: row i of plane o is touched by this task only.
-                    let b = unsafe { planes.slice((o * rows + i) * cols + w.c0, n) };
+                    let b = &mut brow[o * cols + w.c0..o * cols + w.c1];
                     let (sum, lo, hi) = kernels::posterior_row(
                         b, lik, arow, scale, thr, o as u32, marg, maxv, argo,
                     );
@@ -684,7 +688,7 @@ impl HistogramFilter {
     }
 
     fn bounding_window(&self) -> Window {
-        let (rows, cols) = (self.g.rows, self.g.cols);
+        let (on, cols) = (self.g.orientations, self.g.cols);
         let mut nw = Window {
             r0: usize::MAX,
             r1: 0,
@@ -692,9 +696,10 @@ impl HistogramFilter {
             c1: 0,
         };
         let d = self.dirty;
-        for o in 0..self.g.orientations {
+        for o in 0..on {
             for i in d.r0..d.r1 {
-                let row = &self.belief[(o * rows + i) * cols + d.c0..(o * rows + i) * cols + d.c1];
+                let at = (i * on + o) * cols;
+                let row = &self.belief[at + d.c0..at + d.c1];
                 if let Some(first) = row.iter().position(|v| *v != 0.0) {
                     let last = row.iter().rposition(|v| *v != 0.0).unwrap();
                     nw.r0 = nw.r0.min(i);
@@ -740,7 +745,7 @@ impl HistogramFilter {
         let ry = self.kernels.y.iter().map(|k| k.reach()).max().unwrap_or(0) as usize;
         let wout = win.grow(ry, rx, rows, cols);
         let dirty = self.dirty;
-        let cells = rows * cols;
+        let block = on * cols;
         let scale = self.scale as f32;
         let kx = &self.kernels.x;
         let ky = &self.kernels.y;
@@ -748,83 +753,85 @@ impl HistogramFilter {
         // Translation, one orientation plane at a time: x-pass from the rows of
         // `win` into a scratch image over the columns of `wout`, y-pass back into
         // the rows of `wout`.
-        self.belief
-            .par_chunks_mut(cells)
-            .enumerate()
-            .for_each(|(o, plane)| {
-                let (ncols, nrows_in) = (wout.c1 - wout.c0, win.r1 - win.r0);
-                let k = &kx[o];
-                // Padded source row, zero outside `win`: output columns reach `rx`
-                // beyond `win` and each tap shifts by up to `rx` more.
-                let pad = 2 * rx + 1;
-                let plen = (win.c1 - win.c0) + 2 * pad + ncols;
-                let mut lease = pool.lease(nrows_in * ncols + plen);
-                let (tmp, padded) = lease.buf.split_at_mut(nrows_in * ncols);
-                let padded = &mut padded[..plen];
-                padded.fill(0.0);
-                let mut w_buf = [0f32; MAX_TAPS];
-                for (ri, i) in (win.r0..win.r1).enumerate() {
-                    padded[pad..pad + (win.c1 - win.c0)]
-                        .copy_from_slice(&plane[i * cols + win.c0..i * cols + win.c1]);
-                    let mut s_buf: [&[f32]; MAX_TAPS] = [&[]; MAX_TAPS];
-                    let dst = &mut tmp[ri * ncols..(ri + 1) * ncols];
-                    // dst col j (absolute, from wout.c0) takes source col j − sh, which
-                    // sits at padded[j − sh − win.c0 + pad].
-                    let mut first = true;
-                    for (chunk_i, chunk) in k.taps.chunks(MAX_TAPS).enumerate() {
-                        let mut m = 0;
-                        for (t, &wt) in chunk.iter().enumerate() {
-                            let sh = k.start + (chunk_i * MAX_TAPS + t) as i64;
-                            let base = wout.c0 as i64 - sh - win.c0 as i64 + pad as i64;
-                            debug_assert!(base >= 0 && base as usize + ncols <= plen);
-                            w_buf[m] = wt * scale;
-                            s_buf[m] = &padded[base as usize..base as usize + ncols];
-                            m += 1;
-                        }
-                        kernels::weighted_sum(dst, &s_buf[..m], &w_buf[..m], !first);
-                        first = false;
-                    }
-                }
-                // y-pass.
-                let k = &ky[o];
-                let mut s_buf: [&[f32]; MAX_TAPS] = [&[]; MAX_TAPS];
-                for i in wout.r0..wout.r1 {
-                    let dst = &mut plane[i * cols + wout.c0..i * cols + wout.c1];
-                    let mut m = 0;
-                    let mut first = true;
-                    for (t, &wt) in k.taps.iter().enumerate() {
-                        let src_i = i as i64 - (k.start + t as i64);
-                        if src_i < win.r0 as i64 || src_i >= win.r1 as i64 {
-                            continue;
-                        }
-                        let ri = src_i as usize - win.r0;
-                        w_buf[m] = wt;
-                        s_buf[m] = &tmp[ri * ncols..(ri + 1) * ncols];
-                        m += 1;
-                        if m == MAX_TAPS {
-                            kernels::weighted_sum(dst, &s_buf[..m], &w_buf[..m], !first);
-                            first = false;
-                            m = 0;
-                        }
-                    }
-                    if m > 0 || first {
-                        kernels::weighted_sum(dst, &s_buf[..m], &w_buf[..m], !first);
-                    }
-                }
-                clear_outside(plane, cols, dirty, wout);
-            });
-        // Rotation, per row over all orientations, in column blocks.
-        let rot = &self.kernels.rot;
         let planes = Planes {
             ptr: self.belief.as_mut_ptr(),
             len: self.belief.len(),
         };
+        // The (row i, orientation o) run of columns; each task owns one o.
+        // SAFETY (of every use below): runs of different o never overlap, and a
+        // task only touches the runs of its own orientation.
+        let run = move |i: usize, o: usize| unsafe { planes.slice((i * on + o) * cols, cols) };
+        (0..on).into_par_iter().for_each(|o| {
+            let (ncols, nrows_in) = (wout.c1 - wout.c0, win.r1 - win.r0);
+            let k = &kx[o];
+            // Padded source row, zero outside `win`: output columns reach `rx`
+            // beyond `win` and each tap shifts by up to `rx` more.
+            let pad = 2 * rx + 1;
+            let plen = (win.c1 - win.c0) + 2 * pad + ncols;
+            let mut lease = pool.lease(nrows_in * ncols + plen);
+            let (tmp, padded) = lease.buf.split_at_mut(nrows_in * ncols);
+            let padded = &mut padded[..plen];
+            padded.fill(0.0);
+            let mut w_buf = [0f32; MAX_TAPS];
+            for (ri, i) in (win.r0..win.r1).enumerate() {
+                padded[pad..pad + (win.c1 - win.c0)].copy_from_slice(&run(i, o)[win.c0..win.c1]);
+                let mut s_buf: [&[f32]; MAX_TAPS] = [&[]; MAX_TAPS];
+                let dst = &mut tmp[ri * ncols..(ri + 1) * ncols];
+                // dst col j (absolute, from wout.c0) takes source col j − sh, which
+                // sits at padded[j − sh − win.c0 + pad].
+                let mut first = true;
+                for (chunk_i, chunk) in k.taps.chunks(MAX_TAPS).enumerate() {
+                    let mut m = 0;
+                    for (t, &wt) in chunk.iter().enumerate() {
+                        let sh = k.start + (chunk_i * MAX_TAPS + t) as i64;
+                        let base = wout.c0 as i64 - sh - win.c0 as i64 + pad as i64;
+                        debug_assert!(base >= 0 && base as usize + ncols <= plen);
+                        w_buf[m] = wt * scale;
+                        s_buf[m] = &padded[base as usize..base as usize + ncols];
+                        m += 1;
+                    }
+                    kernels::weighted_sum(dst, &s_buf[..m], &w_buf[..m], !first);
+                    first = false;
+                }
+            }
+            // y-pass.
+            let k = &ky[o];
+            let mut s_buf: [&[f32]; MAX_TAPS] = [&[]; MAX_TAPS];
+            for i in wout.r0..wout.r1 {
+                let dst = &mut run(i, o)[wout.c0..wout.c1];
+                let mut m = 0;
+                let mut first = true;
+                for (t, &wt) in k.taps.iter().enumerate() {
+                    let src_i = i as i64 - (k.start + t as i64);
+                    if src_i < win.r0 as i64 || src_i >= win.r1 as i64 {
+                        continue;
+                    }
+                    let ri = src_i as usize - win.r0;
+                    w_buf[m] = wt;
+                    s_buf[m] = &tmp[ri * ncols..(ri + 1) * ncols];
+                    m += 1;
+                    if m == MAX_TAPS {
+                        kernels::weighted_sum(dst, &s_buf[..m], &w_buf[..m], !first);
+                        first = false;
+                        m = 0;
+                    }
+                }
+                if m > 0 || first {
+                    kernels::weighted_sum(dst, &s_buf[..m], &w_buf[..m], !first);
+                }
+            }
+            clear_outside(|i| run(i, o), dirty, wout);
+        });
+        // Rotation, per row over all orientations, in column blocks.
+        let rot = &self.kernels.rot;
         let allowed = &self.mask.allowed;
         let rot_sum: f64 = rot.taps.iter().map(|t| *t as f64).sum();
         let thr = (self.config.prune_below * rot_sum) as f32;
-        let rows_out: Vec<RowStat> = (wout.r0..wout.r1)
-            .into_par_iter()
-            .map(|i| {
+        let rows_out: Vec<RowStat> = self.belief[wout.r0 * block..wout.r1 * block]
+            .par_chunks_mut(block)
+            .enumerate()
+            .map(|(ri, brow)| {
+                let i = wout.r0 + ri;
                 let mut lease = pool.lease(on * BLOCK * 2);
                 let (inp, out) = lease.buf.split_at_mut(on * BLOCK);
                 let mut st = RowStat::empty();
@@ -833,9 +840,8 @@ impl HistogramFilter {
                 while c < wout.c1 {
                     let n = BLOCK.min(wout.c1 - c);
                     for o in 0..on {
-                        // SAFETY: row i of every plane is touched by this task only.
-                        let b = unsafe { planes.slice((o * rows + i) * cols + c, n) };
-                        inp[o * BLOCK..o * BLOCK + n].copy_from_slice(b);
+                        inp[o * BLOCK..o * BLOCK + n]
+                            .copy_from_slice(&brow[o * cols + c..o * cols + c + n]);
                     }
                     let arow = &allowed[i * cols + c..i * cols + c + n];
                     let mut s_buf: [&[f32]; MAX_TAPS] = [&[]; MAX_TAPS];
@@ -857,8 +863,7 @@ impl HistogramFilter {
                             );
                             first = false;
                         }
-                        // SAFETY: as above.
-                        let b = unsafe { planes.slice((o * rows + i) * cols + c, n) };
+                        let b = &mut brow[o * cols + c..o * cols + c + n];
                         let (sum, lo, hi) = kernels::masked_store(b, dst, arow, thr);
                         st.add(sum, c + lo, c + hi);
                     }
@@ -891,10 +896,11 @@ impl HistogramFilter {
     }
 }
 
-/// Zeroes the cells of `dirty` outside `keep` in one plane.
-fn clear_outside(plane: &mut [f32], cols: usize, dirty: Window, keep: Window) {
+/// Zeroes the cells of `dirty` outside `keep` in one orientation, whose row
+/// `i` is `run(i)`.
+fn clear_outside<'a>(run: impl Fn(usize) -> &'a mut [f32], dirty: Window, keep: Window) {
     for i in dirty.r0..dirty.r1 {
-        let row = &mut plane[i * cols..(i + 1) * cols];
+        let row = run(i);
         if i < keep.r0 || i >= keep.r1 {
             row[dirty.c0..dirty.c1].fill(0.0);
         } else {
@@ -976,8 +982,8 @@ impl RowStat {
     }
 }
 
-/// The reference's `localize` likelihood volume for one ray scan: (O, rows, cols)
-/// values `exp(−Σ_k |rays[k] − D[(o + (c − k)·step) mod O]| / λ)`.
+/// The reference's `localize` likelihood volume for one ray scan, laid out
+/// (H, W, O) as the reference's `prob_vol`: `exp(−Σ_k |rays[k] − D[(o + (c − k)·step) mod O]| / λ)`.
 pub fn likelihood_volume(
     desdf: &Desdf,
     rays: &[f32],
@@ -996,15 +1002,20 @@ pub fn likelihood_volume(
     let mut out = vec![0f32; rows * cols * on];
     let inv = (1.0 / lambda) as f32;
     let mut starts = vec![0usize; offs.len()];
-    for o in 0..on {
-        for i in 0..rows {
+    let mut row = vec![0f32; cols];
+    for i in 0..rows {
+        for o in 0..on {
             for (k, off) in offs.iter().enumerate() {
-                starts[k] = (((o + off) % on) * rows + i) * cols;
+                starts[k] = (i * on + (o + off) % on) * cols;
             }
-            let dst = &mut out[(o * rows + i) * cols..(o * rows + i + 1) * cols];
             match desdf.data() {
-                DesdfData::Millimetres(d) => kernels::likelihood_row(d, &starts, rays, inv, dst),
-                DesdfData::Metres(d) => kernels::likelihood_row(d, &starts, rays, inv, dst),
+                DesdfData::Millimetres(d) => {
+                    kernels::likelihood_row(d, &starts, rays, inv, &mut row)
+                }
+                DesdfData::Metres(d) => kernels::likelihood_row(d, &starts, rays, inv, &mut row),
+            }
+            for (c, v) in row.iter().enumerate() {
+                out[(i * cols + c) * on + o] = *v;
             }
         }
     }
