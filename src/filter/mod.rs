@@ -762,21 +762,28 @@ impl HistogramFilter {
         // task only touches the runs of its own orientation.
         let run = move |i: usize, o: usize| unsafe { planes.slice((i * on + o) * cols, cols) };
         (0..on).into_par_iter().for_each(|o| {
-            let (ncols, nrows_in) = (wout.c1 - wout.c0, win.r1 - win.r0);
-            let k = &kx[o];
+            let ncols = wout.c1 - wout.c0;
+            let (k, ky) = (&kx[o], &ky[o]);
+            let ntaps = ky.taps.len();
+            let (sh_min, sh_max) = (ky.start, ky.start + ntaps as i64 - 1);
             // Padded source row, zero outside `win`: output columns reach `rx`
             // beyond `win` and each tap shifts by up to `rx` more.
             let pad = 2 * rx + 1;
             let plen = (win.c1 - win.c0) + 2 * pad + ncols;
-            let mut lease = pool.lease(nrows_in * ncols + plen);
-            let (tmp, padded) = lease.buf.split_at_mut(nrows_in * ncols);
+            // A ring of x-passed rows: output row i needs input rows
+            // i − sh_max ..= i − sh_min, `ntaps` of them.
+            let mut lease = pool.lease(ntaps * ncols + plen);
+            let (ring, padded) = lease.buf.split_at_mut(ntaps * ncols);
             let padded = &mut padded[..plen];
             padded.fill(0.0);
+            let slot = |r: i64| r.rem_euclid(ntaps as i64) as usize;
             let mut w_buf = [0f32; MAX_TAPS];
-            for (ri, i) in (win.r0..win.r1).enumerate() {
-                padded[pad..pad + (win.c1 - win.c0)].copy_from_slice(&run(i, o)[win.c0..win.c1]);
+            // x-pass of input row r (in `win`) into its ring slot.
+            let mut x_pass = |r: usize, ring: &mut [f32]| {
+                padded[pad..pad + (win.c1 - win.c0)].copy_from_slice(&run(r, o)[win.c0..win.c1]);
                 let mut s_buf: [&[f32]; MAX_TAPS] = [&[]; MAX_TAPS];
-                let dst = &mut tmp[ri * ncols..(ri + 1) * ncols];
+                let s0 = slot(r as i64) * ncols;
+                let dst = &mut ring[s0..s0 + ncols];
                 // dst col j (absolute, from wout.c0) takes source col j − sh, which
                 // sits at padded[j − sh − win.c0 + pad].
                 let mut first = true;
@@ -793,31 +800,52 @@ impl HistogramFilter {
                     kernels::weighted_sum(dst, &s_buf[..m], &w_buf[..m], !first);
                     first = false;
                 }
-            }
-            // y-pass.
-            let k = &ky[o];
-            let mut s_buf: [&[f32]; MAX_TAPS] = [&[]; MAX_TAPS];
-            for i in wout.r0..wout.r1 {
+            };
+            // y-pass in place, in the order that reads every input row before
+            // it is overwritten: increasing rows when some tap shifts by ≤ 0,
+            // decreasing when all shift forward.
+            let increasing = sh_min <= 0;
+            let (lo, hi) = (win.r0 as i64, win.r1 as i64);
+            let mut next: i64 = if increasing { lo } else { hi - 1 };
+            let mut yw = [0f32; MAX_TAPS];
+            for step in 0..(wout.r1 - wout.r0) {
+                let i = if increasing {
+                    wout.r0 + step
+                } else {
+                    wout.r1 - 1 - step
+                };
+                if increasing {
+                    while next < hi && next <= i as i64 - sh_min {
+                        x_pass(next as usize, ring);
+                        next += 1;
+                    }
+                } else {
+                    while next >= lo && next >= i as i64 - sh_max {
+                        x_pass(next as usize, ring);
+                        next -= 1;
+                    }
+                }
                 let dst = &mut run(i, o)[wout.c0..wout.c1];
+                let mut s_buf: [&[f32]; MAX_TAPS] = [&[]; MAX_TAPS];
                 let mut m = 0;
                 let mut first = true;
-                for (t, &wt) in k.taps.iter().enumerate() {
-                    let src_i = i as i64 - (k.start + t as i64);
-                    if src_i < win.r0 as i64 || src_i >= win.r1 as i64 {
+                for (t, &wt) in ky.taps.iter().enumerate() {
+                    let r = i as i64 - (ky.start + t as i64);
+                    if r < lo || r >= hi {
                         continue;
                     }
-                    let ri = src_i as usize - win.r0;
-                    w_buf[m] = wt;
-                    s_buf[m] = &tmp[ri * ncols..(ri + 1) * ncols];
+                    let s0 = slot(r) * ncols;
+                    yw[m] = wt;
+                    s_buf[m] = &ring[s0..s0 + ncols];
                     m += 1;
                     if m == MAX_TAPS {
-                        kernels::weighted_sum(dst, &s_buf[..m], &w_buf[..m], !first);
+                        kernels::weighted_sum(dst, &s_buf[..m], &yw[..m], !first);
                         first = false;
                         m = 0;
                     }
                 }
                 if m > 0 || first {
-                    kernels::weighted_sum(dst, &s_buf[..m], &w_buf[..m], !first);
+                    kernels::weighted_sum(dst, &s_buf[..m], &yw[..m], !first);
                 }
             }
             clear_outside(|i| run(i, o), dirty, wout);
