@@ -392,3 +392,43 @@ proptest! {
         }
     }
 }
+
+#[test]
+fn pruning_does_not_change_the_answer() {
+    let map = small_map();
+    let run = |prune_below: f64| {
+        let mut f = setup(
+            &map,
+            FilterConfig {
+                prune_below,
+                ..FilterConfig::default()
+            },
+        );
+        let mut out = Vec::new();
+        let mut pose = GridPose {
+            row: 60.0,
+            col: 90.0,
+            theta: 0.0,
+        };
+        for t in 0..40 {
+            let rays = rays_at(&f, &pose);
+            f.update(&rays).unwrap();
+            out.push((f.estimate().argmax, f.active_window().cells()));
+            let m = GridMotion::new(0.0, 0.0, if t % 2 == 0 { 0.2 } else { 0.1 });
+            pose.theta = (pose.theta + m.theta).rem_euclid(std::f64::consts::TAU);
+            f.predict(&m).unwrap();
+        }
+        out
+    };
+    let (a, b) = (run(0.0), run(1e-15));
+    for (t, (x, y)) in a.iter().zip(&b).enumerate() {
+        assert_eq!(x.0, y.0, "step {t}");
+    }
+    // And pruning did shrink the processed window.
+    assert!(
+        b.last().unwrap().1 < a.last().unwrap().1,
+        "{:?} vs {:?}",
+        b.last(),
+        a.last()
+    );
+}

@@ -5,8 +5,9 @@
 //! the likelihood of a ray scan (reference: `exp(−‖r̂ − r‖₁ / λ)`), each motion
 //! convolves it with a transition kernel per orientation, then along
 //! orientations. Both steps renormalise, so the volume neither underflows nor
-//! drifts over any number of steps; values below 10⁻²⁵ of the total are set to
-//! zero, and only the rectangle that holds mass is processed.
+//! drifts over any number of steps. Only the rectangle that holds the mass is
+//! processed: cells whose every value is below `prune_below` (10⁻¹⁵ of the
+//! total by default) fall out of it and count as zero.
 //!
 //! Layout and threads: for each grid row, one run of columns per orientation
 //! (the DESDF's layout too), so a row of every orientation is one contiguous
@@ -138,8 +139,10 @@ pub struct FilterConfig {
     pub ray_step_bins: usize,
     /// The motion update.
     pub transition: TransitionModel,
-    /// Probabilities below this fraction of the total are set to zero (≥ 0).
+    /// Cells whose probabilities all fall below this fraction of the total leave
+    /// the processed window and count as zero (default 10⁻¹⁵; 0 keeps every cell).
     pub prune_below: f64,
+
     /// Estimate extraction.
     pub estimate: EstimateConfig,
 }
@@ -150,7 +153,7 @@ impl Default for FilterConfig {
             lambda: 40.0,
             ray_step_bins: 1,
             transition: TransitionModel::Exact(MotionNoise::default()),
-            prune_below: 1e-25,
+            prune_below: 1e-15,
             estimate: EstimateConfig::default(),
         }
     }
