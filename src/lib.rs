@@ -10,6 +10,34 @@
 //! frame (x right, y up the image) with yaw counter-clockwise from +x; grid poses
 //! ([`GridPose`]) are continuous cell indices with θ from +col towards +row, and
 //! [`GridGeometry`] converts between them.
+//!
+//! ```
+//! use std::sync::Arc;
+//! use f3loc::*;
+//!
+//! # fn main() -> f3loc::Result<()> {
+//! let budget = MemoryBudget::default();
+//! let map = Floorplan::from_yaml(concat!(env!("CARGO_MANIFEST_DIR"), "/tests/maps/small.yaml"), &budget)?;
+//! let desdf = Arc::new(Desdf::build(&map, &DesdfParams::default(), &budget, None)?);
+//! let mask = MassMask::free_space(&map, &desdf, 0.0);
+//! let mut filter = HistogramFilter::new(desdf.clone(), mask, FilterConfig::default())?;
+//!
+//! // One observation: 11 ray distances in metres, left to right, 10° apart.
+//! let g = *desdf.geometry();
+//! let mut rays: Vec<f32> = (0..11).map(|k| desdf.get(60, 90, (5 + 36 - k) % 36)).collect();
+//! g.rays_to_grid_order(&mut rays);
+//! let report = filter.update(&rays)?;
+//! assert!(!report.collapsed);
+//!
+//! // The estimate in the world frame (metres, yaw counter-clockwise from +x).
+//! let estimate = filter.estimate().to_world(&g);
+//! assert!(estimate.pose.is_finite());
+//!
+//! // Then the motion since this keyframe: 0.5 m forward, a 10° turn to the left.
+//! filter.predict(&g.motion_to_grid(&Motion2::new(0.5, 0.0, 10f64.to_radians())))?;
+//! # Ok(())
+//! # }
+//! ```
 
 #![warn(missing_docs)]
 
