@@ -295,6 +295,8 @@ pub(crate) fn compute(f: &mut HistogramFilter) -> GridEstimate {
     let r2 = (cfg.local_radius_m / cs).powi(2);
     let (mut l0, mut lx, mut ly, mut lxx, mut lyy, mut lxy) = (0f64, 0f64, 0f64, 0f64, 0f64, 0f64);
     let (mut hs, mut hc) = (0f64, 0f64);
+    // The orientation histogram of the mass near the mode.
+    let mut hist = vec![0f64; on];
     let in_w =
         |r: i64, c: i64| r >= w.r0 as i64 && r < w.r1 as i64 && c >= w.c0 as i64 && c < w.c1 as i64;
     for r in (ar as i64 - rad)..=(ar as i64 + rad) {
@@ -314,16 +316,17 @@ pub(crate) fn compute(f: &mut HistogramFilter) -> GridEstimate {
             lxx += v * x * x;
             lyy += v * y * y;
             lxy += v * x * y;
-            for o in 0..on {
-                let p = belief[(r as usize * on + o) * cols + c as usize] as f64;
-                if p > 0.0 {
-                    let (so, co) = (o as f64 * step).sin_cos();
-                    hs += p * so;
-                    hc += p * co;
-                }
+            for (o, h) in hist.iter_mut().enumerate() {
+                *h += belief[(r as usize * on + o) * cols + c as usize] as f64;
             }
         }
     }
+    for (o, h) in hist.iter().enumerate() {
+        let (so, co) = (o as f64 * step).sin_cos();
+        hs += h * so;
+        hc += h * co;
+    }
+
     let (prow, pcol) = if l0 > 0.0 {
         (ly / l0, lx / l0)
     } else {

@@ -63,7 +63,7 @@ impl Sample for f32 {
     }
 }
 
-const LANES: usize = 16;
+const LANES: usize = 32;
 
 /// `out[j] = exp(−inv_lambda · Σ_k |rays[k] − d[starts[k] + j]|)` for `j < out.len()`.
 #[inline(always)]
@@ -96,7 +96,8 @@ fn likelihood_row_impl<T: Sample, const FMA: bool>(
         let mut acc = [0f32; LANES];
         for k in 0..v {
             let r = rays[k];
-            let p = &d[starts[k] + j0..starts[k] + j0 + LANES];
+            // SAFETY: starts[k] + n ≤ d.len() (asserted above) and j0 + LANES ≤ n.
+            let p = unsafe { d.get_unchecked(starts[k] + j0..starts[k] + j0 + LANES) };
             for l in 0..LANES {
                 acc[l] += (r - p[l].metres()).abs();
             }
@@ -113,8 +114,11 @@ fn likelihood_row_impl<T: Sample, const FMA: bool>(
 }
 
 /// One LANES-wide chunk of `weighted_sum_impl` at `j0`.
+///
+/// # Safety
+/// `m ≤ srcs.len()`, every `srcs[t]` for `t < m` at least `j0 + LANES` long.
 #[inline(always)]
-fn weighted_chunk<const FMA: bool>(
+unsafe fn weighted_chunk<const FMA: bool>(
     dst: &mut [f32],
     srcs: &[&[f32]],
     weights: &[f32],
@@ -128,7 +132,8 @@ fn weighted_chunk<const FMA: bool>(
     }
     for t in 0..m {
         let w = weights[t];
-        let s = &srcs[t][j0..j0 + LANES];
+        // SAFETY: the function's precondition.
+        let s = unsafe { srcs.get_unchecked(t).get_unchecked(j0..j0 + LANES) };
         for l in 0..LANES {
             acc[l] = fmadd::<FMA>(w, s[l], acc[l]);
         }
@@ -151,14 +156,16 @@ fn weighted_sum_impl<const FMA: bool>(
     }
     let mut j0 = 0;
     while j0 + LANES <= n {
-        weighted_chunk::<FMA>(dst, srcs, weights, m, j0, accumulate);
+        // SAFETY: every srcs[t], t < m, is at least n ≥ j0 + LANES long (asserted above).
+        unsafe { weighted_chunk::<FMA>(dst, srcs, weights, m, j0, accumulate) };
         j0 += LANES;
     }
     if j0 < n {
         if !accumulate && n >= LANES {
             // Overlap the last full chunk: the sources do not alias `dst`, so
             // recomputing a few outputs gives the same values.
-            weighted_chunk::<FMA>(dst, srcs, weights, m, n - LANES, false);
+            // SAFETY: as above, with j0 = n − LANES.
+            unsafe { weighted_chunk::<FMA>(dst, srcs, weights, m, n - LANES, false) };
         } else {
             for j in j0..n {
                 let mut a = if accumulate { dst[j] } else { 0.0 };

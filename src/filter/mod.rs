@@ -343,7 +343,7 @@ const EMPTY: Window = Window {
     c1: 0,
 };
 /// Column block of the rotation pass.
-const BLOCK: usize = 64;
+const BLOCK: usize = 256;
 /// Most taps handed to one weighted sum (longer kernels are split).
 const MAX_TAPS: usize = 16;
 

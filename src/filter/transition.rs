@@ -193,17 +193,21 @@ fn cell_integrated(n: i64, mu: f64, sigma: f64) -> f64 {
     v.max(0.0)
 }
 
+/// Kernel taps below this weight are dropped (and the rest renormalised): the
+/// Gaussian's tails beyond about 4σ, which no localizer can tell apart.
+const TRIM: f64 = 1e-5;
+
 fn exact_kernel(mu: f64, sigma: f64) -> Kernel {
     let lo = (mu - 1.0 - 4.0 * sigma).floor() as i64;
     let hi = (mu + 1.0 + 4.0 * sigma).ceil() as i64;
     let mut taps: Vec<f64> = (lo..=hi).map(|n| cell_integrated(n, mu, sigma)).collect();
     // Trim negligible ends.
     let mut start = lo;
-    while taps.len() > 1 && taps[0] < 1e-7 {
+    while taps.len() > 1 && taps[0] < TRIM {
         taps.remove(0);
         start += 1;
     }
-    while taps.len() > 1 && *taps.last().unwrap() < 1e-7 {
+    while taps.len() > 1 && *taps.last().unwrap() < TRIM {
         taps.pop();
     }
     let s: f64 = taps.iter().sum();
