@@ -567,11 +567,17 @@ impl Blocking {
     #[inline]
     fn cast_centre(&self, x0: f64, y0: f64, c: f64, s: f64, max: f64) -> f64 {
         let (w, h) = (self.w as i64, self.h as i64);
-        let mut ix = x0.floor() as i64;
-        let mut iy = y0.floor() as i64;
-        if ix < 0 || iy < 0 || ix >= w || iy >= h {
+        if x0 < 0.0 || y0 < 0.0 {
             return max;
         }
+        // Truncation is floor for non-negative values (and needs no libm call
+        // on baseline x86-64).
+        let mut ix = x0 as i64;
+        let mut iy = y0 as i64;
+        if ix >= w || iy >= h {
+            return max;
+        }
+
         if self.at(ix, iy) {
             return 0.0;
         }
