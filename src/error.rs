@@ -64,7 +64,20 @@ pub enum Error {
         message: String,
     },
 
+    /// A recorded session is malformed: the file, the frame (when one is at
+    /// fault) and what is wrong.
+    #[error("{path}{}: {message}", frame.map(|f| format!(", frame {f}")).unwrap_or_default())]
+    Recording {
+        /// The file concerned (the session's JSON, the frames list or an image).
+        path: PathBuf,
+        /// The frame index, when one frame is at fault.
+        frame: Option<u64>,
+        /// What is wrong.
+        message: String,
+    },
+
     /// An argument is out of its documented range (NaN, negative, wrong size, ...).
+
     #[error("invalid argument `{name}`: {message}")]
     InvalidArgument {
         /// The parameter's name as documented.

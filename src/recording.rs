@@ -1,0 +1,721 @@
+//! Recorded sessions: a directory of camera frames with their timestamps,
+//! intrinsics, IMU gravity, the tracker's (VIO) poses and, optionally, the
+//! ground-truth pose on a floorplan. `docs/recording-format.md` is the
+//! specification; this module reads and writes it.
+//!
+//! ```text
+//! session/
+//!   session.json    header: schema, version, camera intrinsics, floorplan, ...
+//!   frames.jsonl    one JSON object per frame and line, in time order
+//!   frames/         the images (JPEG or PNG), named by frames.jsonl
+//! ```
+//!
+//! Reading streams: [`Recording::open`] reads the header only, [`Recording::frames`]
+//! parses `frames.jsonl` line by line and [`Recording::load_image`] decodes one
+//! image when asked, so a long recording is never loaded whole.
+//!
+//! Frames (see the specification for the details):
+//! * `gravity`: the IMU's gravity vector in the **camera frame of the image**
+//!   (x right, y down, z along the optical axis), any magnitude (m/s² usually);
+//! * `vio`: the tracker's pose of the camera, `world_from_camera`, position in
+//!   metres and a unit quaternion `[x, y, z, w]`, with the camera axes and the
+//!   gravity-aligned, y-up world of ARKit's `ARCamera.transform` and ARCore's
+//!   `Camera.getPose()` (camera x right, y up, looking along −z);
+//! * `truth`: optionally, the camera's pose on the floorplan ([`Pose2`], world
+//!   frame of the floorplan: metres, yaw counter-clockwise from +x).
+
+use std::io::{BufRead, BufReader, BufWriter, Write};
+use std::path::{Path, PathBuf};
+
+use crate::error::{Error, Result};
+use crate::geometry::{Motion2, Pose2};
+
+/// The schema name every `session.json` carries.
+pub const SCHEMA: &str = "f3loc.recording";
+/// The format version this build reads and writes.
+pub const VERSION: u32 = 1;
+
+/// Pinhole intrinsics of the recorded images, pixels.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct Intrinsics {
+    /// Focal length along x, pixels.
+    pub fx: f64,
+    /// Focal length along y, pixels.
+    pub fy: f64,
+    /// Principal point x (column), pixels, from the left edge of the image.
+    pub cx: f64,
+    /// Principal point y (row), pixels, from the top edge.
+    pub cy: f64,
+    /// Image width, pixels.
+    pub width: u32,
+    /// Image height, pixels.
+    pub height: u32,
+}
+
+impl Intrinsics {
+    fn validate(&self) -> std::result::Result<(), String> {
+        let v = [self.fx, self.fy, self.cx, self.cy];
+        if v.iter().any(|x| !x.is_finite()) || self.fx <= 0.0 || self.fy <= 0.0 {
+            return Err("camera: fx, fy must be positive and fx, fy, cx, cy finite".into());
+        }
+        if self.width == 0 || self.height == 0 || self.width > 16384 || self.height > 16384 {
+            return Err(format!(
+                "camera: {} x {} is not a usable image size",
+                self.width, self.height
+            ));
+        }
+        Ok(())
+    }
+}
+
+/// The header of a recording (`session.json`).
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct Header {
+    /// Always [`SCHEMA`].
+    pub schema: String,
+    /// The format version ([`VERSION`]).
+    pub version: u32,
+    /// Intrinsics of every frame's image.
+    pub camera: Intrinsics,
+    /// The floorplan's map_server YAML, relative to the recording's directory.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub floorplan: Option<String>,
+    /// Free text: the device, the app, the simulator and its seed.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub source: Option<String>,
+    /// Extra data a producer wants to keep (ignored by the reader).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub extra: Option<serde_json::Value>,
+}
+
+impl Header {
+    /// A version-1 header for a camera.
+    pub fn new(camera: Intrinsics) -> Header {
+        Header {
+            schema: SCHEMA.into(),
+            version: VERSION,
+            camera,
+            floorplan: None,
+            source: None,
+            extra: None,
+        }
+    }
+}
+
+/// A tracker pose: `world_from_camera` in the tracker's frame (see the module
+/// documentation): position in metres, unit quaternion `[x, y, z, w]`.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct VioPose {
+    /// Position of the camera in the tracker's world, metres.
+    pub p: [f64; 3],
+    /// Orientation, unit quaternion `[x, y, z, w]`.
+    pub q: [f64; 4],
+}
+
+impl VioPose {
+    /// The rotation matrix (row-major) of the quaternion.
+    pub fn rotation(&self) -> [[f64; 3]; 3] {
+        let [x, y, z, w] = self.q;
+        [
+            [
+                1.0 - 2.0 * (y * y + z * z),
+                2.0 * (x * y - z * w),
+                2.0 * (x * z + y * w),
+            ],
+            [
+                2.0 * (x * y + z * w),
+                1.0 - 2.0 * (x * x + z * z),
+                2.0 * (y * z - x * w),
+            ],
+            [
+                2.0 * (x * z - y * w),
+                2.0 * (y * z + x * w),
+                1.0 - 2.0 * (x * x + y * y),
+            ],
+        ]
+    }
+
+    /// The pose reduced to the horizontal plane of the tracker's y-up world:
+    /// x = world x, y = −world z (so that the plane is right-handed seen from
+    /// above), yaw = the heading of the camera's viewing direction (−z of the
+    /// camera) projected on that plane, counter-clockwise. `None` when the
+    /// camera looks straight up or down (no heading).
+    pub fn planar(&self) -> Option<Pose2> {
+        let r = self.rotation();
+        // Viewing direction: −(third column).
+        let (fx, fz) = (-r[0][2], -r[2][2]);
+        let (hx, hy) = (fx, -fz);
+        if hx.hypot(hy) < 1e-6 {
+            return None;
+        }
+        Some(Pose2::new(self.p[0], -self.p[2], hy.atan2(hx)))
+    }
+
+    /// The planar motion from `earlier` to `self`, in the body frame of
+    /// `earlier` (forward along its heading, left, yaw counter-clockwise): what
+    /// the localizer's motion update takes.
+    pub fn motion_since(&self, earlier: &VioPose) -> Option<Motion2> {
+        Some(earlier.planar()?.motion_to(&self.planar()?))
+    }
+}
+
+/// One frame's metadata (a line of `frames.jsonl`).
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct Frame {
+    /// 0, 1, 2, … in order.
+    pub index: u64,
+    /// Capture time, seconds (any epoch, strictly increasing).
+    pub t: f64,
+    /// The image file, relative to the recording's directory.
+    pub image: String,
+    /// Gravity in the camera frame of the image (x right, y down, z forward), any magnitude.
+    pub gravity: [f64; 3],
+    /// The tracker's pose of the camera.
+    pub vio: VioPose,
+    /// Ground truth on the floorplan (world frame of the floorplan), when known.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub truth: Option<Pose2>,
+    /// Training labels a simulator may add (e.g. per-column floorplan depth).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub labels: Option<serde_json::Value>,
+}
+
+impl Frame {
+    /// Checks the frame's own values (not the image).
+    fn validate(&self) -> std::result::Result<(), String> {
+        if !self.t.is_finite() {
+            return Err(format!("timestamp {} is not finite", self.t));
+        }
+        if self.gravity.iter().any(|g| !g.is_finite()) {
+            return Err(format!("gravity {:?} is not finite", self.gravity));
+        }
+        if self.gravity.iter().map(|g| g * g).sum::<f64>() < 1e-12 {
+            return Err("gravity is zero".into());
+        }
+        if self.vio.p.iter().chain(&self.vio.q).any(|v| !v.is_finite()) {
+            return Err("vio pose has a non-finite value".into());
+        }
+        let n = self.vio.q.iter().map(|v| v * v).sum::<f64>().sqrt();
+        if (n - 1.0).abs() > 1e-3 {
+            return Err(format!(
+                "vio quaternion has norm {n:.6}, expected a unit quaternion"
+            ));
+        }
+        if let Some(p) = &self.truth {
+            if !p.is_finite() {
+                return Err("truth pose has a non-finite value".into());
+            }
+        }
+        if self.image.is_empty()
+            || Path::new(&self.image).is_absolute()
+            || self.image.contains("..")
+        {
+            return Err(format!(
+                "image `{}` must be a relative path inside the recording",
+                self.image
+            ));
+        }
+        Ok(())
+    }
+}
+
+/// An RGB image, 8 bits per channel, row-major, no padding.
+#[derive(Debug, Clone, PartialEq)]
+pub struct RgbImage {
+    /// Width, pixels.
+    pub width: u32,
+    /// Height, pixels.
+    pub height: u32,
+    /// `width × height × 3` bytes.
+    pub data: Vec<u8>,
+}
+
+/// A recording opened for reading. See the module documentation.
+#[derive(Debug, Clone)]
+pub struct Recording {
+    dir: PathBuf,
+    header: Header,
+}
+
+impl Recording {
+    /// Opens the recording in `dir`, reading and checking `session.json`.
+    pub fn open(dir: impl AsRef<Path>) -> Result<Recording> {
+        let dir = dir.as_ref().to_path_buf();
+        let path = dir.join("session.json");
+        let text = std::fs::read_to_string(&path).map_err(|e| Error::io(&path, e))?;
+        let bad = |m: String| Error::Recording {
+            path: path.clone(),
+            frame: None,
+            message: m,
+        };
+        let v: serde_json::Value =
+            serde_json::from_str(&text).map_err(|e| bad(format!("not JSON: {e}")))?;
+        if v.get("schema").and_then(|s| s.as_str()) != Some(SCHEMA) {
+            return Err(bad(format!(
+                "not an f3loc recording (schema should be \"{SCHEMA}\")"
+            )));
+        }
+        match v.get("version").and_then(|s| s.as_u64()) {
+            Some(n) if n == VERSION as u64 => {}
+            Some(n) => {
+                return Err(bad(format!(
+                    "schema version {n} is unknown; this build reads version {VERSION}"
+                )))
+            }
+            None => return Err(bad("missing schema version".into())),
+        }
+        let header: Header =
+            serde_json::from_value(v).map_err(|e| bad(format!("bad header: {e}")))?;
+        header.camera.validate().map_err(bad)?;
+        Ok(Recording { dir, header })
+    }
+
+    /// The header.
+    pub fn header(&self) -> &Header {
+        &self.header
+    }
+
+    /// The recording's directory.
+    pub fn dir(&self) -> &Path {
+        &self.dir
+    }
+
+    /// The floorplan's YAML path, when the header names one.
+    pub fn floorplan_path(&self) -> Option<PathBuf> {
+        self.header.floorplan.as_ref().map(|f| self.dir.join(f))
+    }
+
+    /// The frames, parsed lazily from `frames.jsonl`. Each item is checked:
+    /// indices in order, timestamps strictly increasing, finite values, unit
+    /// quaternions. An error names the file and the frame, and ends the iteration.
+    pub fn frames(&self) -> Result<FrameIter> {
+        let path = self.dir.join("frames.jsonl");
+        let f = std::fs::File::open(&path).map_err(|e| Error::io(&path, e))?;
+        Ok(FrameIter {
+            path,
+            lines: BufReader::new(f),
+            line: String::new(),
+            next_index: 0,
+            last_t: None,
+            done: false,
+        })
+    }
+
+    /// Decodes the image of `frame` into RGB. Errors name the image file and
+    /// the frame: missing, undecodable, or not of the header's size.
+    pub fn load_image(&self, frame: &Frame) -> Result<RgbImage> {
+        let path = self.dir.join(&frame.image);
+        let bad = |m: String| Error::Recording {
+            path: path.clone(),
+            frame: Some(frame.index),
+            message: m,
+        };
+        let bytes = std::fs::read(&path).map_err(|e| bad(format!("cannot read the image: {e}")))?;
+        let img = image::load_from_memory(&bytes)
+            .map_err(|e| bad(format!("cannot decode the image: {e}")))?;
+        let rgb = img.to_rgb8();
+        let (w, h) = rgb.dimensions();
+        let cam = &self.header.camera;
+        if (w, h) != (cam.width, cam.height) {
+            return Err(bad(format!(
+                "image is {w} x {h}, the header says {} x {}",
+                cam.width, cam.height
+            )));
+        }
+        Ok(RgbImage {
+            width: w,
+            height: h,
+            data: rgb.into_raw(),
+        })
+    }
+}
+
+/// Iterator over a recording's frames, see [`Recording::frames`].
+pub struct FrameIter {
+    path: PathBuf,
+    lines: BufReader<std::fs::File>,
+    line: String,
+    next_index: u64,
+    last_t: Option<f64>,
+    done: bool,
+}
+
+impl Iterator for FrameIter {
+    type Item = Result<Frame>;
+
+    fn next(&mut self) -> Option<Result<Frame>> {
+        if self.done {
+            return None;
+        }
+        loop {
+            self.line.clear();
+            let n = match self.lines.read_line(&mut self.line) {
+                Ok(n) => n,
+                Err(e) => {
+                    self.done = true;
+                    return Some(Err(Error::io(&self.path, e)));
+                }
+            };
+            if n == 0 {
+                self.done = true;
+                return None;
+            }
+            if !self.line.trim().is_empty() {
+                break;
+            }
+        }
+        let idx = self.next_index;
+        let err = |m: String| Error::Recording {
+            path: self.path.clone(),
+            frame: Some(idx),
+            message: m,
+        };
+        let frame: Frame = match serde_json::from_str(self.line.trim()) {
+            Ok(f) => f,
+            Err(e) => {
+                self.done = true;
+                return Some(Err(err(format!("bad frame record: {e}"))));
+            }
+        };
+        let check = || -> std::result::Result<(), String> {
+            if frame.index != idx {
+                return Err(format!(
+                    "index {} out of order (expected {idx})",
+                    frame.index
+                ));
+            }
+            frame.validate()?;
+            if let Some(t0) = self.last_t {
+                if frame.t <= t0 {
+                    return Err(format!(
+                        "timestamp {} is not after the previous frame's {t0}",
+                        frame.t
+                    ));
+                }
+            }
+            Ok(())
+        };
+        if let Err(m) = check() {
+            self.done = true;
+            return Some(Err(err(m)));
+        }
+        self.last_t = Some(frame.t);
+        self.next_index += 1;
+        Some(Ok(frame))
+    }
+}
+
+/// Image encoding of written frames.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum ImageFormat {
+    /// JPEG at the given quality (1–100).
+    Jpeg(u8),
+    /// Lossless PNG.
+    Png,
+}
+
+/// Writes a recording, frame by frame. Call [`RecordingWriter::finish`] at the end.
+pub struct RecordingWriter {
+    dir: PathBuf,
+    frames: BufWriter<std::fs::File>,
+    format: ImageFormat,
+    header: Header,
+    next_index: u64,
+    last_t: Option<f64>,
+}
+
+impl RecordingWriter {
+    /// Creates `dir` (and `dir/frames`) and writes `session.json`.
+    pub fn create(
+        dir: impl AsRef<Path>,
+        header: &Header,
+        format: ImageFormat,
+    ) -> Result<RecordingWriter> {
+        let dir = dir.as_ref().to_path_buf();
+        header
+            .camera
+            .validate()
+            .map_err(|m| Error::invalid("header", m))?;
+        if header.schema != SCHEMA || header.version != VERSION {
+            return Err(Error::invalid(
+                "header",
+                format!("schema must be {SCHEMA} version {VERSION}"),
+            ));
+        }
+        std::fs::create_dir_all(dir.join("frames")).map_err(|e| Error::io(&dir, e))?;
+        let hp = dir.join("session.json");
+        let text = serde_json::to_string_pretty(header).expect("header serialises");
+        std::fs::write(&hp, text + "\n").map_err(|e| Error::io(&hp, e))?;
+        let fp = dir.join("frames.jsonl");
+        let frames = BufWriter::new(std::fs::File::create(&fp).map_err(|e| Error::io(&fp, e))?);
+        Ok(RecordingWriter {
+            dir,
+            frames,
+            format,
+            header: header.clone(),
+            next_index: 0,
+            last_t: None,
+        })
+    }
+
+    /// Appends a frame: encodes `rgb` (of the header's size) into
+    /// `frames/NNNNNN.jpg|png` and writes its record. `frame.index` and
+    /// `frame.image` are filled in here.
+    pub fn write(&mut self, mut frame: Frame, rgb: &RgbImage) -> Result<()> {
+        let cam = &self.header.camera;
+        if (rgb.width, rgb.height) != (cam.width, cam.height)
+            || rgb.data.len() != (rgb.width * rgb.height * 3) as usize
+        {
+            return Err(Error::invalid(
+                "rgb",
+                format!("expected a {} x {} RGB8 image", cam.width, cam.height),
+            ));
+        }
+        frame.index = self.next_index;
+        let ext = match self.format {
+            ImageFormat::Jpeg(_) => "jpg",
+            ImageFormat::Png => "png",
+        };
+        frame.image = format!("frames/{:06}.{ext}", frame.index);
+        frame.validate().map_err(|m| Error::invalid("frame", m))?;
+        if let Some(t0) = self.last_t {
+            if frame.t <= t0 {
+                return Err(Error::invalid(
+                    "frame",
+                    format!("timestamp {} is not after {t0}", frame.t),
+                ));
+            }
+        }
+        let path = self.dir.join(&frame.image);
+        let file = std::fs::File::create(&path).map_err(|e| Error::io(&path, e))?;
+        let mut w = BufWriter::new(file);
+        let enc_err = |e: image::ImageError| Error::io(&path, std::io::Error::other(e));
+        match self.format {
+            ImageFormat::Jpeg(q) => {
+                let enc =
+                    image::codecs::jpeg::JpegEncoder::new_with_quality(&mut w, q.clamp(1, 100));
+                image::ImageEncoder::write_image(
+                    enc,
+                    &rgb.data,
+                    rgb.width,
+                    rgb.height,
+                    image::ExtendedColorType::Rgb8,
+                )
+                .map_err(enc_err)?;
+            }
+            ImageFormat::Png => {
+                let enc = image::codecs::png::PngEncoder::new(&mut w);
+                image::ImageEncoder::write_image(
+                    enc,
+                    &rgb.data,
+                    rgb.width,
+                    rgb.height,
+                    image::ExtendedColorType::Rgb8,
+                )
+                .map_err(enc_err)?;
+            }
+        }
+        w.flush().map_err(|e| Error::io(&path, e))?;
+        let line = serde_json::to_string(&frame).expect("frame serialises");
+        let fp = self.dir.join("frames.jsonl");
+        writeln!(self.frames, "{line}").map_err(|e| Error::io(&fp, e))?;
+        self.last_t = Some(frame.t);
+        self.next_index += 1;
+        Ok(())
+    }
+
+    /// Frames written so far.
+    pub fn len(&self) -> u64 {
+        self.next_index
+    }
+
+    /// Whether no frame was written yet.
+    pub fn is_empty(&self) -> bool {
+        self.next_index == 0
+    }
+
+    /// Flushes `frames.jsonl`.
+    pub fn finish(mut self) -> Result<()> {
+        let fp = self.dir.join("frames.jsonl");
+        self.frames.flush().map_err(|e| Error::io(&fp, e))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn cam() -> Intrinsics {
+        Intrinsics {
+            fx: 60.0,
+            fy: 60.0,
+            cx: 39.5,
+            cy: 29.5,
+            width: 80,
+            height: 60,
+        }
+    }
+
+    /// A quaternion for a rotation of `a` radians about the world y axis (up).
+    fn yaw_q(a: f64) -> [f64; 4] {
+        [0.0, (a / 2.0).sin(), 0.0, (a / 2.0).cos()]
+    }
+
+    fn frame(t: f64, p: [f64; 3], yaw: f64) -> Frame {
+        Frame {
+            index: 0,
+            t,
+            image: String::new(),
+            gravity: [0.0, 9.81, 0.0],
+            vio: VioPose { p, q: yaw_q(yaw) },
+            truth: Some(Pose2::new(1.0, 2.0, 0.5)),
+            labels: None,
+        }
+    }
+
+    fn img(seed: u8) -> RgbImage {
+        let data = (0..80 * 60 * 3)
+            .map(|k| (k as u8).wrapping_mul(seed))
+            .collect();
+        RgbImage {
+            width: 80,
+            height: 60,
+            data,
+        }
+    }
+
+    #[test]
+    fn round_trip() {
+        let dir = tempfile::tempdir().unwrap();
+        let mut h = Header::new(cam());
+        h.floorplan = Some("map/small.yaml".into());
+        let mut w = RecordingWriter::create(dir.path(), &h, ImageFormat::Png).unwrap();
+        for k in 0..5 {
+            w.write(
+                frame(k as f64 * 0.1, [k as f64, 1.5, 0.0], 0.1 * k as f64),
+                &img(k as u8 + 1),
+            )
+            .unwrap();
+        }
+        w.finish().unwrap();
+        let r = Recording::open(dir.path()).unwrap();
+        assert_eq!(r.header(), &h);
+        let frames: Vec<Frame> = r.frames().unwrap().collect::<Result<_>>().unwrap();
+        assert_eq!(frames.len(), 5);
+        for (k, f) in frames.iter().enumerate() {
+            assert_eq!(f.index, k as u64);
+            assert_eq!(
+                r.load_image(f).unwrap(),
+                img(k as u8 + 1),
+                "PNG is lossless"
+            );
+        }
+    }
+
+    #[test]
+    fn vio_reduces_to_planar_motion() {
+        // Camera looking along −z (world), i.e. heading +y of the planar frame.
+        let a = VioPose {
+            p: [0.0, 1.4, 0.0],
+            q: yaw_q(0.0),
+        };
+        let pa = a.planar().unwrap();
+        assert!((pa.yaw - std::f64::consts::FRAC_PI_2).abs() < 1e-9);
+        // One metre forward (−z) and a 30° turn to the left (CCW seen from above).
+        let b = VioPose {
+            p: [0.0, 1.4, -1.0],
+            q: yaw_q(30f64.to_radians()),
+        };
+        let m = b.motion_since(&a).unwrap();
+        assert!(
+            (m.forward - 1.0).abs() < 1e-9 && m.left.abs() < 1e-9,
+            "{m:?}"
+        );
+        assert!((m.yaw - 30f64.to_radians()).abs() < 1e-9, "{m:?}");
+        // Looking straight down has no heading.
+        let down = VioPose {
+            p: [0.0; 3],
+            q: [-(0.5f64).sqrt(), 0.0, 0.0, (0.5f64).sqrt()],
+        };
+        assert!(down.planar().is_none());
+    }
+
+    fn write_session(dir: &Path, lines: &[String]) {
+        std::fs::create_dir_all(dir.join("frames")).unwrap();
+        std::fs::write(
+            dir.join("session.json"),
+            serde_json::to_string(&Header::new(cam())).unwrap(),
+        )
+        .unwrap();
+        std::fs::write(dir.join("frames.jsonl"), lines.join("\n")).unwrap();
+    }
+
+    fn line(f: &Frame) -> String {
+        serde_json::to_string(f).unwrap()
+    }
+
+    fn first_error(dir: &Path) -> String {
+        let r = Recording::open(dir).unwrap();
+        let e = r.frames().unwrap().find_map(|f| f.err()).expect("an error");
+        e.to_string()
+    }
+
+    #[test]
+    fn corrupt_recordings_name_file_and_frame() {
+        let dir = tempfile::tempdir().unwrap();
+        let mut a = frame(0.0, [0.0; 3], 0.0);
+        a.image = "frames/000000.png".into();
+        let mut b = frame(0.1, [0.0; 3], 0.0);
+        b.index = 1;
+        b.image = "frames/000001.png".into();
+
+        // Non-monotonic timestamps.
+        let mut b2 = b.clone();
+        b2.t = 0.0;
+        write_session(dir.path(), &[line(&a), line(&b2)]);
+        let e = first_error(dir.path());
+        assert!(
+            e.contains("frames.jsonl") && e.contains("frame 1") && e.contains("timestamp"),
+            "{e}"
+        );
+
+        // Non-unit quaternion.
+        let mut b3 = b.clone();
+        b3.vio.q = [0.0, 0.0, 0.0, 2.0];
+        write_session(dir.path(), &[line(&a), line(&b3)]);
+        let e = first_error(dir.path());
+        assert!(
+            e.contains("frame 1") && e.contains("unit quaternion"),
+            "{e}"
+        );
+
+        // NaN (JSON has no NaN: written as null, rejected by the parser).
+        let nan = line(&b).replace("9.81", "null");
+        write_session(dir.path(), &[line(&a), nan]);
+        assert!(first_error(dir.path()).contains("frame 1"));
+        let mut b4 = b.clone();
+        b4.gravity = [0.0, 0.0, 0.0];
+        write_session(dir.path(), &[line(&a), line(&b4)]);
+        assert!(first_error(dir.path()).contains("gravity is zero"));
+
+        // Missing and undecodable frames.
+        write_session(dir.path(), &[line(&a), line(&b)]);
+        let r = Recording::open(dir.path()).unwrap();
+        let frames: Vec<Frame> = r.frames().unwrap().collect::<Result<_>>().unwrap();
+        let e = r.load_image(&frames[0]).unwrap_err().to_string();
+        assert!(e.contains("000000.png") && e.contains("frame 0"), "{e}");
+        std::fs::write(dir.path().join("frames/000001.png"), b"garbage").unwrap();
+        let e = r.load_image(&frames[1]).unwrap_err().to_string();
+        assert!(
+            e.contains("000001.png") && e.contains("frame 1") && e.contains("decode"),
+            "{e}"
+        );
+
+        // Unknown schema version.
+        let mut h = serde_json::to_value(Header::new(cam())).unwrap();
+        h["version"] = 7.into();
+        std::fs::write(dir.path().join("session.json"), h.to_string()).unwrap();
+        let e = Recording::open(dir.path()).unwrap_err().to_string();
+        assert!(e.contains("session.json") && e.contains("version 7"), "{e}");
+    }
+}
