@@ -92,6 +92,35 @@ pub fn measure_bandwidth() -> f64 {
     (2 * n * 4) as f64 / best
 }
 
+impl Figure {
+    /// A figure from the timed runs (milliseconds); the peak memory is read now.
+    fn from_times(
+        map: &Floorplan,
+        what: &'static str,
+        threads: usize,
+        mut times: Vec<f64>,
+        reference_ms: Option<f64>,
+        voxels: Option<usize>,
+        memory_bound_ms: Option<f64>,
+    ) -> Figure {
+        let min_ms = times.iter().cloned().fold(f64::INFINITY, f64::min);
+        let median_ms = median(&mut times);
+        Figure {
+            map: map.name().to_string(),
+            what,
+            threads,
+            median_ms,
+            min_ms,
+            runs: times.len(),
+            peak_mb: peak_memory_mb(),
+            reference_ms,
+            speedup: reference_ms.map(|r| r / median_ms),
+            voxels,
+            memory_bound_ms,
+        }
+    }
+}
+
 /// Options of [`run`].
 #[derive(Debug, Clone)]
 pub struct BenchOptions {
@@ -171,22 +200,16 @@ pub fn run(
             times.push(t.elapsed().as_secs_f64() * 1e3);
             desdf = Some(d);
         }
-        let min = times.iter().cloned().fold(f64::INFINITY, f64::min);
-        let med = median(&mut times);
         push(
-            Figure {
-                map: map.name().to_string(),
-                what: "desdf",
+            Figure::from_times(
+                map,
+                "desdf",
                 threads,
-                median_ms: med,
-                min_ms: min,
-                runs: times.len(),
-                peak_mb: peak_memory_mb(),
-                reference_ms: reference.map(|r| r.0),
-                speedup: reference.map(|r| r.0 / med),
-                voxels: None,
-                memory_bound_ms: None,
-            },
+                times,
+                reference.map(|r| r.0),
+                None,
+                None,
+            ),
             &mut figures,
         );
     }
@@ -233,22 +256,17 @@ pub fn run(
                 times.push(t.elapsed().as_secs_f64() * 1e3);
             }
         }
-        let min = times.iter().cloned().fold(f64::INFINITY, f64::min);
-        let med = median(&mut times);
+        let bound = Some(voxels as f64 * bytes_per_voxel / bw * 1e3);
         push(
-            Figure {
-                map: map.name().to_string(),
-                what: "step",
+            Figure::from_times(
+                map,
+                "step",
                 threads,
-                median_ms: med,
-                min_ms: min,
-                runs: times.len(),
-                peak_mb: peak_memory_mb(),
-                reference_ms: reference.map(|r| r.1),
-                speedup: reference.map(|r| r.1 / med),
-                voxels: Some(voxels),
-                memory_bound_ms: Some(voxels as f64 * bytes_per_voxel / bw * 1e3),
-            },
+                times,
+                reference.map(|r| r.1),
+                Some(voxels),
+                bound,
+            ),
             &mut figures,
         );
 
@@ -286,26 +304,19 @@ pub fn run(
             }
         }
 
-        if !times.is_empty() {
-            let min = times.iter().cloned().fold(f64::INFINITY, f64::min);
-            let med = median(&mut times);
-            push(
-                Figure {
-                    map: map.name().to_string(),
-                    what: "step_converged",
-                    threads,
-                    median_ms: med,
-                    min_ms: min,
-                    runs: times.len(),
-                    peak_mb: peak_memory_mb(),
-                    reference_ms: reference.map(|r| r.1),
-                    speedup: reference.map(|r| r.1 / med),
-                    voxels: Some(voxels),
-                    memory_bound_ms: Some(voxels as f64 * bytes_per_voxel / bw * 1e3),
-                },
-                &mut figures,
-            );
-        }
+        let bound = Some(voxels as f64 * bytes_per_voxel / bw * 1e3);
+        push(
+            Figure::from_times(
+                map,
+                "step_converged",
+                threads,
+                times,
+                reference.map(|r| r.1),
+                Some(voxels),
+                bound,
+            ),
+            &mut figures,
+        );
     }
     Ok(figures)
 }

@@ -273,51 +273,45 @@ impl Floorplan {
         };
         let image_path = path.parent().unwrap_or(Path::new(".")).join(&image);
         let img = decode_image(&image_path, budget)?;
-        let cells = classify(&img, |v, a| {
-            if a == 0 {
-                return Cell::Unknown;
-            }
-            match mode {
-                MapMode::Raw => {
-                    let pct = v as f64;
-                    if pct > 100.0 {
-                        Cell::Unknown
-                    } else if pct >= occ * 100.0 {
-                        Cell::Occupied
-                    } else if pct <= free * 100.0 {
-                        Cell::Free
-                    } else {
-                        Cell::Unknown
-                    }
-                }
-                MapMode::Trinary | MapMode::Scale => {
-                    let p = if negate {
-                        v as f64 / 255.0
-                    } else {
-                        (255.0 - v as f64) / 255.0
-                    };
-                    if p > occ {
-                        Cell::Occupied
-                    } else if p < free {
-                        Cell::Free
-                    } else {
-                        Cell::Unknown
-                    }
-                }
-            }
-        });
-        let name = path
-            .file_name()
-            .map(|n| n.to_string_lossy().into_owned())
-            .unwrap_or_default();
-        Ok(Floorplan {
-            name,
-            width: img.width,
-            height: img.height,
+        Ok(Floorplan::classified(
+            path,
+            &img,
             resolution,
-            origin: Pose2::new(o[0], o[1], o[2]),
-            cells,
-        })
+            Pose2::new(o[0], o[1], o[2]),
+            |v, a| {
+                if a == 0 {
+                    return Cell::Unknown;
+                }
+                match mode {
+                    MapMode::Raw => {
+                        let pct = v as f64;
+                        if pct > 100.0 {
+                            Cell::Unknown
+                        } else if pct >= occ * 100.0 {
+                            Cell::Occupied
+                        } else if pct <= free * 100.0 {
+                            Cell::Free
+                        } else {
+                            Cell::Unknown
+                        }
+                    }
+                    MapMode::Trinary | MapMode::Scale => {
+                        let p = if negate {
+                            v as f64 / 255.0
+                        } else {
+                            (255.0 - v as f64) / 255.0
+                        };
+                        if p > occ {
+                            Cell::Occupied
+                        } else if p < free {
+                            Cell::Free
+                        } else {
+                            Cell::Unknown
+                        }
+                    }
+                }
+            },
+        ))
     }
 
     /// Loads a bare occupancy PNG as the reference implementation reads it:
@@ -332,27 +326,43 @@ impl Floorplan {
         check_resolution(resolution)
             .map_err(|m| Error::invalid("resolution", format!("{}: {m}", path.display())))?;
         let img = decode_image(path, budget)?;
-        let cells = classify(&img, |v, a| {
-            if a == 0 {
-                Cell::Unknown
-            } else if v == 255 {
-                Cell::Free
-            } else {
-                Cell::Occupied
-            }
-        });
+        Ok(Floorplan::classified(
+            path,
+            &img,
+            resolution,
+            Pose2::default(),
+            |v, a| {
+                if a == 0 {
+                    Cell::Unknown
+                } else if v == 255 {
+                    Cell::Free
+                } else {
+                    Cell::Occupied
+                }
+            },
+        ))
+    }
+
+    /// A floorplan from a decoded image, each pixel's (value, alpha) classified by `f`.
+    fn classified(
+        path: &Path,
+        img: &Grey,
+        resolution: f64,
+        origin: Pose2,
+        f: impl Fn(u8, u8) -> Cell,
+    ) -> Floorplan {
         let name = path
             .file_name()
             .map(|n| n.to_string_lossy().into_owned())
             .unwrap_or_default();
-        Ok(Floorplan {
+        Floorplan {
             name,
             width: img.width,
             height: img.height,
             resolution,
-            origin: Pose2::default(),
-            cells,
-        })
+            origin,
+            cells: img.px.iter().map(|&(v, a)| f(v, a)).collect(),
+        }
     }
 
     /// The file name it was loaded from (or the name given to [`Floorplan::from_cells`]).
@@ -467,10 +477,6 @@ struct Grey {
     height: usize,
     /// (value, alpha) per pixel.
     px: Vec<(u8, u8)>,
-}
-
-fn classify(img: &Grey, f: impl Fn(u8, u8) -> Cell) -> Vec<Cell> {
-    img.px.iter().map(|&(v, a)| f(v, a)).collect()
 }
 
 fn decode_image(path: &Path, budget: &MemoryBudget) -> Result<Grey> {

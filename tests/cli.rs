@@ -1,7 +1,9 @@
 //! The `f3loc` binary on real files.
 
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 use std::process::Command;
+
+mod common;
 
 fn bin() -> Command {
     Command::new(env!("CARGO_BIN_EXE_f3loc"))
@@ -9,22 +11,6 @@ fn bin() -> Command {
 
 fn root() -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR"))
-}
-
-fn read_npy(p: &Path) -> (Vec<u64>, Vec<f64>) {
-    let bytes = std::fs::read(p).unwrap();
-    let npy = npyz::NpyFile::new(&bytes[..]).unwrap();
-    let shape = npy.shape().to_vec();
-    let data = match npy.dtype() {
-        npyz::DType::Plain(t) if t.size_field() == 4 => npy
-            .into_vec::<f32>()
-            .unwrap()
-            .into_iter()
-            .map(|v| v as f64)
-            .collect(),
-        _ => npy.into_vec::<f64>().unwrap(),
-    };
-    (shape, data)
 }
 
 #[test]
@@ -46,8 +32,8 @@ fn desdf_reference_npy_matches_the_golden_array() {
         .status()
         .unwrap();
     assert!(st.success());
-    let (shape, got) = read_npy(&out);
-    let (gshape, want) = read_npy(&root().join("tests/golden/tiny_desdf_raw.npy"));
+    let (shape, got) = common::read_npy(&out);
+    let (gshape, want) = common::read_npy(&root().join("tests/golden/tiny_desdf_raw.npy"));
     assert_eq!(shape, gshape);
     let ok = got
         .iter()

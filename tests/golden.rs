@@ -8,6 +8,8 @@ use f3loc::desdf::DesdfData;
 use f3loc::filter::likelihood_volume;
 use f3loc::*;
 
+mod common;
+
 fn golden(name: &str) -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR"))
         .join("tests/golden")
@@ -15,19 +17,7 @@ fn golden(name: &str) -> PathBuf {
 }
 
 fn npy_f64(name: &str) -> (Vec<u64>, Vec<f64>) {
-    let bytes = std::fs::read(golden(name)).unwrap();
-    let npy = npyz::NpyFile::new(&bytes[..]).unwrap();
-    let shape = npy.shape().to_vec();
-    let data: Vec<f64> = match npy.dtype() {
-        npyz::DType::Plain(t) if t.size_field() == 4 => npy
-            .into_vec::<f32>()
-            .unwrap()
-            .into_iter()
-            .map(|v| v as f64)
-            .collect(),
-        _ => npy.into_vec::<f64>().unwrap(),
-    };
-    (shape, data)
+    common::read_npy(&golden(name))
 }
 
 fn manifest() -> serde_json::Value {
