@@ -462,9 +462,15 @@ impl Desdf {
     ) -> Result<(Desdf, bool)> {
         let path = path.as_ref();
         if path.exists() {
-            match Desdf::load_cache(path, budget)
-                .and_then(|d| d.check_matches(map, params).map(|_| d))
-            {
+            let checked = Desdf::load_cache(path, budget).and_then(|d| {
+                d.check_matches(map, params)
+                    .map(|_| d)
+                    .map_err(|e| Error::DesdfCache {
+                        path: path.to_path_buf(),
+                        message: e.to_string(),
+                    })
+            });
+            match checked {
                 Ok(d) => return Ok((d, true)),
                 Err(e) => log::warn!("{e}; rebuilding"),
             }
@@ -474,12 +480,13 @@ impl Desdf {
         Ok((d, false))
     }
 
-    /// Checks that this DESDF was built from `map` with `params`.
+    /// Checks that this DESDF was built from `map` with `params`; an
+    /// [`Error::InvalidArgument`] says what differs.
     pub fn check_matches(&self, map: &Floorplan, params: &DesdfParams) -> Result<()> {
         let factor = params.factor_for(map.resolution());
         let want = GridGeometry::for_floorplan(map, factor, params.orientations, params.convention);
-        let mismatch = |what: &str| Error::DesdfCache {
-            path: Default::default(),
+        let mismatch = |what: &str| Error::InvalidArgument {
+            name: "desdf",
             message: format!("built for another {what}"),
         };
         if self.map_checksum != map.checksum() {
