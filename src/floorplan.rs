@@ -445,7 +445,34 @@ impl Floorplan {
         (c * dx + s * dy, -s * dx + c * dy)
     }
 
+    /// Writes the floorplan as a map_server pair: `<stem>.png` (free 255,
+    /// occupied 0, unknown 205) and `<stem>.yaml` (trinary, the usual
+    /// thresholds) in `dir`, which is created. Returns the YAML's path.
+    pub fn save_map_server(&self, dir: impl AsRef<Path>, stem: &str) -> Result<PathBuf> {
+        let dir = dir.as_ref();
+        std::fs::create_dir_all(dir).map_err(|e| Error::io(dir, e))?;
+        let png = dir.join(format!("{stem}.png"));
+        let img = image::GrayImage::from_fn(self.width as u32, self.height as u32, |x, y| {
+            image::Luma([match self.cell(y as usize, x as usize) {
+                Cell::Free => 255,
+                Cell::Occupied => 0,
+                Cell::Unknown => 205,
+            }])
+        });
+        img.save(&png)
+            .map_err(|e| Error::io(&png, std::io::Error::other(e)))?;
+        let yaml = dir.join(format!("{stem}.yaml"));
+        let o = self.origin;
+        let text = format!(
+            "image: {stem}.png\nresolution: {}\norigin: [{}, {}, {}]\nnegate: 0\noccupied_thresh: 0.65\nfree_thresh: 0.196\nmode: trinary\n",
+            self.resolution, o.x, o.y, o.yaw
+        );
+        std::fs::write(&yaml, text).map_err(|e| Error::io(&yaml, e))?;
+        Ok(yaml)
+    }
+
     /// A checksum of the cells, size and resolution: DESDF caches record it to
+
     /// detect that they belong to another map.
     pub fn checksum(&self) -> u32 {
         let mut h = crc32fast::Hasher::new();

@@ -48,6 +48,7 @@ pub mod filter;
 pub mod floorplan;
 pub mod geometry;
 pub mod grid;
+pub mod layout;
 pub mod recording;
 
 pub use desdf::{Desdf, DesdfParams, Progress};

@@ -46,6 +46,22 @@ enum Command {
         #[arg(long = "memory-budget-mb", default_value_t = 1024.0)]
         memory_budget_mb: f64,
     },
+    /// Generate a procedural floorplan (rooms, corridors, doors, halls, L-shapes)
+    /// as a map_server YAML + PNG.
+    SimMap {
+        /// Seed: the same seed gives the same floorplan.
+        #[arg(long)]
+        seed: u64,
+        /// Size in metres, WIDTHxHEIGHT (e.g. 20x15).
+        #[arg(long, default_value = "20x15")]
+        size: String,
+        /// Output directory (map.yaml and map.png are written there).
+        #[arg(long)]
+        out: PathBuf,
+        /// Metres per pixel.
+        #[arg(long, default_value_t = 0.1)]
+        resolution: f64,
+    },
     /// Measure the DESDF build and one filter step (median time, peak memory).
     Bench {
         /// A map_server YAML, or a PNG with --resolution.
@@ -124,6 +140,46 @@ fn run(cli: Cli) -> Result<(), String> {
                 g.cell_size,
                 dt.as_secs_f64(),
                 out.display()
+            );
+            Ok(())
+        }
+        Command::SimMap {
+            seed,
+            size,
+            out,
+            resolution,
+        } => {
+            let (w, h) = size
+                .split_once(['x', 'X'])
+                .and_then(|(a, b)| {
+                    Some((a.trim().parse::<f64>().ok()?, b.trim().parse::<f64>().ok()?))
+                })
+                .ok_or_else(|| {
+                    format!("--size: `{size}` is not WIDTHxHEIGHT in metres (e.g. 20x15)")
+                })?;
+            let params = f3loc::layout::LayoutParams {
+                width_m: w,
+                height_m: h,
+                resolution,
+                ..Default::default()
+            };
+            let l = f3loc::layout::generate(&params, seed).map_err(|e| e.to_string())?;
+            let yaml = l
+                .floorplan
+                .save_map_server(&out, "map")
+                .map_err(|e| e.to_string())?;
+            let doors = serde_json::to_string_pretty(&l.doors).expect("doors serialise");
+            let dp = out.join("doors.json");
+            std::fs::write(&dp, doors).map_err(|e| format!("{}: {e}", dp.display()))?;
+            eprintln!(
+                "{}: {} x {} m, {} rooms, {} doors{}, {:.0} % free",
+                yaml.display(),
+                w,
+                h,
+                l.rooms,
+                l.doors.len(),
+                if l.l_shaped { ", L-shaped" } else { "" },
+                100.0 * l.floorplan.free_fraction()
             );
             Ok(())
         }

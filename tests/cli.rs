@@ -137,3 +137,29 @@ fn errors_name_the_file_and_exit_non_zero() {
         .unwrap();
     assert!(!out.status.success());
 }
+
+#[test]
+fn sim_map_is_deterministic_and_loads() {
+    let dir = tempfile::tempdir().unwrap();
+    for sub in ["a", "b"] {
+        let st = bin()
+            .args(["sim-map", "--seed", "42", "--size", "24x18", "--out"])
+            .arg(dir.path().join(sub))
+            .status()
+            .unwrap();
+        assert!(st.success());
+    }
+    let a = std::fs::read(dir.path().join("a/map.png")).unwrap();
+    let b = std::fs::read(dir.path().join("b/map.png")).unwrap();
+    assert_eq!(a, b);
+    let map = f3loc::Floorplan::from_yaml(
+        dir.path().join("a/map.yaml"),
+        &f3loc::MemoryBudget::default(),
+    )
+    .unwrap();
+    assert_eq!((map.width(), map.height()), (240, 180));
+    assert_eq!(f3loc::layout::free_components(&map), 1);
+    let doors: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(dir.path().join("a/doors.json")).unwrap()).unwrap();
+    assert!(!doors.as_array().unwrap().is_empty());
+}
