@@ -531,7 +531,7 @@ fn tick(
 }
 
 /// A blocking bitmap of the floorplan (1 = occupied or unknown).
-struct Blocking {
+pub(crate) struct Blocking {
     w: usize,
     h: usize,
     b: Vec<u8>,
@@ -539,7 +539,7 @@ struct Blocking {
 
 impl Blocking {
     /// Rows running up the world (row 0 = bottom image row).
-    fn up(map: &Floorplan) -> Blocking {
+    pub(crate) fn up(map: &Floorplan) -> Blocking {
         let (w, h) = (map.width(), map.height());
         let mut b = vec![0u8; w * h];
         for r in 0..h {
@@ -572,7 +572,7 @@ impl Blocking {
     /// of the up-ordered bitmap) in direction (c, s); returns the distance in
     /// map cells to the first blocking cell, or `max` if none within `max`.
     #[inline]
-    fn cast_centre(&self, x0: f64, y0: f64, c: f64, s: f64, max: f64) -> f64 {
+    pub(crate) fn cast_centre(&self, x0: f64, y0: f64, c: f64, s: f64, max: f64) -> f64 {
         let (w, h) = (self.w as i64, self.h as i64);
         if x0 < 0.0 || y0 < 0.0 {
             return max;

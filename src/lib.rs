@@ -50,6 +50,7 @@ pub mod geometry;
 pub mod grid;
 pub mod layout;
 pub mod recording;
+pub mod sim;
 
 pub use desdf::{Desdf, DesdfParams, Progress};
 pub use error::{Error, Result};
