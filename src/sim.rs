@@ -245,6 +245,7 @@ impl Scene {
         let (w, h) = (k.width as usize, k.height as usize);
         let mut data = vec![0u8; w * h * 3];
         let [ax, ay, az] = self.axes_of(pose);
+        let view = self.view_from(pose);
         use rayon::prelude::*;
         data.par_chunks_mut(w * 3).enumerate().for_each(|(v, row)| {
             for u in 0..w {
@@ -255,7 +256,7 @@ impl Scene {
                     ax[1] * xn + ay[1] * yn + az[1],
                     ax[2] * xn + ay[2] * yn + az[2],
                 ];
-                let c = self.shade(pose, d, exposure);
+                let c = self.shade(pose, &view, d, exposure);
                 let n = (unit(hash(self.seed ^ (frame << 32) ^ ((v * w + u) as u64))) - 0.5)
                     * 3.46
                     * noise;
@@ -276,7 +277,55 @@ impl Scene {
     }
 
     /// The colour seen along direction `d` (world, not normalised) from the camera.
-    fn shade(&self, p: &CameraPose, d: [f64; 3], exposure: f32) -> [f32; 3] {
+    /// Per-frame tables: the wall distance for HEADINGS headings around the
+    /// camera, and for each of BOX_BINS heading sectors the furniture in it.
+    fn view_from(&self, p: &CameraPose) -> View {
+        use rayon::prelude::*;
+        let walls: Vec<f64> = (0..HEADINGS)
+            .into_par_iter()
+            .map(|i| {
+                self.wall_distance(
+                    p.x,
+                    p.y,
+                    i as f64 * std::f64::consts::TAU / HEADINGS as f64,
+                    50.0,
+                )
+            })
+            .collect();
+        let mut boxes = vec![Vec::new(); BOX_BINS];
+        let sector = std::f64::consts::TAU / BOX_BINS as f64;
+        for (bi, f) in self.furniture.iter().enumerate() {
+            let corners = [(f.x0, f.y0), (f.x1, f.y0), (f.x0, f.y1), (f.x1, f.y1)];
+            let inside = p.x >= f.x0 && p.x <= f.x1 && p.y >= f.y0 && p.y <= f.y1;
+            if inside {
+                boxes.iter_mut().for_each(|b| b.push(bi));
+                continue;
+            }
+            // The box's angular extent seen from the camera (less than π: the
+            // camera is outside it).
+            let angs: Vec<f64> = corners
+                .iter()
+                .map(|(x, y)| (y - p.y).atan2(x - p.x))
+                .collect();
+            let a0 = angs[0];
+            let rel: Vec<f64> = angs
+                .iter()
+                .map(|a| crate::geometry::wrap_angle(a - a0))
+                .collect();
+            let lo = a0 + rel.iter().cloned().fold(f64::INFINITY, f64::min);
+            let hi = a0 + rel.iter().cloned().fold(f64::NEG_INFINITY, f64::max);
+            let (b0, b1) = (
+                (lo / sector).floor() as i64 - 1,
+                (hi / sector).floor() as i64 + 1,
+            );
+            for b in b0..=b1 {
+                boxes[b.rem_euclid(BOX_BINS as i64) as usize].push(bi);
+            }
+        }
+        View { walls, boxes }
+    }
+
+    fn shade(&self, p: &CameraPose, view: &View, d: [f64; 3], exposure: f32) -> [f32; 3] {
         let hn = d[0].hypot(d[1]);
         let norm = (hn * hn + d[2] * d[2]).sqrt();
         // Planes: floor z = 0, ceiling z = H.
@@ -291,9 +340,19 @@ impl Scene {
         }
         // Walls: the floorplan traversal up to where the ray meets floor or ceiling.
         if hn > 1e-9 {
-            let heading = d[1].atan2(d[0]);
+            let heading = d[1].atan2(d[0]).rem_euclid(std::f64::consts::TAU);
             let max_h = if t.is_finite() { t * hn } else { 50.0 };
-            let s = self.wall_distance(p.x, p.y, heading, max_h.min(50.0) + 0.01);
+            // Linear interpolation in the per-frame table (0.044° apart).
+            let fi = heading / std::f64::consts::TAU * HEADINGS as f64;
+            let (i0, fr) = (fi.floor() as usize % HEADINGS, fi.fract());
+            let (w0, w1) = (view.walls[i0], view.walls[(i0 + 1) % HEADINGS]);
+            let s = if (w0 - w1).abs() < 0.2 {
+                w0 + (w1 - w0) * fr
+            } else if fr < 0.5 {
+                w0
+            } else {
+                w1
+            };
             if s < max_h {
                 t = s / hn;
                 hit = 3;
@@ -302,7 +361,10 @@ impl Scene {
         // Furniture: slab tests.
         let mut fcol = [0f32; 3];
         let mut fnormal_z = false;
-        for f in &self.furniture {
+        let heading = d[1].atan2(d[0]).rem_euclid(std::f64::consts::TAU);
+        let bin = ((heading / std::f64::consts::TAU * BOX_BINS as f64) as usize).min(BOX_BINS - 1);
+        for &bi in &view.boxes[bin] {
+            let f = &self.furniture[bi];
             if let Some((tf, top)) = ray_box(p, d, f) {
                 if tf < t {
                     t = tf;
@@ -380,6 +442,17 @@ impl Scene {
             }
         }
     }
+}
+
+/// Headings in the per-frame wall-distance table.
+const HEADINGS: usize = 8192;
+/// Heading sectors of the per-frame furniture lists.
+const BOX_BINS: usize = 360;
+
+/// Per-frame lookup tables of [`Scene::render`].
+struct View {
+    walls: Vec<f64>,
+    boxes: Vec<Vec<usize>>,
 }
 
 /// Ray (from the camera, direction `d`) against a furniture box; the entry
