@@ -46,7 +46,38 @@ enum Command {
         #[arg(long = "memory-budget-mb", default_value_t = 1024.0)]
         memory_budget_mb: f64,
     },
+    /// Render a synthetic phone recording of a walk through a floorplan.
+    Sim {
+        /// A map_server YAML, or a PNG with --resolution.
+        #[arg(long)]
+        map: PathBuf,
+        /// Metres per pixel, for a bare PNG.
+        #[arg(long)]
+        resolution: Option<f64>,
+        /// Seed: the same seed gives the same recording.
+        #[arg(long)]
+        seed: u64,
+        /// Number of frames.
+        #[arg(long, default_value_t = 100)]
+        frames: usize,
+        /// Output directory (the recording).
+        #[arg(long)]
+        out: PathBuf,
+        /// Horizontal field of view, degrees.
+        #[arg(long, default_value_t = 106.260_204_708_311_96)]
+        fov: f64,
+        /// Largest roll and pitch wobble, degrees (0–20).
+        #[arg(long = "roll-pitch", default_value_t = 10.0)]
+        roll_pitch: f64,
+        /// Frames per second.
+        #[arg(long, default_value_t = 15.0)]
+        fps: f64,
+        /// Image size, WIDTHxHEIGHT pixels.
+        #[arg(long = "image-size", default_value = "640x480")]
+        image_size: String,
+    },
     /// Generate a procedural floorplan (rooms, corridors, doors, halls, L-shapes)
+
     /// as a map_server YAML + PNG.
     SimMap {
         /// Seed: the same seed gives the same floorplan.
@@ -140,6 +171,47 @@ fn run(cli: Cli) -> Result<(), String> {
                 g.cell_size,
                 dt.as_secs_f64(),
                 out.display()
+            );
+            Ok(())
+        }
+        Command::Sim {
+            map,
+            resolution,
+            seed,
+            frames,
+            out,
+            fov,
+            roll_pitch,
+            fps,
+            image_size,
+        } => {
+            let (w, h) = image_size
+                .split_once(['x', 'X'])
+                .and_then(|(a, b)| {
+                    Some((a.trim().parse::<u32>().ok()?, b.trim().parse::<u32>().ok()?))
+                })
+                .ok_or_else(|| {
+                    format!("--image-size: `{image_size}` is not WIDTHxHEIGHT in pixels")
+                })?;
+            let fp = Floorplan::load(&map, resolution, &MemoryBudget::default())
+                .map_err(|e| e.to_string())?;
+            let cfg = f3loc::sim::SimConfig {
+                seed,
+                frames,
+                fps,
+                hfov_deg: fov,
+                width: w,
+                height: h,
+                roll_pitch_deg: roll_pitch,
+                ..Default::default()
+            };
+            let s = f3loc::sim::record(&fp, &cfg, &out).map_err(|e| e.to_string())?;
+            eprintln!(
+                "{}: {} frames of {w} x {h}, {:.1} m walked, {:.1} frames per second (render, encode and write)",
+                out.display(),
+                s.frames,
+                s.path_m,
+                s.render_fps
             );
             Ok(())
         }

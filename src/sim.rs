@@ -669,3 +669,408 @@ mod tests {
         assert!(top && (t - 0.5).abs() < 1e-9);
     }
 }
+
+/// Parameters of a simulated recording ([`record`]).
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct SimConfig {
+    /// Seed of everything random (path, appearance, sensors).
+    pub seed: u64,
+    /// Number of frames.
+    pub frames: usize,
+    /// Frames per second (10–30 for phones).
+    pub fps: f64,
+    /// Horizontal field of view, degrees.
+    pub hfov_deg: f64,
+    /// Image width and height, pixels.
+    pub width: u32,
+    /// Image height, pixels.
+    pub height: u32,
+    /// Largest roll and pitch wobble, degrees (up to 20).
+    pub roll_pitch_deg: f64,
+    /// Furniture boxes per 100 m² of free space.
+    pub furniture_per_100m2: f64,
+    /// Standard deviation of the IMU gravity noise, m/s² per axis.
+    pub gravity_noise: f64,
+    /// VIO scale error (1 = exact), e.g. 1.02.
+    pub vio_scale: f64,
+    /// VIO yaw drift, radians per second.
+    pub vio_yaw_drift: f64,
+    /// VIO position noise, metres per √s (random walk).
+    pub vio_noise: f64,
+}
+
+impl Default for SimConfig {
+    fn default() -> Self {
+        SimConfig {
+            seed: 0,
+            frames: 100,
+            fps: 15.0,
+            hfov_deg: 106.260_204_708_311_96,
+            width: 640,
+            height: 480,
+            roll_pitch_deg: 10.0,
+            furniture_per_100m2: 4.0,
+            gravity_noise: 0.05,
+            vio_scale: 1.01,
+            vio_yaw_drift: 0.2f64.to_radians(),
+            vio_noise: 0.005,
+        }
+    }
+}
+
+/// What [`record`] wrote.
+#[derive(Debug, Clone, serde::Serialize)]
+pub struct SimSummary {
+    /// Frames written.
+    pub frames: usize,
+    /// Frames rendered per second of wall time.
+    pub render_fps: f64,
+    /// Length of the walk, metres.
+    pub path_m: f64,
+}
+
+/// Converts a rotation matrix (columns are the camera axes) to a unit quaternion [x, y, z, w].
+fn quaternion(m: [[f64; 3]; 3]) -> [f64; 4] {
+    // m[r][c] row-major here.
+    let tr = m[0][0] + m[1][1] + m[2][2];
+    let q = if tr > 0.0 {
+        let s = (tr + 1.0).sqrt() * 2.0;
+        [
+            (m[2][1] - m[1][2]) / s,
+            (m[0][2] - m[2][0]) / s,
+            (m[1][0] - m[0][1]) / s,
+            0.25 * s,
+        ]
+    } else if m[0][0] > m[1][1] && m[0][0] > m[2][2] {
+        let s = (1.0 + m[0][0] - m[1][1] - m[2][2]).sqrt() * 2.0;
+        [
+            0.25 * s,
+            (m[0][1] + m[1][0]) / s,
+            (m[0][2] + m[2][0]) / s,
+            (m[2][1] - m[1][2]) / s,
+        ]
+    } else if m[1][1] > m[2][2] {
+        let s = (1.0 + m[1][1] - m[0][0] - m[2][2]).sqrt() * 2.0;
+        [
+            (m[0][1] + m[1][0]) / s,
+            0.25 * s,
+            (m[1][2] + m[2][1]) / s,
+            (m[0][2] - m[2][0]) / s,
+        ]
+    } else {
+        let s = (1.0 + m[2][2] - m[0][0] - m[1][1]).sqrt() * 2.0;
+        [
+            (m[0][2] + m[2][0]) / s,
+            (m[1][2] + m[2][1]) / s,
+            0.25 * s,
+            (m[1][0] - m[0][1]) / s,
+        ]
+    };
+    let n = q.iter().map(|v| v * v).sum::<f64>().sqrt();
+    [q[0] / n, q[1] / n, q[2] / n, q[3] / n]
+}
+
+/// The tracker pose (ARKit/ARCore convention, see `crate::recording`) of a
+/// camera held as `pose` in a planar tracker frame (X, Y, Z up): world =
+/// (X, Z, −Y), camera axes x right, y up, looking along −z.
+pub fn vio_pose_of(pose: &CameraPose) -> crate::recording::VioPose {
+    let [r, d, f] = pose.axes();
+    let to_w = |v: [f64; 3]| [v[0], v[2], -v[1]];
+    let (xg, yg, zg) = (
+        to_w(r),
+        to_w([-d[0], -d[1], -d[2]]),
+        to_w([-f[0], -f[1], -f[2]]),
+    );
+    let m = [
+        [xg[0], yg[0], zg[0]],
+        [xg[1], yg[1], zg[1]],
+        [xg[2], yg[2], zg[2]],
+    ];
+    crate::recording::VioPose {
+        p: [pose.x, pose.z, -pose.y],
+        q: quaternion(m),
+    }
+}
+
+/// Renders a walk through `map` as a phone would record it into `out` (see
+/// `docs/recording-format.md`): human-like motion through free space (walking,
+/// turning in place, pausing, looking around), camera height 1.2–1.7 m with roll
+/// and pitch wobble, IMU gravity with noise, VIO with scale error, yaw drift and
+/// noise, the ground truth, and per frame the labels `depth40` (floorplan depth
+/// of 40 columns of the gravity-aligned image, metres) and `rays` (11 floorplan
+/// ray lengths 10° apart, left to right, metres).
+pub fn record(
+    map: &Floorplan,
+    cfg: &SimConfig,
+    out: &std::path::Path,
+) -> crate::Result<SimSummary> {
+    use crate::geometry::{wrap_angle, Motion2, Pose2};
+    use crate::recording::{Frame, Header, ImageFormat, RecordingWriter};
+    if !(cfg.fps > 0.0 && cfg.fps <= 120.0)
+        || cfg.frames == 0
+        || !(cfg.hfov_deg > 10.0 && cfg.hfov_deg < 170.0)
+    {
+        return Err(crate::Error::invalid(
+            "config",
+            "fps in (0, 120], frames ≥ 1, hfov in (10°, 170°)",
+        ));
+    }
+    if !(0.0..=20.0).contains(&cfg.roll_pitch_deg) {
+        return Err(crate::Error::invalid(
+            "roll_pitch_deg",
+            format!("{} is outside 0 ..= 20", cfg.roll_pitch_deg),
+        ));
+    }
+    let scene = Scene::new(map, cfg.seed, cfg.furniture_per_100m2);
+    let mut rng = rand_pcg::Pcg64::seed_from_u64(cfg.seed ^ 0x7a1c);
+    let fx = cfg.width as f64 / 2.0 / (cfg.hfov_deg.to_radians() / 2.0).tan();
+    let k = Intrinsics {
+        fx,
+        fy: fx,
+        cx: cfg.width as f64 / 2.0,
+        cy: cfg.height as f64 / 2.0,
+        width: cfg.width,
+        height: cfg.height,
+    };
+    // Start: a free spot with clearance.
+    let clearance = |x: f64, y: f64| {
+        (0..12)
+            .map(|i| scene.wall_distance(x, y, i as f64 * 0.5236, 3.0))
+            .fold(f64::INFINITY, f64::min)
+    };
+    let free_boxes = |x: f64, y: f64| {
+        scene
+            .furniture
+            .iter()
+            .all(|f| x < f.x0 - 0.3 || x > f.x1 + 0.3 || y < f.y0 - 0.3 || y > f.y1 + 0.3)
+    };
+    let mut start = None;
+    for _ in 0..10_000 {
+        let r = rng.random_range(0..map.height());
+        let c = rng.random_range(0..map.width());
+        let (x, y) = map.cell_center(r, c);
+        if map.cell(r, c) == Cell::Free && clearance(x, y) > 0.6 && free_boxes(x, y) {
+            start = Some((x, y));
+            break;
+        }
+    }
+    let (mut x, mut y) =
+        start.ok_or_else(|| crate::Error::invalid("map", "no free spot with 0.6 m clearance"))?;
+    let mut yaw: f64 = rng.random_range(-3.14..3.14);
+    let height = rng.random_range(1.2..1.7);
+    let dt = 1.0 / cfg.fps;
+    let rp = cfg.roll_pitch_deg.to_radians();
+    let (ph_r, ph_p) = (rng.random_range(0.0..6.28), rng.random_range(0.0..6.28));
+    let mut header = Header::new(k);
+    std::fs::create_dir_all(out).map_err(|e| crate::Error::io(out, e))?;
+    map.save_map_server(out.join("map"), "map")?;
+    header.floorplan = Some("map/map.yaml".into());
+    header.source = Some(format!("f3loc sim, seed {}", cfg.seed));
+    header.extra = Some(serde_json::to_value(cfg).expect("config serialises"));
+    let mut w = RecordingWriter::create(out, &header, ImageFormat::Jpeg(90))?;
+    // Behaviour: walk, turn in place, pause, look around.
+    let mut mode = 0u8;
+    let mut mode_left = 0.0f64;
+    let mut speed = 1.0;
+    let mut turn_rate = 0.0;
+    let t0 = std::time::Instant::now();
+    let mut path_m = 0.0;
+    // VIO state: a planar pose in the tracker frame, started at a random offset.
+    let offset = Pose2::new(
+        rng.random_range(-5.0..5.0),
+        rng.random_range(-5.0..5.0),
+        rng.random_range(-3.14..3.14),
+    );
+    let truth0 = Pose2::new(x, y, yaw);
+    let mut vio = offset;
+    let mut last_truth = truth0;
+    let gauss = |rng: &mut rand_pcg::Pcg64| -> f64 {
+        // Box–Muller.
+        let (u1, u2): (f64, f64) = (rng.random_range(1e-12..1.0), rng.random_range(0.0..1.0));
+        (-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos()
+    };
+    for i in 0..cfg.frames {
+        let t = i as f64 * dt;
+        if mode_left <= 0.0 {
+            let pick: f64 = rng.random_range(0.0..1.0);
+            (mode, mode_left) = if pick < 0.6 {
+                (0, rng.random_range(2.0..6.0))
+            } else if pick < 0.75 {
+                (1, rng.random_range(1.0..2.5))
+            } else if pick < 0.87 {
+                (2, rng.random_range(0.5..2.0))
+            } else {
+                (3, rng.random_range(2.0..4.0))
+            };
+            speed = rng.random_range(0.7..1.4);
+            turn_rate = rng.random_range(-1.2..1.2);
+        }
+        mode_left -= dt;
+        // Motion of this frame.
+        let (mut fwd, mut dyaw) = match mode {
+            0 => (speed * dt, rng.random_range(-0.3..0.3) * dt),
+            1 => (0.0, turn_rate * 1.5 * dt),
+            2 => (0.0, 0.0),
+            _ => (0.0, 0.8 * (t * 2.0).cos() * dt),
+        };
+        // Steer away from walls and furniture ahead.
+        let ahead = scene.wall_distance(x, y, yaw, 3.0);
+        if mode == 0 && ahead < 1.2 {
+            let left = scene.wall_distance(x, y, yaw + 0.8, 3.0);
+            let right = scene.wall_distance(x, y, yaw - 0.8, 3.0);
+            dyaw += if left > right { 1.5 } else { -1.5 } * dt;
+            if ahead < 0.6 {
+                fwd = 0.0;
+            }
+        }
+        let (nx, ny) = (x + fwd * yaw.cos(), y + fwd * yaw.sin());
+        if fwd > 0.0 {
+            if clearance(nx, ny) > 0.3 && free_boxes(nx, ny) {
+                path_m += fwd;
+                x = nx;
+                y = ny;
+            } else {
+                // Blocked (a wall beside or furniture ahead): turn towards open space.
+                let left = scene.wall_distance(x, y, yaw + 1.2, 3.0);
+                let right = scene.wall_distance(x, y, yaw - 1.2, 3.0);
+                dyaw += if left > right { 2.5 } else { -2.5 } * dt;
+            }
+        }
+
+        yaw = wrap_angle(yaw + dyaw);
+        let pose = CameraPose {
+            x,
+            y,
+            z: height + 0.02 * (t * 11.0).sin(),
+            yaw,
+            pitch: rp * (0.6 * (t * 0.9 + ph_p).sin() + 0.4 * (t * 2.3).sin()),
+            roll: rp * (0.6 * (t * 0.7 + ph_r).sin() + 0.4 * (t * 1.9).cos()),
+        };
+        // Sensors.
+        let g = pose.gravity_in_camera();
+        let gravity = [
+            g[0] + cfg.gravity_noise * gauss(&mut rng),
+            g[1] + cfg.gravity_noise * gauss(&mut rng),
+            g[2] + cfg.gravity_noise * gauss(&mut rng),
+        ];
+        let truth = Pose2::new(x, y, yaw);
+        let m = last_truth.motion_to(&truth);
+        let ns = cfg.vio_noise * dt.sqrt();
+        let mv = Motion2::new(
+            m.forward * cfg.vio_scale + ns * gauss(&mut rng),
+            m.left * cfg.vio_scale + ns * gauss(&mut rng),
+            m.yaw + cfg.vio_yaw_drift * dt,
+        );
+        vio = if i == 0 { offset } else { vio.compose(&mv) };
+        last_truth = truth;
+        let vio_pose = vio_pose_of(&CameraPose {
+            x: vio.x,
+            y: vio.y,
+            yaw: vio.yaw,
+            ..pose
+        });
+        let img = scene.render(&pose, &k, rng.random_range(0.7..1.3), 0.015, i as u64);
+        let depth = scene.floorplan_depth(&pose, &k, 40, 15.0);
+        let rays: Vec<f32> = (0..11)
+            .map(|j| {
+                scene.wall_distance(x, y, yaw + (5.0 - j as f64) * 10f64.to_radians(), 15.0) as f32
+            })
+            .collect();
+        let frame = Frame {
+            index: 0,
+            t,
+            image: String::new(),
+            gravity,
+            vio: vio_pose,
+            truth: Some(truth),
+            labels: Some(
+                serde_json::json!({ "depth40": depth, "rays": rays, "roll": pose.roll, "pitch": pose.pitch }),
+            ),
+        };
+        w.write(frame, &img)?;
+    }
+    w.finish()?;
+    Ok(SimSummary {
+        frames: cfg.frames,
+        render_fps: cfg.frames as f64 / t0.elapsed().as_secs_f64(),
+        path_m,
+    })
+}
+
+#[cfg(test)]
+mod record_tests {
+    use super::*;
+    use crate::recording::Recording;
+
+    #[test]
+    fn vio_pose_round_trips_through_the_planar_reduction() {
+        let p = CameraPose {
+            x: 1.5,
+            y: -2.0,
+            z: 1.4,
+            yaw: 0.8,
+            pitch: 0.1,
+            roll: -0.2,
+        };
+        let v = vio_pose_of(&p);
+        let q = v.planar().unwrap();
+        assert!(
+            (q.x - 1.5).abs() < 1e-9 && (q.y + 2.0).abs() < 1e-9,
+            "{q:?}"
+        );
+        assert!(
+            crate::geometry::wrap_angle(q.yaw - 0.8).abs() < 1e-9,
+            "{q:?}"
+        );
+        assert!((v.q.iter().map(|x| x * x).sum::<f64>() - 1.0).abs() < 1e-9);
+    }
+
+    #[test]
+    fn a_simulated_recording_reads_back_with_consistent_sensors() {
+        let l = crate::layout::generate(&crate::layout::LayoutParams::default(), 2).unwrap();
+        let dir = tempfile::tempdir().unwrap();
+        let cfg = SimConfig {
+            frames: 30,
+            width: 160,
+            height: 120,
+            hfov_deg: 90.0,
+            vio_scale: 1.05,
+            vio_noise: 0.0,
+            vio_yaw_drift: 0.0,
+            ..Default::default()
+        };
+        let s = record(&l.floorplan, &cfg, dir.path()).unwrap();
+        assert_eq!(s.frames, 30);
+        let r = Recording::open(dir.path()).unwrap();
+        let frames: Vec<_> = r.frames().unwrap().collect::<crate::Result<_>>().unwrap();
+        assert_eq!(frames.len(), 30);
+        let map = crate::Floorplan::from_yaml(
+            r.floorplan_path().unwrap(),
+            &crate::MemoryBudget::default(),
+        )
+        .unwrap();
+        assert_eq!(map.cells(), l.floorplan.cells());
+        let img = r.load_image(&frames[3]).unwrap();
+        assert_eq!((img.width, img.height), (160, 120));
+        // VIO motion = truth motion × scale, in the body frame.
+        let (mut dv, mut dt) = (0.0, 0.0);
+        for w in frames.windows(2) {
+            let m = w[1].vio.motion_since(&w[0].vio).unwrap();
+            let t = w[0].truth.unwrap().motion_to(&w[1].truth.unwrap());
+            dv += m.forward.hypot(m.left);
+            dt += t.forward.hypot(t.left);
+            assert!(crate::geometry::wrap_angle(m.yaw - t.yaw).abs() < 1e-6);
+        }
+        if dt > 0.5 {
+            assert!((dv / dt - 1.05).abs() < 1e-3, "scale {}", dv / dt);
+        }
+        // Gravity points down in the camera: mostly +y.
+        for f in &frames {
+            assert!(f.gravity[1] > 8.0, "{:?}", f.gravity);
+        }
+        // Labels: 40 depths and 11 rays.
+        let labels = frames[0].labels.as_ref().unwrap();
+        assert_eq!(labels["depth40"].as_array().unwrap().len(), 40);
+        assert_eq!(labels["rays"].as_array().unwrap().len(), 11);
+    }
+}
