@@ -244,7 +244,7 @@ impl Scene {
     ) -> RgbImage {
         let (w, h) = (k.width as usize, k.height as usize);
         let mut data = vec![0u8; w * h * 3];
-        let [ax, ay, az] = self.axes_of(pose);
+        let [ax, ay, az] = pose.axes();
         let view = self.view_from(pose);
         use rayon::prelude::*;
         data.par_chunks_mut(w * 3).enumerate().for_each(|(v, row)| {
@@ -272,9 +272,6 @@ impl Scene {
         }
     }
 
-    fn axes_of(&self, p: &CameraPose) -> [[f64; 3]; 3] {
-        p.axes()
-    }
 
     /// The colour seen along direction `d` (world, not normalised) from the camera.
     /// Per-frame tables: the wall distance for HEADINGS headings around the
