@@ -113,6 +113,13 @@ enum Command {
     },
 }
 
+/// Parses `WIDTHxHEIGHT` for the flag `flag`.
+fn parse_size<T: std::str::FromStr>(flag: &str, s: &str, unit: &str) -> Result<(T, T), String> {
+    s.split_once(['x', 'X'])
+        .and_then(|(a, b)| Some((a.trim().parse().ok()?, b.trim().parse().ok()?)))
+        .ok_or_else(|| format!("{flag}: `{s}` is not WIDTHxHEIGHT in {unit}"))
+}
+
 fn budget(mb: f64) -> Result<MemoryBudget, String> {
     if !(mb.is_finite() && mb > 0.0) {
         return Err(format!("--memory-budget-mb: {mb} is not a positive number"));
@@ -185,14 +192,7 @@ fn run(cli: Cli) -> Result<(), String> {
             fps,
             image_size,
         } => {
-            let (w, h) = image_size
-                .split_once(['x', 'X'])
-                .and_then(|(a, b)| {
-                    Some((a.trim().parse::<u32>().ok()?, b.trim().parse::<u32>().ok()?))
-                })
-                .ok_or_else(|| {
-                    format!("--image-size: `{image_size}` is not WIDTHxHEIGHT in pixels")
-                })?;
+            let (w, h): (u32, u32) = parse_size("--image-size", &image_size, "pixels")?;
             let fp = Floorplan::load(&map, resolution, &MemoryBudget::default())
                 .map_err(|e| e.to_string())?;
             let cfg = f3loc::sim::SimConfig {
@@ -221,14 +221,7 @@ fn run(cli: Cli) -> Result<(), String> {
             out,
             resolution,
         } => {
-            let (w, h) = size
-                .split_once(['x', 'X'])
-                .and_then(|(a, b)| {
-                    Some((a.trim().parse::<f64>().ok()?, b.trim().parse::<f64>().ok()?))
-                })
-                .ok_or_else(|| {
-                    format!("--size: `{size}` is not WIDTHxHEIGHT in metres (e.g. 20x15)")
-                })?;
+            let (w, h): (f64, f64) = parse_size("--size", &size, "metres (e.g. 20x15)")?;
             let params = f3loc::layout::LayoutParams {
                 width_m: w,
                 height_m: h,

@@ -272,7 +272,6 @@ impl Scene {
         }
     }
 
-
     /// The colour seen along direction `d` (world, not normalised) from the camera.
     /// Per-frame tables: the wall distance for HEADINGS headings around the
     /// camera, and for each of BOX_BINS heading sectors the furniture in it.
