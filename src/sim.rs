@@ -440,7 +440,32 @@ impl Scene {
     }
 }
 
+/// Blurs an RGB image along its rows with a box of `px` pixels (motion blur of a
+/// camera turning about its vertical axis); `px` ≤ 1 leaves it unchanged.
+pub fn motion_blur_horizontal(img: &mut RgbImage, px: usize) {
+    if px <= 1 {
+        return;
+    }
+    let w = img.width as usize;
+    let half = px / 2;
+    let mut row = vec![0u8; w * 3];
+    for line in img.data.chunks_exact_mut(w * 3) {
+        row.copy_from_slice(line);
+        for ch in 0..3 {
+            // Running sum over the clamped window [j − half, j + half].
+            let at = |j: i64| row[(j.clamp(0, w as i64 - 1) as usize) * 3 + ch] as u32;
+            let mut sum: u32 = (-(half as i64)..=half as i64).map(at).sum();
+            let n = (2 * half + 1) as u32;
+            for j in 0..w as i64 {
+                line[j as usize * 3 + ch] = ((sum + n / 2) / n) as u8;
+                sum = sum + at(j + half as i64 + 1) - at(j - half as i64);
+            }
+        }
+    }
+}
+
 /// Headings in the per-frame wall-distance table.
+
 const HEADINGS: usize = 8192;
 /// Heading sectors of the per-frame furniture lists.
 const BOX_BINS: usize = 360;
@@ -635,6 +660,29 @@ mod tests {
         let mean =
             |im: &RgbImage| im.data.iter().map(|v| *v as f64).sum::<f64>() / im.data.len() as f64;
         assert!(mean(&dark) < 0.5 * mean(&a));
+    }
+
+    #[test]
+    fn motion_blur_smooths_rows_and_keeps_the_mean() {
+        let w = 64u32;
+        let data: Vec<u8> = (0..w * 4 * 3)
+            .map(|k| if (k / 3) % 2 == 0 { 200 } else { 20 })
+            .collect();
+        let mut img = RgbImage {
+            width: w,
+            height: 4,
+            data: data.clone(),
+        };
+        motion_blur_horizontal(&mut img, 1);
+        assert_eq!(img.data, data);
+        motion_blur_horizontal(&mut img, 5);
+        // The alternating pattern is flattened towards its mean (110) away from the edges.
+        for j in 4..60 {
+            let v = img.data[j * 3] as i32;
+            assert!((v - 110).abs() <= 40, "{j}: {v}");
+        }
+        let mean = |d: &[u8]| d.iter().map(|v| *v as f64).sum::<f64>() / d.len() as f64;
+        assert!((mean(&img.data) - mean(&data)).abs() < 3.0);
     }
 
     #[test]
@@ -965,7 +1013,10 @@ pub fn record(
             yaw: vio.yaw,
             ..pose
         });
-        let img = scene.render(&pose, &k, rng.random_range(0.7..1.3), 0.015, i as u64);
+        let mut img = scene.render(&pose, &k, rng.random_range(0.7..1.3), 0.015, i as u64);
+        // Motion blur of a 1/60 s exposure: turning smears the image sideways.
+        let blur_px = (dyaw.abs() / dt * k.fx / 60.0).round() as usize;
+        motion_blur_horizontal(&mut img, blur_px);
         let depth = scene.floorplan_depth(&pose, &k, 40, 15.0);
         let rays: Vec<f32> = (0..11)
             .map(|j| {
