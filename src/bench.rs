@@ -156,22 +156,6 @@ fn pool(threads: usize) -> Result<rayon::ThreadPool> {
         .map_err(|e| Error::invalid("threads", e.to_string()))
 }
 
-/// Rays as the camera at grid cell (row, col), orientation `o` would see them:
-/// the DESDF's own, i.e. perfect observations.
-fn rays_at(d: &Desdf, row: usize, col: usize, o: usize, v: usize) -> Vec<f32> {
-    let on = d.geometry().orientations;
-    let c = (v as i64 - 1) / 2;
-    (0..v)
-        .map(|k| {
-            d.get(
-                row,
-                col,
-                ((o as i64 + c - k as i64).rem_euclid(on as i64)) as usize,
-            )
-        })
-        .collect()
-}
-
 /// Measures the DESDF build and the filter step on `map`; calls `emit` with each
 /// figure as soon as it is measured.
 pub fn run(
@@ -232,7 +216,7 @@ pub fn run(
         }
         best
     };
-    let rays = rays_at(&desdf, r0, c0, 0, 11);
+    let rays = desdf.rays_at(r0, c0, 0, 11);
     let motion = GridMotion::new(0.3, 0.0, 0.1);
     let bytes_per_voxel = 30.0; // likelihood 10, transition 16, estimate 4: see README.
     for &threads in &opts.threads {
@@ -286,7 +270,7 @@ pub fn run(
         f.set_gaussian(&center, 0.3, 10f64.to_radians())?;
         for k in 0..opts.step_runs + 2 {
             let o = k % g.orientations;
-            let r = rays_at(&desdf, r0, c0, o, 11);
+            let r = desdf.rays_at(r0, c0, o, 11);
             let m = GridMotion::new(0.0, 0.0, g.orientation_step());
             let t = Instant::now();
             let active = f.active_window().cells() * g.orientations;

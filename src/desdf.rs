@@ -304,6 +304,18 @@ impl Desdf {
         }
     }
 
+    /// The `count` rays (odd) a camera at grid cell (row, col) facing bin `o`
+    /// would see, left to right in the grid's sense, one bin apart: ray k looks
+    /// (c − k) bins anticlockwise of `o`, c = (count − 1)/2 — what
+    /// [`crate::HistogramFilter::update`] compares with. Metres.
+    pub fn rays_at(&self, row: usize, col: usize, o: usize, count: usize) -> Vec<f32> {
+        let on = self.geometry.orientations as i64;
+        let c = (count as i64 - 1) / 2;
+        (0..count as i64)
+            .map(|k| self.get(row, col, (o as i64 + c - k).rem_euclid(on) as usize))
+            .collect()
+    }
+
     /// The distances as (H, W, O) `f32` metres, row-major with orientation
     /// fastest: the reference's layout.
     pub fn to_hwo_metres(&self) -> Vec<f32> {

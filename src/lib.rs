@@ -24,7 +24,8 @@
 //!
 //! // One observation: 11 ray distances in metres, left to right, 10° apart.
 //! let g = *desdf.geometry();
-//! let mut rays: Vec<f32> = (0..11).map(|k| desdf.get(60, 90, (5 + 36 - k) % 36)).collect();
+//! let mut rays = desdf.rays_at(60, 90, 0, 11);
+
 //! g.rays_to_grid_order(&mut rays);
 //! let report = filter.update(&rays)?;
 //! assert!(!report.collapsed);

@@ -43,14 +43,10 @@ fn small_map() -> Floorplan {
 /// The DESDF's rays at a grid pose (nearest cell and bin): a perfect observation.
 fn rays_at(f: &HistogramFilter, p: &GridPose) -> Vec<f32> {
     let g = f.geometry();
-    let (r, c) = (p.row.round() as usize, p.col.round() as usize);
     let o = (p.theta / g.orientation_step()).round() as i64;
-    (0..11)
-        .map(|k| {
-            f.desdf()
-                .get(r, c, (o + 5 - k).rem_euclid(g.orientations as i64) as usize)
-        })
-        .collect()
+    let o = o.rem_euclid(g.orientations as i64) as usize;
+    f.desdf()
+        .rays_at(p.row.round() as usize, p.col.round() as usize, o, 11)
 }
 
 #[test]

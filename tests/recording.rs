@@ -67,10 +67,9 @@ fn labels_agree_with_the_desdf_at_the_true_pose() {
         // The DESDF at the nearest cell and bin.
         let gp = g.world_to_grid(&truth);
         let (row, col) = (gp.row.round() as usize, gp.col.round() as usize);
-        let o = (gp.theta / g.orientation_step()).round() as i64;
-        for (k, ray) in rays.iter().enumerate() {
-            let want = d.get(row, col, (o + 5 - k as i64).rem_euclid(36) as usize) as f64;
-            errs.push((ray.min(10.0) - want).abs());
+        let o = ((gp.theta / g.orientation_step()).round() as i64).rem_euclid(36) as usize;
+        for (ray, want) in rays.iter().zip(d.rays_at(row, col, o, 11)) {
+            errs.push((ray.min(10.0) - want as f64).abs());
         }
     }
     errs.sort_by(|a, b| a.partial_cmp(b).unwrap());
