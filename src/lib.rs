@@ -43,16 +43,20 @@
 #![warn(missing_docs)]
 
 pub mod bench;
+pub mod camera;
 pub mod desdf;
 pub mod error;
 pub mod filter;
 pub mod floorplan;
 pub mod geometry;
+pub mod gravity;
 pub mod grid;
 pub mod layout;
+pub mod rays;
 pub mod recording;
 pub mod sim;
 
+pub use camera::{ImageView, Intrinsics, PixelFormat};
 pub use desdf::{Desdf, DesdfParams, Progress};
 pub use error::{Error, Result};
 pub use filter::{

@@ -35,38 +35,7 @@ pub const SCHEMA: &str = "f3loc.recording";
 /// The format version this build reads and writes.
 pub const VERSION: u32 = 1;
 
-/// Pinhole intrinsics of the recorded images, pixels.
-#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
-pub struct Intrinsics {
-    /// Focal length along x, pixels.
-    pub fx: f64,
-    /// Focal length along y, pixels.
-    pub fy: f64,
-    /// Principal point x (column), pixels, from the left edge of the image.
-    pub cx: f64,
-    /// Principal point y (row), pixels, from the top edge.
-    pub cy: f64,
-    /// Image width, pixels.
-    pub width: u32,
-    /// Image height, pixels.
-    pub height: u32,
-}
-
-impl Intrinsics {
-    fn validate(&self) -> std::result::Result<(), String> {
-        let v = [self.fx, self.fy, self.cx, self.cy];
-        if v.iter().any(|x| !x.is_finite()) || self.fx <= 0.0 || self.fy <= 0.0 {
-            return Err("camera: fx, fy must be positive and fx, fy, cx, cy finite".into());
-        }
-        if self.width == 0 || self.height == 0 || self.width > 16384 || self.height > 16384 {
-            return Err(format!(
-                "camera: {} x {} is not a usable image size",
-                self.width, self.height
-            ));
-        }
-        Ok(())
-    }
-}
+pub use crate::camera::Intrinsics;
 
 /// The header of a recording (`session.json`).
 #[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
