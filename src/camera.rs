@@ -120,8 +120,12 @@ pub struct ImageView<'a> {
     height: u32,
     stride: usize,
     format: PixelFormat,
-    chroma: &'a [u8],
+    /// U (Cb) and V (Cr) samples: sample (i, j) of the half-resolution chroma
+    /// grid is at `j · chroma_stride + i · chroma_step` in each.
+    u: &'a [u8],
+    v: &'a [u8],
     chroma_stride: usize,
+    chroma_step: usize,
 }
 
 impl<'a> ImageView<'a> {
@@ -158,8 +162,10 @@ impl<'a> ImageView<'a> {
             height,
             stride,
             format,
-            chroma: &[],
+            u: &[],
+            v: &[],
             chroma_stride: 0,
+            chroma_step: 0,
         };
         view.check_plane(
             "image",
@@ -191,18 +197,61 @@ impl<'a> ImageView<'a> {
                 format!("{} is not a semi-planar YUV format", format.name()),
             ));
         }
+        let (first, second) = (uv, uv.get(1..).unwrap_or(&[]));
+        let (u, v) = if format == PixelFormat::Nv12 {
+            (first, second)
+        } else {
+            (second, first)
+        };
+        Self::yuv420(y, y_stride, u, v, uv_stride, 2, width, height, format)
+    }
+
+    /// A YUV 4:2:0 image from the three planes as Android's `YUV_420_888`
+    /// gives them (`Image.getPlanes()`): Y with its row stride, and U and V,
+    /// each with the chroma row stride and pixel stride (2 for interleaved
+    /// planes, 1 for planar I420). `format` (NV12 or NV21) only names it.
+    /// Each chroma plane must hold `row_stride · (⌈h/2⌉ − 1) + pixel_stride ·
+    /// (⌈w/2⌉ − 1) + 1` bytes (Android's V buffer ends on the last V byte).
+    #[allow(clippy::too_many_arguments)]
+    pub fn yuv420(
+        y: &'a [u8],
+        y_stride: usize,
+        u: &'a [u8],
+        v: &'a [u8],
+        uv_row_stride: usize,
+        uv_pixel_stride: usize,
+        width: u32,
+        height: u32,
+        format: PixelFormat,
+    ) -> Result<ImageView<'a>> {
+        if !format.is_yuv() {
+            return Err(Error::invalid(
+                "format",
+                format!("{} is not a YUV 4:2:0 format", format.name()),
+            ));
+        }
+        if uv_pixel_stride == 0 || uv_pixel_stride > 4 {
+            return Err(Error::invalid(
+                "uv_pixel_stride",
+                format!("{uv_pixel_stride}: expected 1 (planar) or 2 (interleaved)"),
+            ));
+        }
         let view = ImageView {
             data: y,
             width,
             height,
             stride: y_stride,
             format,
-            chroma: uv,
-            chroma_stride: uv_stride,
+            u,
+            v,
+            chroma_stride: uv_row_stride,
+            chroma_step: uv_pixel_stride,
         };
         view.check_plane("image", y, y_stride, width as usize, height as usize)?;
         let (cw, ch) = (width.div_ceil(2) as usize, height.div_ceil(2) as usize);
-        view.check_plane("chroma", uv, uv_stride, 2 * cw, ch)?;
+        let row = uv_pixel_stride * (cw - 1) + 1;
+        view.check_plane("chroma U", u, uv_row_stride, row, ch)?;
+        view.check_plane("chroma V", v, uv_row_stride, row, ch)?;
         Ok(view)
     }
 
@@ -273,16 +322,8 @@ impl<'a> ImageView<'a> {
             }
             PixelFormat::Nv12 | PixelFormat::Nv21 => {
                 let y = d[v * self.stride + u] as f32;
-                let j = (v / 2) * self.chroma_stride + (u / 2) * 2;
-                let (a, b) = (
-                    self.chroma[j] as f32 - 128.0,
-                    self.chroma[j + 1] as f32 - 128.0,
-                );
-                let (cb, cr) = if self.format == PixelFormat::Nv12 {
-                    (a, b)
-                } else {
-                    (b, a)
-                };
+                let j = (v / 2) * self.chroma_stride + (u / 2) * self.chroma_step;
+                let (cb, cr) = (self.u[j] as f32 - 128.0, self.v[j] as f32 - 128.0);
                 [
                     y + 1.402 * cr,
                     y - 0.344_136 * cb - 0.714_136 * cr,
@@ -310,6 +351,18 @@ mod tests {
         assert!(ImageView::new(&yuv, 10, 8, 10, PixelFormat::Nv21).is_ok());
         assert!(ImageView::new(&yuv[..119], 10, 8, 10, PixelFormat::Nv21).is_err());
         assert!(ImageView::semi_planar(&yuv, 10, &yuv, 10, 10, 8, PixelFormat::Rgb8).is_err());
+        // Android's V plane of an NV21 image ends on the last V byte.
+        let (y, vu) = yuv.split_at(80);
+        assert!(
+            ImageView::yuv420(y, 10, &vu[1..], &vu[..39], 10, 2, 10, 8, PixelFormat::Nv21).is_ok()
+        );
+        assert!(
+            ImageView::yuv420(y, 10, &vu[1..], &vu[..38], 10, 2, 10, 8, PixelFormat::Nv21).is_err()
+        );
+        // Planar I420: pixel stride 1, rows of 5.
+        assert!(
+            ImageView::yuv420(y, 10, &vu[..20], &vu[20..], 5, 1, 10, 8, PixelFormat::Nv12).is_ok()
+        );
     }
 
     #[test]

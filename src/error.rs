@@ -76,6 +76,17 @@ pub enum Error {
         message: String,
     },
 
+    /// An observation model could not be loaded or run: a missing or invalid
+    /// manifest or ONNX file, inputs or outputs other than the manifest
+    /// promises, or no ONNX Runtime library.
+    #[error("model {path}: {message}")]
+    Model {
+        /// The manifest or model file (or the runtime library).
+        path: PathBuf,
+        /// What is wrong and what was expected.
+        message: String,
+    },
+
     /// An argument is out of its documented range (NaN, negative, wrong size, ...).
 
     #[error("invalid argument `{name}`: {message}")]
@@ -92,6 +103,13 @@ impl Error {
         Error::Io {
             path: path.into(),
             source,
+        }
+    }
+
+    pub(crate) fn model(path: impl Into<PathBuf>, message: impl Into<String>) -> Self {
+        Error::Model {
+            path: path.into(),
+            message: message.into(),
         }
     }
 

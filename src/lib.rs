@@ -44,6 +44,7 @@
 
 pub mod bench;
 pub mod camera;
+pub mod capi;
 pub mod desdf;
 pub mod error;
 pub mod filter;
@@ -51,10 +52,18 @@ pub mod floorplan;
 pub mod geometry;
 pub mod gravity;
 pub mod grid;
+pub mod jni_camera;
 pub mod layout;
+pub mod localizer;
+pub mod model;
+pub mod picture;
 pub mod rays;
 pub mod recording;
+pub mod replay;
 pub mod sim;
+pub mod uniffi_api;
+
+uniffi::setup_scaffolding!();
 
 pub use camera::{ImageView, Intrinsics, PixelFormat};
 pub use desdf::{Desdf, DesdfParams, Progress};
@@ -65,3 +74,6 @@ pub use filter::{
 pub use floorplan::{Cell, Floorplan, MemoryBudget};
 pub use geometry::{GridMotion, GridPose, Motion2, Pose2};
 pub use grid::{Convention, GridGeometry};
+pub use localizer::{
+    CameraFrame, Localizer, LocalizerConfig, Location, StateReason, TrackingState, VioDelta,
+};

@@ -93,6 +93,58 @@ enum Command {
         #[arg(long, default_value_t = 0.1)]
         resolution: f64,
     },
+    /// Run a recording through the localizer: per-frame estimates, the paper's
+    /// metrics when the recording has ground truth, time per stage.
+    Replay {
+        /// The recording's directory.
+        recording: PathBuf,
+        /// The model directory (holding mono.json) or a manifest; default: the bundled models.
+        #[arg(long)]
+        models: Option<PathBuf>,
+        /// Write estimates.csv, estimates.jsonl, trajectory.png and posterior pictures here.
+        #[arg(long)]
+        out: Option<PathBuf>,
+        /// The floorplan, when not the recording's own (map_server YAML).
+        #[arg(long)]
+        map: Option<PathBuf>,
+        /// Draw the posterior at these frames (comma-separated).
+        #[arg(long, value_delimiter = ',')]
+        posterior: Vec<u64>,
+        /// Threads of the network.
+        #[arg(long, default_value_t = 1)]
+        threads: usize,
+        /// A JSON file with localizer settings (`LocalizerConfig`'s fields; missing ones take defaults).
+        #[arg(long)]
+        config: Option<PathBuf>,
+        /// End with one JSON object on its own line (and print frames as JSON lines).
+        #[arg(long)]
+        json: bool,
+    },
+    /// Evaluate many recordings (directories, searched recursively) as the paper's Table 3.
+    Eval {
+        /// Recordings, or directories holding recordings.
+        #[arg(required = true)]
+        dirs: Vec<PathBuf>,
+        /// The model directory or manifest; default: the bundled models.
+        #[arg(long)]
+        models: Option<PathBuf>,
+        /// Threads of the network.
+        #[arg(long, default_value_t = 1)]
+        threads: usize,
+        /// A JSON file with localizer settings (`LocalizerConfig`'s fields; missing ones take defaults).
+        #[arg(long)]
+        config: Option<PathBuf>,
+        /// End with one JSON object on its own line.
+        #[arg(long)]
+        json: bool,
+    },
+    /// Localize the bundled recording on its bundled floorplan with the default
+    /// models, printing the estimates as they converge and writing pictures.
+    Demo {
+        /// Where the pictures and estimates go.
+        #[arg(long, default_value = "target/demo")]
+        out: PathBuf,
+    },
     /// Measure the DESDF build and one filter step (median time, peak memory).
     Bench {
         /// A map_server YAML, or a PNG with --resolution.
@@ -130,8 +182,192 @@ fn budget(mb: f64) -> Result<MemoryBudget, String> {
     })
 }
 
+fn localizer_config(
+    models: Option<PathBuf>,
+    threads: usize,
+    config: Option<&PathBuf>,
+) -> Result<f3loc::LocalizerConfig, String> {
+    let mut c = match config {
+        Some(p) => {
+            let text = std::fs::read_to_string(p).map_err(|e| format!("{}: {e}", p.display()))?;
+            serde_json::from_str(&text).map_err(|e| format!("{}: {e}", p.display()))?
+        }
+        None => f3loc::LocalizerConfig::default(),
+    };
+    if let Some(m) = models {
+        c.model = if m.is_dir() { m.join("mono.json") } else { m };
+    }
+    c.runtime.intra_threads = threads;
+    Ok(c)
+}
+
+fn state_name(l: &f3loc::Location) -> String {
+    match l.state {
+        f3loc::TrackingState::Localizing { modes } => format!("localizing ({modes} modes)"),
+        s => serde_json::to_value(s)
+            .ok()
+            .and_then(|v| v["state"].as_str().map(String::from))
+            .unwrap_or_default(),
+    }
+}
+
+fn print_summary(s: &f3loc::replay::ReplaySummary) {
+    let b = |v: Option<bool>| {
+        v.map(|v| if v { "yes" } else { "no" }.to_string())
+            .unwrap_or_else(|| "-".into())
+    };
+    println!(
+        "{}: {} frames, {} keyframes; success at 0.5 m: {}, at 1 m: {}; RMSE (last 10): {}; first fix within 1 m: {}",
+        s.recording,
+        s.frames,
+        s.keyframes,
+        b(s.success_05m),
+        b(s.success_1m),
+        s.rmse_last10_m.map(|v| format!("{v:.3} m")).unwrap_or_else(|| "-".into()),
+        s.first_fix_frame.map(|v| format!("frame {v}")).unwrap_or_else(|| "never".into()),
+    );
+    let t = &s.stages_ms;
+    println!(
+        "time per keyframe {:.2} ms (alignment {:.2}, inference {:.2}, likelihood {:.2}, transition {:.2}, estimate {:.2}); between keyframes {:.3} ms per frame",
+        s.ms_per_keyframe, t.align_ms, t.inference_ms, t.likelihood_ms, t.transition_ms, t.estimate_ms, s.ms_per_frame_between_keyframes
+    );
+}
+
 fn run(cli: Cli) -> Result<(), String> {
     match cli.command {
+        Command::Replay {
+            recording,
+            models,
+            out,
+            map,
+            posterior,
+            threads,
+            config,
+            json,
+        } => {
+            let opts = f3loc::replay::ReplayOptions {
+                config: localizer_config(models, threads, config.as_ref())?,
+                out,
+                posterior_frames: posterior,
+                floorplan: map,
+            };
+            let (summary, _) = f3loc::replay::replay(&recording, &opts, |r| {
+                if json {
+                    println!("{}", serde_json::to_string(r).expect("frame serialises"));
+                } else if r.location.keyframe {
+                    let l = &r.location;
+                    println!(
+                        "frame {:>4}  x {:>7.2} y {:>7.2} yaw {:>7.1}°  ±{:.2} m  {}{}",
+                        l.frame,
+                        l.pose.x,
+                        l.pose.y,
+                        l.pose.yaw.to_degrees(),
+                        l.horizontal_accuracy_m,
+                        state_name(l),
+                        r.error_m
+                            .map(|e| format!("  error {e:.2} m"))
+                            .unwrap_or_default()
+                    );
+                }
+            })
+            .map_err(|e| e.to_string())?;
+            if json {
+                println!(
+                    "{}",
+                    serde_json::to_string(&summary).expect("summary serialises")
+                );
+            } else {
+                print_summary(&summary);
+            }
+            Ok(())
+        }
+        Command::Eval {
+            dirs,
+            models,
+            threads,
+            config,
+            json,
+        } => {
+            let recs = f3loc::replay::find_recordings(&dirs).map_err(|e| e.to_string())?;
+            if recs.is_empty() {
+                return Err("no recordings (directories with a session.json) found".into());
+            }
+            let opts = f3loc::replay::ReplayOptions {
+                config: localizer_config(models, threads, config.as_ref())?,
+                ..Default::default()
+            };
+            let mut all = Vec::new();
+            for r in &recs {
+                let (s, _) = f3loc::replay::replay(r, &opts, |_| {}).map_err(|e| e.to_string())?;
+                if json {
+                    println!("{}", serde_json::to_string(&s).expect("summary serialises"));
+                } else {
+                    print_summary(&s);
+                }
+                all.push(s);
+            }
+            let agg = f3loc::replay::aggregate(&all);
+            if json {
+                println!(
+                    "{}",
+                    serde_json::to_string(&agg).expect("summary serialises")
+                );
+            } else {
+                println!(
+                    "{} recordings: success at 1 m {:.1} %, at 0.5 m {:.1} %; RMSE of the successful {}, of all {:.3} m; {:.2} ms per keyframe",
+                    agg.recordings,
+                    100.0 * agg.success_1m_rate,
+                    100.0 * agg.success_05m_rate,
+                    agg.rmse_succeeded_m.map(|v| format!("{v:.3} m")).unwrap_or_else(|| "-".into()),
+                    agg.rmse_all_m,
+                    agg.ms_per_keyframe
+                );
+            }
+            Ok(())
+        }
+        Command::Demo { out } => {
+            let recording = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("tests/data/demo_small");
+            let opts = f3loc::replay::ReplayOptions {
+                config: localizer_config(None, 1, None)?,
+                out: Some(out.clone()),
+                posterior_frames: vec![0, 10, 30, 60, 120],
+                floorplan: None,
+            };
+            println!(
+                "localizing {} with {}",
+                recording.display(),
+                opts.config.model.display()
+            );
+            let mut last_state = String::new();
+            let (summary, _) = f3loc::replay::replay(&recording, &opts, |r| {
+                let l = &r.location;
+                let state = state_name(l);
+                if l.keyframe && (state != last_state || l.frame % 10 == 0) {
+                    println!(
+                        "frame {:>4}  x {:>6.2} y {:>6.2} yaw {:>6.1}°  ±{:.2} m  {:<22}{}{}",
+                        l.frame,
+                        l.pose.x,
+                        l.pose.y,
+                        l.pose.yaw.to_degrees(),
+                        l.horizontal_accuracy_m,
+                        state,
+                        r.error_m
+                            .map(|e| format!("  error {e:.2} m"))
+                            .unwrap_or_default(),
+                        if l.hint.is_empty() {
+                            String::new()
+                        } else {
+                            format!("  ({})", l.hint)
+                        }
+                    );
+                    last_state = state;
+                }
+            })
+            .map_err(|e| e.to_string())?;
+            print_summary(&summary);
+            println!("pictures and estimates in {}", out.display());
+            Ok(())
+        }
         Command::Desdf {
             map,
             out,

@@ -548,6 +548,94 @@ impl HistogramFilter {
         Ok(())
     }
 
+    /// Mixes a uniform belief into the current one: `p ← (1 − fraction)·p +
+    /// fraction·uniform` over the allowed cells (AMCL's recovery: mass
+    /// re-injected everywhere when the evidence stops fitting, so a kidnapped
+    /// or wrongly converged filter can find the true pose again).
+    pub fn inject_uniform(&mut self, fraction: f64) -> Result<()> {
+        if !(fraction.is_finite() && (0.0..=1.0).contains(&fraction)) {
+            return Err(Error::invalid(
+                "fraction",
+                format!("{fraction} is outside [0, 1]"),
+            ));
+        }
+        if fraction == 0.0 {
+            return Ok(());
+        }
+        let g = self.g;
+        let (on, cols) = (g.orientations, g.cols);
+        let u = fraction / (self.mask.count as f64 * on as f64);
+        let keep = (1.0 - fraction) * self.scale;
+        let w = self.active;
+        let mut total = 0.0f64;
+        for r in 0..g.rows {
+            let row_active = r >= w.r0 && r < w.r1;
+            for o in 0..on {
+                let at = (r * on + o) * cols;
+                for c in 0..cols {
+                    let a = self.mask.allowed[r * cols + c] as f64;
+                    let p = if row_active && c >= w.c0 && c < w.c1 {
+                        self.belief[at + c] as f64 * keep
+                    } else {
+                        0.0
+                    };
+                    let v = (p + u * a) as f32;
+                    self.belief[at + c] = v;
+                    total += v as f64;
+                }
+            }
+        }
+        self.adopt_belief(total);
+        Ok(())
+    }
+
+    /// An external position fix (a scanned marker, a known entrance): the belief
+    /// is multiplied by a Gaussian of standard deviation `sigma_m` metres around
+    /// the grid position (row, col), headings untouched. When the fix
+    /// contradicts the belief (less than 10⁻⁶ of it within reach), the belief
+    /// restarts as that Gaussian with all headings equally likely.
+    pub fn apply_position_fix(&mut self, row: f64, col: f64, sigma_m: f64) -> Result<()> {
+        if !(row.is_finite() && col.is_finite() && sigma_m.is_finite() && sigma_m > 0.0) {
+            return Err(Error::invalid(
+                "fix",
+                "position must be finite and its accuracy positive",
+            ));
+        }
+        let g = self.g;
+        let (on, cols) = (g.orientations, g.cols);
+        let sc = (sigma_m / g.cell_size).max(0.3);
+        let w = self.active;
+        let mut total = 0.0f64;
+        let mut weighted = vec![0f32; self.belief.len()];
+        for r in w.r0..w.r1 {
+            for c in w.c0..w.c1 {
+                let d2 = (r as f64 - row).powi(2) + (c as f64 - col).powi(2);
+                let k = (-0.5 * d2 / (sc * sc)).exp();
+                if k < 1e-12 {
+                    continue;
+                }
+                for o in 0..on {
+                    let i = (r * on + o) * cols + c;
+                    let v = (self.belief[i] as f64 * self.scale * k) as f32;
+                    weighted[i] = v;
+                    total += v as f64;
+                }
+            }
+        }
+        // `total` is the fraction of the belief the fix keeps (k ≤ 1).
+        if !(total >= 1e-6) {
+            let center = crate::geometry::GridPose {
+                row,
+                col,
+                theta: 0.0,
+            };
+            return self.set_gaussian(&center, sigma_m, 1e3);
+        }
+        self.belief = weighted;
+        self.adopt_belief(total);
+        Ok(())
+    }
+
     #[inline]
     fn in_active(&self, row: usize, col: usize) -> bool {
         let w = self.active;

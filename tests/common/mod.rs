@@ -1,5 +1,7 @@
+#![allow(dead_code)]
 //! Helpers shared by the integration tests.
 
+use std::io::Write;
 use std::path::Path;
 
 /// Reads a NumPy `.npy` file of float32 or float64 values: (shape, values as f64).
@@ -17,4 +19,37 @@ pub fn read_npy(path: &Path) -> (Vec<u64>, Vec<f64>) {
         _ => npy.into_vec::<f64>().unwrap(),
     };
     (shape, data)
+}
+
+/// Writes the raw frame file `tests/c/frames.h` (and the Kotlin test) reads, from `frames` frames of a recording.
+pub fn write_frames(rec_dir: &Path, frames: usize, out: &Path) {
+    let rec = f3loc::recording::Recording::open(rec_dir).unwrap();
+    let k = rec.header().camera;
+    let all: Vec<_> = rec
+        .frames()
+        .unwrap()
+        .take(frames)
+        .map(|f| f.unwrap())
+        .collect();
+    let mut w = std::io::BufWriter::new(std::fs::File::create(out).unwrap());
+    w.write_all(b"F3LF").unwrap();
+    for v in [all.len() as u32, k.width, k.height] {
+        w.write_all(&v.to_le_bytes()).unwrap();
+    }
+    for v in [k.fx, k.fy, k.cx, k.cy] {
+        w.write_all(&v.to_le_bytes()).unwrap();
+    }
+    let mut prev = None;
+    for f in &all {
+        let d = prev
+            .map(|p| f3loc::VioDelta::between(&p, &f.vio))
+            .unwrap_or(f3loc::VioDelta::IDENTITY);
+        prev = Some(f.vio);
+        let truth = f.truth.map(|t| [t.x, t.y, t.yaw]).unwrap_or([f64::NAN; 3]);
+        let vals = [&[f.t][..], &f.gravity, &d.translation, &d.rotation, &truth].concat();
+        for v in vals {
+            w.write_all(&v.to_le_bytes()).unwrap();
+        }
+        w.write_all(&rec.load_image(f).unwrap().data).unwrap();
+    }
 }

@@ -1,0 +1,52 @@
+package org.f3loc;
+
+import java.nio.ByteBuffer;
+
+/**
+ * Camera frames straight from {@code android.media.Image} / CameraX {@code ImageProxy}
+ * planes into the localizer, without copying them (the planes' direct ByteBuffers are
+ * read in place by native code).
+ *
+ * <p>A handle comes from {@code FloorplanLocalizer.cameraHandle()} (shares the Kotlin
+ * object: its listener hears about these frames) or from {@link #create}; give it back
+ * with {@link #release}. Using a handle after releasing it is undefined behaviour.
+ *
+ * <p>Units and frames: timestamps in seconds; intrinsics {fx, fy, cx, cy} in pixels of
+ * the image; gravity {x, y, z} in the camera frame of the image (x right, y down, z
+ * forward; any magnitude, e.g. from {@code Sensor.TYPE_GRAVITY} rotated into the camera
+ * frame); motion {tx, ty, tz, qx, qy, qz, qw}: the pose of this frame's camera in the
+ * previous frame's camera (ARCore's {@code Camera.getPose()} of the previous frame,
+ * inverted, composed with this one's), metres.
+ *
+ * <p>Each push returns {@code double[11]}: frame, timestamp, x, y (metres, floorplan
+ * frame), yaw (radians, counter-clockwise from +x), horizontal accuracy (m), heading
+ * accuracy (rad), state (0 initializing, 1 localizing, 2 tracking, 3 lost), modes,
+ * reason, keyframe (0/1). Bad input throws {@link IllegalArgumentException} and leaves
+ * the localizer unchanged; other failures throw {@link IllegalStateException}.
+ */
+public final class CameraPath {
+  private CameraPath() {}
+
+  /** Index of each value in the returned estimate array. */
+  public static final int FRAME = 0, TIMESTAMP = 1, X = 2, Y = 3, YAW = 4, ACCURACY = 5,
+      HEADING_ACCURACY = 6, STATE = 7, MODES = 8, REASON = 9, KEYFRAME = 10;
+
+  /** A standalone localizer for a map_server YAML; {@code modelPath} may be null. */
+  public static native long create(String mapYaml, String modelPath, int threads);
+
+  /** Gives a handle back; 0 is ignored. */
+  public static native void release(long handle);
+
+  /**
+   * A {@code YUV_420_888} image as {@code Image.getPlanes()} gives it: the Y plane and
+   * its row stride, the U and V planes with their (shared) row and pixel strides.
+   */
+  public static native double[] pushYuv420(long handle, double timestampS, ByteBuffer y,
+      int yRowStride, ByteBuffer u, ByteBuffer v, int uvRowStride, int uvPixelStride,
+      int width, int height, double[] intrinsics, double[] gravity, double[] motion);
+
+  /** An RGBA image in a direct ByteBuffer with its row stride in bytes. */
+  public static native double[] pushRgba(long handle, double timestampS, ByteBuffer rgba,
+      int rowStride, int width, int height, double[] intrinsics, double[] gravity,
+      double[] motion);
+}

@@ -1,0 +1,94 @@
+/* Localizes a recorded session through the C API (include/f3loc.h) and checks
+ * the error paths. Usage: localize MAP_YAML FRAMES_FILE [CREATE_DESTROY_LOOPS]
+ * Exit status 0 when the last 10 frames are within 1 m of the ground truth. */
+#include <math.h>
+#include <stdio.h>
+#include <string.h>
+
+#include "f3loc.h"
+#include "frames.h"
+
+#define CHECK(cond, ...)                   \
+  do {                                     \
+    if (!(cond)) {                         \
+      fprintf(stderr, "FAILED: " __VA_ARGS__); \
+      fprintf(stderr, "\n");               \
+      return 1;                            \
+    }                                      \
+  } while (0)
+
+int main(int argc, char **argv) {
+  TestFrames frames;
+  F3locLocalizer *loc = NULL;
+  F3locConfig config;
+  F3locEstimate est;
+  F3locStatus s;
+  uint32_t i, within = 0;
+  int loops = argc > 3 ? atoi(argv[3]) : 0;
+  CHECK(argc >= 3, "usage: localize MAP_YAML FRAMES_FILE [LOOPS]");
+  CHECK(read_frames(argv[2], &frames) == 0, "cannot read %s", argv[2]);
+  printf("f3loc %s, %u frames of %u x %u\n", f3loc_version(), frames.count, frames.width, frames.height);
+
+  /* Creation errors come back with a message and a NULL handle. */
+  s = f3loc_localizer_create("/nonexistent/map.yaml", NULL, &loc);
+  CHECK(s == F3LOC_STATUS_IO && loc == NULL, "missing map gave %d", (int)s);
+  CHECK(strlen(f3loc_last_error()) > 0, "no message for a missing map");
+  CHECK(f3loc_localizer_create(argv[1], NULL, NULL) == F3LOC_STATUS_NULL_POINTER, "NULL out");
+
+  /* Create and destroy repeatedly (leak check under valgrind/ASan). */
+  for (i = 0; i < (uint32_t)loops; i++) {
+    CHECK(f3loc_localizer_create(argv[1], NULL, &loc) == F3LOC_STATUS_OK, "create: %s", f3loc_last_error());
+    f3loc_localizer_destroy(loc);
+    loc = NULL;
+  }
+
+  CHECK(f3loc_config_default(&config) == F3LOC_STATUS_OK, "config");
+  config.threads = 1;
+  s = f3loc_localizer_create(argv[1], &config, &loc);
+  CHECK(s == F3LOC_STATUS_OK && loc != NULL, "create: %s", f3loc_last_error());
+  CHECK(f3loc_localizer_estimate(loc, &est) == F3LOC_STATUS_INVALID_ARGUMENT, "estimate before any frame");
+
+  for (i = 0; i < frames.count; i++) {
+    const TestFrame *fr = &frames.frames[i];
+    F3locImage img;
+    F3locIntrinsics k = {frames.fx, frames.fy, frames.cx, frames.cy};
+    F3locVioDelta d;
+    memset(&img, 0, sizeof img);
+    img.data = fr->rgb;
+    img.data_len = (size_t)frames.width * frames.height * 3;
+    img.width = frames.width;
+    img.height = frames.height;
+    img.stride = (size_t)frames.width * 3;
+    img.format = F3LOC_PIXEL_FORMAT_RGB8;
+    memcpy(d.translation, fr->translation, sizeof d.translation);
+    memcpy(d.rotation, fr->rotation, sizeof d.rotation);
+
+    if (i == 5) {
+      /* Bad input is refused with a message and changes nothing. */
+      double nan_g[3] = {NAN, 9.8, 0.0};
+      F3locImage bad = img;
+      bad.stride -= 1;
+      CHECK(f3loc_localizer_push_frame(loc, fr->t, &img, &k, nan_g, &d, &est) == F3LOC_STATUS_INVALID_ARGUMENT, "NaN gravity");
+      CHECK(strstr(f3loc_localizer_last_error(loc), "gravity") != NULL, "message: %s", f3loc_localizer_last_error(loc));
+      CHECK(f3loc_localizer_push_frame(loc, fr->t, &bad, &k, fr->gravity, &d, &est) == F3LOC_STATUS_INVALID_ARGUMENT, "bad stride");
+      CHECK(f3loc_localizer_push_frame(NULL, fr->t, &img, &k, fr->gravity, &d, &est) == F3LOC_STATUS_NULL_POINTER, "NULL handle");
+      CHECK(f3loc_localizer_push_frame(loc, fr->t, NULL, &k, fr->gravity, &d, &est) == F3LOC_STATUS_NULL_POINTER, "NULL image");
+    }
+    s = f3loc_localizer_push_frame(loc, fr->t, &img, &k, fr->gravity, &d, &est);
+    CHECK(s == F3LOC_STATUS_OK, "frame %u: %s", i, f3loc_localizer_last_error(loc));
+    if (i + 10 >= frames.count && !isnan(fr->truth[0])) {
+      double e = hypot(est.x - fr->truth[0], est.y - fr->truth[1]);
+      within += e <= 1.0;
+    }
+    if (est.keyframe && i % 20 == 0)
+      printf("frame %3u: x %.2f y %.2f yaw %.2f +-%.2f m state %d %s\n", i, est.x, est.y, est.yaw,
+             est.horizontal_accuracy_m, (int)est.state, f3loc_reason_hint(est.reason));
+  }
+  CHECK(f3loc_localizer_estimate(loc, &est) == F3LOC_STATUS_OK, "estimate");
+  printf("final: x %.2f y %.2f, state %d; %u of the last 10 frames within 1 m\n", est.x, est.y, (int)est.state, within);
+  CHECK(f3loc_localizer_reset(loc) == F3LOC_STATUS_OK, "reset");
+  f3loc_localizer_destroy(loc);
+  f3loc_localizer_destroy(NULL);
+  free_frames(&frames);
+  return within == 10 ? 0 : 2;
+}

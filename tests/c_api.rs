@@ -1,0 +1,157 @@
+//! C and C++ programs (`tests/c/`) localize a recorded session through
+//! `include/f3loc.h`, linked against the shared and the static library, built
+//! with `-Wall -Werror`; the C program also runs under valgrind (no errors, no
+//! definite leaks).
+//!
+//! Needs `cargo build --release` first (cargo test does not build the cdylib
+//! and staticlib) and ONNX Runtime (`tools/fetch-onnxruntime.sh`).
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+mod common;
+use common::write_frames;
+
+fn root() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+}
+
+fn lib_dir() -> PathBuf {
+    let d = root().join("target/release");
+    assert!(
+        d.join("libf3loc.so").is_file() && d.join("libf3loc.a").is_file(),
+        "target/release/libf3loc.so and libf3loc.a are missing: run `cargo build --release` before the tests"
+    );
+    d
+}
+
+fn compile(compiler: &str, src: &str, out: &Path, link: &[&str], extra: &[&str]) {
+    let mut c = Command::new(compiler);
+    c.args(["-Wall", "-Wextra", "-Werror", "-O1", "-g"])
+        .args(extra)
+        .arg("-I")
+        .arg(root().join("include"))
+        .arg("-I")
+        .arg(root().join("tests/c"))
+        .arg(root().join("tests/c").join(src))
+        .arg("-o")
+        .arg(out)
+        .args(link)
+        .arg("-lm");
+    let o = c.output().unwrap();
+    assert!(
+        o.status.success(),
+        "{compiler} {src}: {}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+}
+
+fn run(cmd: &mut Command) -> (i32, String) {
+    let o = cmd.output().unwrap();
+    let text = format!(
+        "{}{}",
+        String::from_utf8_lossy(&o.stdout),
+        String::from_utf8_lossy(&o.stderr)
+    );
+    println!("{text}");
+    (o.status.code().unwrap_or(-1), text)
+}
+
+fn map() -> PathBuf {
+    root().join("tests/data/demo_small/map/map.yaml")
+}
+
+#[test]
+fn c_program_localizes_through_the_shared_library() {
+    let lib = lib_dir();
+    let dir = tempfile::tempdir().unwrap();
+    let frames = dir.path().join("frames.bin");
+    write_frames(&root().join("tests/data/demo_small"), 200, &frames);
+    let exe = dir.path().join("localize");
+    let rpath = format!("-Wl,-rpath,{}", lib.display());
+    let l = format!("-L{}", lib.display());
+    compile(
+        "gcc",
+        "localize.c",
+        &exe,
+        &[&l, &rpath, "-lf3loc"],
+        &["-std=c99"],
+    );
+    let (code, text) = run(Command::new(&exe).arg(map()).arg(&frames).arg("3"));
+    assert_eq!(code, 0, "{text}");
+}
+
+#[test]
+fn c_and_cpp_programs_localize_through_the_static_library() {
+    let lib = lib_dir();
+    let dir = tempfile::tempdir().unwrap();
+    let frames = dir.path().join("frames.bin");
+    write_frames(&root().join("tests/data/demo_small"), 200, &frames);
+    let a = lib.join("libf3loc.a");
+    let a = a.to_str().unwrap();
+    let exe = dir.path().join("localize_static");
+    compile(
+        "gcc",
+        "localize.c",
+        &exe,
+        &[a, "-lpthread", "-ldl"],
+        &["-std=c99"],
+    );
+    let (code, text) = run(Command::new(&exe).arg(map()).arg(&frames));
+    assert_eq!(code, 0, "{text}");
+    let exe = dir.path().join("localize_cpp");
+    compile(
+        "g++",
+        "localize.cpp",
+        &exe,
+        &[a, "-lpthread", "-ldl"],
+        &["-std=c++17"],
+    );
+    let (code, text) = run(Command::new(&exe).arg(map()).arg(&frames));
+    assert_eq!(code, 0, "{text}");
+}
+
+#[test]
+fn c_program_is_clean_under_valgrind() {
+    if Command::new("valgrind").arg("--version").output().is_err() {
+        eprintln!("valgrind is not installed: skipped");
+        return;
+    }
+    let lib = lib_dir();
+    let dir = tempfile::tempdir().unwrap();
+    let frames = dir.path().join("frames.bin");
+    // A short stretch: valgrind runs the network ~50x slower.
+    write_frames(&root().join("tests/data/demo_small"), 25, &frames);
+    let exe = dir.path().join("localize");
+    let rpath = format!("-Wl,-rpath,{}", lib.display());
+    let l = format!("-L{}", lib.display());
+    compile(
+        "gcc",
+        "localize.c",
+        &exe,
+        &[&l, &rpath, "-lf3loc"],
+        &["-std=c99"],
+    );
+    let (code, text) = run(Command::new("valgrind")
+        .args([
+            "--error-exitcode=99",
+            "--leak-check=full",
+            "--errors-for-leak-kinds=definite",
+            "--show-leak-kinds=definite",
+        ])
+        .arg(format!(
+            "--suppressions={}",
+            root().join("tests/c/valgrind.supp").display()
+        ))
+        .arg(&exe)
+        .arg(map())
+        .arg(&frames)
+        .arg("2"));
+    // 0 or 2 (too few frames to converge); 99 would be a memory error or leak.
+    assert!(code == 0 || code == 2, "valgrind: exit {code}\n{text}");
+    assert!(
+        text.contains("definitely lost: 0 bytes") || text.contains("no leaks are possible"),
+        "{text}"
+    );
+    assert!(text.contains("ERROR SUMMARY: 0 errors"), "{text}");
+}

@@ -1,0 +1,84 @@
+// The uniffi Kotlin bindings on the host JVM (JNA): localize a recorded session,
+// with a listener that hears estimates on the SDK's thread, one that throws, and
+// bad input that comes back as LocalizerException.
+// Usage: java ... LocalizeTestKt MAP_YAML FRAMES_FILE
+import java.io.BufferedInputStream
+import java.io.DataInputStream
+import java.io.FileInputStream
+import java.util.concurrent.CountDownLatch
+import java.util.concurrent.TimeUnit
+import java.util.concurrent.atomic.AtomicInteger
+import uniffi.f3loc.*
+
+fun DataInputStream.d(): Double = java.lang.Double.longBitsToDouble(java.lang.Long.reverseBytes(readLong()))
+fun DataInputStream.i(): Int = Integer.reverseBytes(readInt())
+
+class Recorder : LocalizerListener {
+    val estimates = AtomicInteger(0)
+    val changes = AtomicInteger(0)
+    @Volatile var offCallerThread = true
+    val caller = Thread.currentThread()
+    val firstTracking = CountDownLatch(1)
+    override fun onEstimate(estimate: LocationEstimate) {
+        if (Thread.currentThread() === caller) offCallerThread = false
+        estimates.incrementAndGet()
+    }
+    override fun onStateChanged(state: LocalizationState, reason: LocalizationReason, hint: String) {
+        changes.incrementAndGet()
+        if (state == LocalizationState.TRACKING) firstTracking.countDown()
+        // A listener that throws must not break the localizer.
+        throw IllegalStateException("listener failure on purpose")
+    }
+}
+
+fun main(args: Array<String>) {
+    val input = DataInputStream(BufferedInputStream(FileInputStream(args[1])))
+    val magic = ByteArray(4)
+    input.readFully(magic)
+    val count = input.i(); val w = input.i(); val h = input.i()
+    val fx = input.d(); val fy = input.d(); val cx = input.d(); val cy = input.d()
+    println("f3loc ${f3locVersion()}: $count frames of $w x $h")
+    val settings = defaultSettings().copy(threads = 1u)
+    try {
+        FloorplanLocalizer("/nonexistent/map.yaml", settings)
+        error("a missing map was accepted")
+    } catch (e: LocalizerException.Io) {
+        println("missing map: ${e.message}")
+    }
+    val loc = FloorplanLocalizer(args[0], settings)
+    val rec = Recorder()
+    loc.setListener(rec)
+    check(loc.estimate() == null)
+    var within = 0
+    var refused = false
+    for (i in 0 until count) {
+        val t = input.d()
+        val g = DoubleArray(3) { input.d() }
+        val m = DoubleArray(7) { input.d() }
+        val truth = DoubleArray(3) { input.d() }
+        val rgb = ByteArray(w * h * 3)
+        input.readFully(rgb)
+        val img = CameraImage(rgb, w.toUInt(), h.toUInt(), (w * 3).toUInt(), ImageFormat.RGB8, fx, fy, cx, cy)
+        val motion = TrackerMotion(m[0], m[1], m[2], m[3], m[4], m[5], m[6])
+        if (i == 4) {
+            try {
+                loc.pushFrame(t, img, Double.NaN, 9.8, 0.0, motion)
+            } catch (e: LocalizerException.InvalidArgument) {
+                refused = e.message!!.contains("gravity")
+                println("refused as expected: ${e.message}")
+            }
+        }
+        val e = loc.pushFrame(t, img, g[0], g[1], g[2], motion)
+        if (i + 10 >= count && Math.hypot(e.x - truth[0], e.y - truth[1]) <= 1.0) within++
+        if (e.keyframe && i % 40 == 0) println("frame $i: x ${"%.2f".format(e.x)} y ${"%.2f".format(e.y)} ${e.state} ${e.hint}")
+    }
+    check(rec.firstTracking.await(10, TimeUnit.SECONDS)) { "the listener never heard of tracking" }
+    Thread.sleep(200)
+    println("Kotlin: $within of the last 10 frames within 1 m; listener: ${rec.estimates.get()} estimates, ${rec.changes.get()} state changes, off the caller's thread: ${rec.offCallerThread}")
+    loc.setListener(null)
+    loc.close()
+    check(refused) { "NaN gravity was not refused" }
+    check(rec.offCallerThread) { "the listener ran on the caller's thread" }
+    check(rec.estimates.get() > 0 && rec.changes.get() > 0)
+    check(within == 10) { "not localized" }
+}
