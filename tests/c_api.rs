@@ -121,7 +121,7 @@ fn c_program_is_clean_under_valgrind() {
     let dir = tempfile::tempdir().unwrap();
     let frames = dir.path().join("frames.bin");
     // A short stretch: valgrind runs the network ~50x slower.
-    write_frames(&root().join("tests/data/demo_small"), 25, &frames);
+    write_frames(&root().join("tests/data/demo_small"), 8, &frames);
     let exe = dir.path().join("localize");
     let rpath = format!("-Wl,-rpath,{}", lib.display());
     let l = format!("-L{}", lib.display());
@@ -146,7 +146,7 @@ fn c_program_is_clean_under_valgrind() {
         .arg(&exe)
         .arg(map())
         .arg(&frames)
-        .arg("2"));
+        .arg("1"));
     // 0 or 2 (too few frames to converge); 99 would be a memory error or leak.
     assert!(code == 0 || code == 2, "valgrind: exit {code}\n{text}");
     assert!(

@@ -234,7 +234,11 @@ fn posterior_row_impl<const FMA: bool>(
     let n = b.len();
     let (lik, mask) = (&lik[..n], &mask[..n]);
     for j in 0..n {
-        b[j] = b[j] * lik[j] * scale * mask[j];
+        // Below the pruning threshold a probability counts as zero; storing
+        // the zero keeps the belief free of denormals, which the transition's
+        // convolutions would otherwise turn into a slow path on x86.
+        let v = b[j] * lik[j] * scale * mask[j];
+        b[j] = if v >= thr { v } else { 0.0 };
     }
     marginal_row_impl::<FMA>(b, o, marg, maxv, argo);
     let (lo, hi) = extent(b, thr);

@@ -7,7 +7,10 @@
 //! orientations. Both steps renormalise, so the volume neither underflows nor
 //! drifts over any number of steps. Only the rectangle that holds the mass is
 //! processed: cells whose every value is below `prune_below` (10⁻¹⁵ of the
-//! total by default) fall out of it and count as zero.
+//! total by default) fall out of it and count as zero; the observation update
+//! stores every such value (and anything below 10⁻³⁰) as an exact zero, which
+//! keeps denormals, slow on x86, out of the belief (`prune_below = 0` keeps
+//! every value, denormals included).
 //!
 //! Layout and threads: for each grid row, one run of columns per orientation
 //! (the DESDF's layout too), so a row of every orientation is one contiguous
@@ -140,7 +143,9 @@ pub struct FilterConfig {
     /// The motion update.
     pub transition: TransitionModel,
     /// Cells whose probabilities all fall below this fraction of the total leave
-    /// the processed window and count as zero (default 10⁻¹⁵; 0 keeps every cell).
+    /// the processed window and count as zero, and single probabilities below
+    /// it (and below 10⁻³⁰) are stored as zero by the observation update
+    /// (default 10⁻¹⁵; 0 keeps every value).
     pub prune_below: f64,
 
     /// Estimate extraction.
@@ -705,7 +710,14 @@ impl HistogramFilter {
         let block = on * cols;
         let scale = self.scale as f32;
         // Threshold in stored units: the new stored values are p·L and sum to z ≈ last_z.
-        let thr = (self.config.prune_below * self.last_z) as f32;
+        // Voxels below it become exact zeros (never below 10⁻³⁰, so that no
+        // denormal reaches the transition's convolutions), unless pruning is
+        // off (prune_below = 0 keeps every value).
+        let thr = if self.config.prune_below > 0.0 {
+            ((self.config.prune_below * self.last_z) as f32).max(1e-30)
+        } else {
+            0.0
+        };
         let allowed = &self.mask.allowed;
         let pool = &self.pool;
         let desdf = &self.desdf;
