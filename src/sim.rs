@@ -773,47 +773,6 @@ pub struct SimSummary {
     pub path_m: f64,
 }
 
-/// Converts a rotation matrix (columns are the camera axes) to a unit quaternion [x, y, z, w].
-fn quaternion(m: [[f64; 3]; 3]) -> [f64; 4] {
-    // m[r][c] row-major here.
-    let tr = m[0][0] + m[1][1] + m[2][2];
-    let q = if tr > 0.0 {
-        let s = (tr + 1.0).sqrt() * 2.0;
-        [
-            (m[2][1] - m[1][2]) / s,
-            (m[0][2] - m[2][0]) / s,
-            (m[1][0] - m[0][1]) / s,
-            0.25 * s,
-        ]
-    } else if m[0][0] > m[1][1] && m[0][0] > m[2][2] {
-        let s = (1.0 + m[0][0] - m[1][1] - m[2][2]).sqrt() * 2.0;
-        [
-            0.25 * s,
-            (m[0][1] + m[1][0]) / s,
-            (m[0][2] + m[2][0]) / s,
-            (m[2][1] - m[1][2]) / s,
-        ]
-    } else if m[1][1] > m[2][2] {
-        let s = (1.0 + m[1][1] - m[0][0] - m[2][2]).sqrt() * 2.0;
-        [
-            (m[0][1] + m[1][0]) / s,
-            0.25 * s,
-            (m[1][2] + m[2][1]) / s,
-            (m[0][2] - m[2][0]) / s,
-        ]
-    } else {
-        let s = (1.0 + m[2][2] - m[0][0] - m[1][1]).sqrt() * 2.0;
-        [
-            (m[0][2] + m[2][0]) / s,
-            (m[1][2] + m[2][1]) / s,
-            0.25 * s,
-            (m[1][0] - m[0][1]) / s,
-        ]
-    };
-    let n = q.iter().map(|v| v * v).sum::<f64>().sqrt();
-    [q[0] / n, q[1] / n, q[2] / n, q[3] / n]
-}
-
 /// The tracker pose (ARKit/ARCore convention, see `crate::recording`) of a
 /// camera held as `pose` in a planar tracker frame (X, Y, Z up): world =
 /// (X, Z, −Y), camera axes x right, y up, looking along −z.
@@ -832,7 +791,7 @@ pub fn vio_pose_of(pose: &CameraPose) -> crate::recording::VioPose {
     ];
     crate::recording::VioPose {
         p: [pose.x, pose.z, -pose.y],
-        q: quaternion(m),
+        q: crate::geometry::quaternion_from_rotation(m),
     }
 }
 
