@@ -515,20 +515,16 @@ pub extern "C" fn f3loc_last_error() -> *const c_char {
 /// A short hint a UI can show for `reason` (static storage, UTF-8).
 #[no_mangle]
 pub extern "C" fn f3loc_reason_hint(reason: F3locReason) -> *const c_char {
-    let s: &'static str = match reason {
-        F3locReason::F3locReasonNone => "\0",
-        F3locReason::F3locReasonNotEnoughFrames => {
-            "point the camera at the walls and walk a few steps\0"
-        }
-        F3locReason::F3locReasonAmbiguous => {
-            "walk a few steps or turn around slowly so more of the walls are seen\0"
-        }
-        F3locReason::F3locReasonUncertain => "keep walking with the camera pointing ahead\0",
-        F3locReason::F3locReasonViewsDoNotFit => "walk a few steps; localization is restarting\0",
-        F3locReason::F3locReasonTooTilted => "hold the phone more upright\0",
-        F3locReason::F3locReasonRestarted => "walk a few steps; localization restarted\0",
+    let r = match reason {
+        F3locReason::F3locReasonNone => StateReason::None,
+        F3locReason::F3locReasonNotEnoughFrames => StateReason::NotEnoughFrames,
+        F3locReason::F3locReasonAmbiguous => StateReason::Ambiguous,
+        F3locReason::F3locReasonUncertain => StateReason::Uncertain,
+        F3locReason::F3locReasonViewsDoNotFit => StateReason::ViewsDoNotFit,
+        F3locReason::F3locReasonTooTilted => StateReason::TooTilted,
+        F3locReason::F3locReasonRestarted => StateReason::Restarted,
     };
-    s.as_ptr().cast()
+    r.hint_c().as_ptr()
 }
 
 unsafe fn image_view<'a>(img: &F3locImage) -> Result<ImageView<'a>, (F3locStatus, String)> {

@@ -321,16 +321,21 @@ pub enum StateReason {
 impl StateReason {
     /// A short hint a UI can show.
     pub fn hint(self) -> &'static str {
+        self.hint_c().to_str().unwrap_or("")
+    }
+
+    /// The hint as a NUL-terminated string (for the C ABI).
+    pub fn hint_c(self) -> &'static std::ffi::CStr {
         match self {
-            StateReason::None => "",
-            StateReason::NotEnoughFrames => "point the camera at the walls and walk a few steps",
+            StateReason::None => c"",
+            StateReason::NotEnoughFrames => c"point the camera at the walls and walk a few steps",
             StateReason::Ambiguous => {
-                "walk a few steps or turn around slowly so more of the walls are seen"
+                c"walk a few steps or turn around slowly so more of the walls are seen"
             }
-            StateReason::Uncertain => "keep walking with the camera pointing ahead",
-            StateReason::ViewsDoNotFit => "walk a few steps; localization is restarting",
-            StateReason::TooTilted => "hold the phone more upright",
-            StateReason::Restarted => "walk a few steps; localization restarted",
+            StateReason::Uncertain => c"keep walking with the camera pointing ahead",
+            StateReason::ViewsDoNotFit => c"walk a few steps; localization is restarting",
+            StateReason::TooTilted => c"hold the phone more upright",
+            StateReason::Restarted => c"walk a few steps; localization restarted",
         }
     }
 }
