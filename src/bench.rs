@@ -130,6 +130,8 @@ pub struct BenchOptions {
     pub step_runs: usize,
     /// Thread counts to measure (e.g. `[1, available]`).
     pub threads: Vec<usize>,
+    /// The likelihood's door model (matters only on a map with a door layer).
+    pub doors: crate::filter::DoorModel,
 }
 
 impl Default for BenchOptions {
@@ -145,6 +147,7 @@ impl Default for BenchOptions {
             desdf_runs: 3,
             step_runs: 15,
             threads,
+            doors: Default::default(),
         }
     }
 }
@@ -218,11 +221,15 @@ pub fn run(
     };
     let rays = desdf.rays_at(r0, c0, 0, 11);
     let motion = GridMotion::new(0.3, 0.0, 0.1);
+    let config = FilterConfig {
+        doors: opts.doors,
+        ..FilterConfig::default()
+    };
     let bytes_per_voxel = 30.0; // likelihood 10, transition 16, estimate 4: see README.
     for &threads in &opts.threads {
         let p = pool(threads)?;
         // Spread: reset to uniform before each step (not timed).
-        let mut f = HistogramFilter::new(desdf.clone(), mask.clone(), FilterConfig::default())?;
+        let mut f = HistogramFilter::new(desdf.clone(), mask.clone(), config)?;
         let mut times = Vec::new();
         reset_peak_memory();
         let mut voxels = 0;
@@ -257,7 +264,7 @@ pub fn run(
         // Converged: a belief concentrated around the camera (σ 0.3 m, 10°), as
         // after tracking; perfect rays; turning in place by one bin per step.
         drop(f);
-        let mut f = HistogramFilter::new(desdf.clone(), mask.clone(), FilterConfig::default())?;
+        let mut f = HistogramFilter::new(desdf.clone(), mask.clone(), config)?;
 
         let mut times = Vec::new();
         reset_peak_memory();

@@ -11,6 +11,12 @@
 //! ([`Desdf::from_metres_hwo`]).
 
 //!
+//! Doors: on a floorplan with a door layer ([`Floorplan::has_doors`]) the
+//! distances above are those with every door open (door cells let rays pass),
+//! and [`DoorDistances`] adds, only where it differs, the distance with every
+//! door closed (rays stop at the first door cell): 6 bytes per differing
+//! (cell, orientation) plus 4 bytes per (row, orientation).
+//!
 //! Two ray casters ([`Convention`]):
 //! * **centre** (default): rays from the cell centre, exact grid traversal
 //!   (Amanatides–Woo); the start cell counts; a ray through a corner between two
@@ -122,6 +128,66 @@ pub struct Desdf {
     max_range_m: f64,
     map_checksum: u32,
     data: Data,
+    doors: Option<DoorDistances>,
+}
+
+/// The distances with every door closed where they differ from the open ones,
+/// sparse by (row, orientation): for plane row `k = row * O + o`, entries
+/// `ptr[k]..ptr[k + 1]` hold the grid columns (ascending) and the closed
+/// distances in millimetres.
+#[derive(Debug, Clone, PartialEq)]
+pub struct DoorDistances {
+    ptr: Vec<u32>,
+    col: Vec<u32>,
+    mm: Vec<u16>,
+}
+
+impl DoorDistances {
+    /// The entries of grid row `row`, orientation `o`: (columns, closed
+    /// distances in millimetres), columns ascending.
+    #[inline]
+    pub fn entries(&self, row: usize, o: usize, orientations: usize) -> (&[u32], &[u16]) {
+        let k = row * orientations + o;
+        let (a, b) = (self.ptr[k] as usize, self.ptr[k + 1] as usize);
+        (&self.col[a..b], &self.mm[a..b])
+    }
+
+    /// Whether grid row `row` has any entry, in any orientation.
+    #[inline]
+    pub fn row_has_entries(&self, row: usize, orientations: usize) -> bool {
+        self.ptr[row * orientations] != self.ptr[(row + 1) * orientations]
+    }
+
+    /// Number of (cell, orientation) pairs whose closed distance differs.
+    pub fn len(&self) -> usize {
+        self.col.len()
+    }
+
+    /// Whether no distance differs (the doors are out of every ray's reach).
+    pub fn is_empty(&self) -> bool {
+        self.col.is_empty()
+    }
+
+    /// Bytes held.
+    pub fn heap_bytes(&self) -> usize {
+        self.ptr.len() * 4 + self.col.len() * 4 + self.mm.len() * 2
+    }
+
+    fn from_rows(rows: Vec<Vec<(u32, u16)>>) -> DoorDistances {
+        let n: usize = rows.iter().map(|r| r.len()).sum();
+        let mut ptr = Vec::with_capacity(rows.len() + 1);
+        let mut col = Vec::with_capacity(n);
+        let mut mm = Vec::with_capacity(n);
+        ptr.push(0u32);
+        for r in rows {
+            for (c, d) in r {
+                col.push(c);
+                mm.push(d);
+            }
+            ptr.push(col.len() as u32);
+        }
+        DoorDistances { ptr, col, mm }
+    }
 }
 
 /// A borrowed plane-ordered view of DESDF distances, in the storage's units.
@@ -183,49 +249,66 @@ impl Desdf {
         let done = AtomicUsize::new(0);
         let every = (total / 200).max(1);
         let max_mm = (params.max_range_m * 1000.0).round() as u16;
-        match params.convention {
+        let closed_map = map.has_doors().then(|| map.with_doors_closed(|_| true));
+        let (open, closed) = match params.convention {
+            Convention::Centre => (Blocking::up(map), closed_map.as_ref().map(Blocking::up)),
+            Convention::Reference => (Blocking::down(map), closed_map.as_ref().map(Blocking::down)),
+        };
+        let res = map.resolution();
+        let max_cells = params.max_range_m / res;
+        let dirs: Vec<(f64, f64)> = (0..o_n)
+            .map(|o| {
+                let th = o as f64 * std::f64::consts::TAU / o_n as f64;
+                (th.cos(), th.sin())
+            })
+            .collect();
+        let convention = params.convention;
+        let cast_row = |blk: &Blocking, i: usize, o: usize, out: &mut [u16]| match convention {
             Convention::Centre => {
-                let blk = Blocking::up(map);
-                let max_cells = params.max_range_m / map.resolution();
-                let dirs: Vec<(f64, f64)> = (0..o_n)
-                    .map(|o| {
-                        let th = o as f64 * std::f64::consts::TAU / o_n as f64;
-                        (th.cos(), th.sin())
-                    })
-                    .collect();
-                data.par_chunks_mut(cols).enumerate().for_each(|(k, out)| {
-                    let (i, o) = (k / o_n, k % o_n);
-                    let (c, s) = dirs[o];
-                    let y0 = (i as f64 + 0.5) * factor as f64;
-                    for (j, v) in out.iter_mut().enumerate() {
-                        let x0 = (j as f64 + 0.5) * factor as f64;
-                        let d = blk.cast_centre(x0, y0, c, s, max_cells);
-                        *v = ((d * map.resolution() * 1000.0).round() as u16).min(max_mm);
-                    }
-                    tick(&done, every, total, progress);
-                });
+                let (c, s) = dirs[o];
+                let y0 = (i as f64 + 0.5) * factor as f64;
+                for (j, v) in out.iter_mut().enumerate() {
+                    let x0 = (j as f64 + 0.5) * factor as f64;
+                    let d = blk.cast_centre(x0, y0, c, s, max_cells);
+                    *v = ((d * res * 1000.0).round() as u16).min(max_mm);
+                }
             }
             Convention::Reference => {
-                let blk = Blocking::down(map);
-                let max_px = params.max_range_m / map.resolution();
-                data.par_chunks_mut(cols).enumerate().for_each(|(k, out)| {
-                    let (i, o) = (k / o_n, k % o_n);
-                    let theta = o as f64 / o_n as f64 * std::f64::consts::PI * 2.0;
-                    for (j, v) in out.iter_mut().enumerate() {
-                        let pos = [(i * factor) as f64, (j * factor) as f64];
-                        let d = blk.cast_reference(pos, theta, max_px);
-                        *v = ((d.min(max_px) * map.resolution() * 1000.0).round() as u16)
-                            .min(max_mm);
-                    }
-                    tick(&done, every, total, progress);
-                });
+                let theta = o as f64 / o_n as f64 * std::f64::consts::PI * 2.0;
+                for (j, v) in out.iter_mut().enumerate() {
+                    let pos = [(i * factor) as f64, (j * factor) as f64];
+                    let d = blk.cast_reference(pos, theta, max_cells);
+                    *v = ((d.min(max_cells) * res * 1000.0).round() as u16).min(max_mm);
+                }
             }
-        }
+        };
+        let diffs: Vec<Vec<(u32, u16)>> = data
+            .par_chunks_mut(cols)
+            .enumerate()
+            .map(|(k, out)| {
+                let (i, o) = (k / o_n, k % o_n);
+                cast_row(&open, i, o, out);
+                let mut diff = Vec::new();
+                if let Some(cb) = &closed {
+                    let mut shut = vec![0u16; cols];
+                    cast_row(cb, i, o, &mut shut);
+                    for (j, (a, b)) in out.iter().zip(&shut).enumerate() {
+                        if a != b {
+                            diff.push((j as u32, *b));
+                        }
+                    }
+                }
+                tick(&done, every, total, progress);
+                diff
+            })
+            .collect();
+        let doors = closed.is_some().then(|| DoorDistances::from_rows(diffs));
         Ok(Desdf {
             geometry,
             max_range_m: params.max_range_m,
             map_checksum: map.checksum(),
             data: Data::Mm(data),
+            doors,
         })
     }
 
@@ -263,6 +346,7 @@ impl Desdf {
             max_range_m,
             map_checksum: 0,
             data: Data::M(data),
+            doors: None,
         })
     }
 
@@ -285,12 +369,40 @@ impl Desdf {
             Data::M(v) => DesdfData::Metres(v),
         }
     }
-    /// Bytes held by the distances.
+    /// Bytes held by the distances (the door distances included).
     pub fn heap_bytes(&self) -> usize {
-        match &self.data {
+        let d = self.doors.as_ref().map_or(0, |d| d.heap_bytes());
+        d + match &self.data {
             Data::Mm(v) => v.len() * 2,
             Data::M(v) => v.len() * 4,
         }
+    }
+
+    /// The distances with every door closed, where they differ from
+    /// [`Desdf::get`]; `None` when the floorplan had no door layer.
+    pub fn doors(&self) -> Option<&DoorDistances> {
+        self.doors.as_ref()
+    }
+
+    /// The distance in metres at grid cell (row, col) for bin `o` with every
+    /// door closed (equal to [`Desdf::get`] without doors).
+    pub fn get_closed(&self, row: usize, col: usize, o: usize) -> f32 {
+        if let Some(d) = &self.doors {
+            let (cols, mm) = d.entries(row, o, self.geometry.orientations);
+            if let Ok(k) = cols.binary_search(&(col as u32)) {
+                return mm[k] as f32 * 0.001;
+            }
+        }
+        self.get(row, col, o)
+    }
+
+    /// As [`Desdf::rays_at`], with every door closed.
+    pub fn rays_at_closed(&self, row: usize, col: usize, o: usize, count: usize) -> Vec<f32> {
+        let on = self.geometry.orientations as i64;
+        let c = (count as i64 - 1) / 2;
+        (0..count as i64)
+            .map(|k| self.get_closed(row, col, (o as i64 + c - k).rem_euclid(on) as usize))
+            .collect()
     }
 
     /// The distance in metres at grid cell (row, col) for orientation bin `o`.
@@ -365,12 +477,27 @@ impl Desdf {
         for v in mm.iter() {
             payload.extend_from_slice(&v.to_le_bytes());
         }
+        let mut door_payload = Vec::new();
+        if let Some(d) = &self.doors {
+            door_payload.reserve(d.heap_bytes());
+            for v in &d.ptr {
+                door_payload.extend_from_slice(&v.to_le_bytes());
+            }
+            for v in &d.col {
+                door_payload.extend_from_slice(&v.to_le_bytes());
+            }
+            for v in &d.mm {
+                door_payload.extend_from_slice(&v.to_le_bytes());
+            }
+        }
         let header = CacheHeader {
             geometry: self.geometry,
             max_range_m: self.max_range_m,
             map_checksum: self.map_checksum,
             payload_bytes: payload.len() as u64,
             payload_crc32: crc32fast::hash(&payload),
+            door_entries: self.doors.as_ref().map(|d| d.len() as u64),
+            door_crc32: self.doors.as_ref().map(|_| crc32fast::hash(&door_payload)),
         };
         let hjson = serde_json::to_vec(&header).expect("header serialises");
         let tmp = path.with_extension("tmp");
@@ -381,6 +508,7 @@ impl Desdf {
             f.write_all(&(hjson.len() as u32).to_le_bytes())?;
             f.write_all(&hjson)?;
             f.write_all(&payload)?;
+            f.write_all(&door_payload)?;
             f.flush()?;
             drop(f);
             std::fs::rename(&tmp, path)
@@ -406,9 +534,9 @@ impl Desdf {
             return Err(bad("not an f3loc DESDF cache (bad magic)".into()));
         }
         let version = u32::from_le_bytes(pre[8..12].try_into().unwrap());
-        if version != CACHE_VERSION {
+        if !(1..=CACHE_VERSION).contains(&version) {
             return Err(bad(format!(
-                "format version {version}, this build reads version {CACHE_VERSION}"
+                "format version {version}, this build reads versions 1 ..= {CACHE_VERSION}"
             )));
         }
         let hlen = u32::from_le_bytes(pre[12..16].try_into().unwrap()) as u64;
@@ -419,6 +547,11 @@ impl Desdf {
         f.read_exact(&mut hbuf).map_err(|e| Error::io(path, e))?;
         let header: CacheHeader =
             serde_json::from_slice(&hbuf).map_err(|e| bad(format!("corrupt header: {e}")))?;
+        if version == 1 && header.door_entries.is_some() {
+            return Err(bad(
+                "corrupt header: door distances in a version 1 file".into()
+            ));
+        }
         let g = header.geometry;
         let n = (g.rows as u64)
             .checked_mul(g.cols as u64)
@@ -430,14 +563,26 @@ impl Desdf {
                 header.payload_bytes, g.rows, g.cols, g.orientations
             )));
         }
-        if file_len != 16 + hlen + header.payload_bytes {
+        let plane_rows = g.rows as u64 * g.orientations as u64;
+        let door_bytes = match header.door_entries {
+            None => 0,
+            Some(e) if e <= n => (plane_rows + 1) * 4 + e * 6,
+            Some(e) => {
+                return Err(bad(format!(
+                    "corrupt header: {e} door entries for {n} distances"
+                )))
+            }
+        };
+        let expected = 16 + hlen + header.payload_bytes + door_bytes;
+        if file_len != expected {
             return Err(bad(format!(
-                "truncated: {} bytes, expected {}",
-                file_len,
-                16 + hlen + header.payload_bytes
+                "truncated or padded: {file_len} bytes, expected {expected}"
             )));
         }
-        budget.check(|| format!("the DESDF cache {}", path.display()), n * 2)?;
+        budget.check(
+            || format!("the DESDF cache {}", path.display()),
+            n * 2 + door_bytes,
+        )?;
         let mut payload = vec![0u8; header.payload_bytes as usize];
         f.read_exact(&mut payload).map_err(|e| Error::io(path, e))?;
         if crc32fast::hash(&payload) != header.payload_crc32 {
@@ -453,11 +598,39 @@ impl Desdf {
         {
             return Err(bad("distances exceed the recorded maximum range".into()));
         }
+        let doors = match header.door_entries {
+            None => None,
+            Some(e) => {
+                let mut dbuf = vec![0u8; door_bytes as usize];
+                f.read_exact(&mut dbuf).map_err(|e| Error::io(path, e))?;
+                if Some(crc32fast::hash(&dbuf)) != header.door_crc32 {
+                    return Err(bad("door checksum mismatch: the file is corrupt".into()));
+                }
+                let u32s = |b: &[u8]| -> Vec<u32> {
+                    b.chunks_exact(4)
+                        .map(|c| u32::from_le_bytes([c[0], c[1], c[2], c[3]]))
+                        .collect()
+                };
+                let np = (plane_rows as usize + 1) * 4;
+                let ne = e as usize;
+                let d = DoorDistances {
+                    ptr: u32s(&dbuf[..np]),
+                    col: u32s(&dbuf[np..np + ne * 4]),
+                    mm: dbuf[np + ne * 4..]
+                        .chunks_exact(2)
+                        .map(|c| u16::from_le_bytes([c[0], c[1]]))
+                        .collect(),
+                };
+                d.validate(g.cols, max_mm as u16).map_err(bad)?;
+                Some(d)
+            }
+        };
         Ok(Desdf {
             geometry: g,
             max_range_m: header.max_range_m,
             map_checksum: header.map_checksum,
             data: Data::Mm(data),
+            doors,
         })
     }
 
@@ -517,7 +690,8 @@ impl Desdf {
 }
 
 const CACHE_MAGIC: &[u8; 8] = b"F3LDESDF";
-const CACHE_VERSION: u32 = 1;
+/// Version 2 added the door distances (version 1 files still load).
+const CACHE_VERSION: u32 = 2;
 
 #[derive(serde::Serialize, serde::Deserialize)]
 struct CacheHeader {
@@ -526,6 +700,38 @@ struct CacheHeader {
     map_checksum: u32,
     payload_bytes: u64,
     payload_crc32: u32,
+    /// Number of door entries; absent without a door layer.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    door_entries: Option<u64>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    door_crc32: Option<u32>,
+}
+
+impl DoorDistances {
+    /// Checks the structure read from a cache: offsets from 0 to the entry
+    /// count, never decreasing; columns ascending within a plane row and
+    /// inside the grid; distances within the maximum range.
+    fn validate(&self, cols: usize, max_mm: u16) -> std::result::Result<(), String> {
+        let n = self.col.len();
+        if self.ptr.first() != Some(&0) || self.ptr.last().map(|v| *v as usize) != Some(n) {
+            return Err("corrupt door distances: offsets do not span the entries".into());
+        }
+        for w in self.ptr.windows(2) {
+            if w[1] < w[0] {
+                return Err("corrupt door distances: offsets decrease".into());
+            }
+            let c = &self.col[w[0] as usize..w[1] as usize];
+            if c.iter().any(|v| *v as usize >= cols) || c.windows(2).any(|p| p[1] <= p[0]) {
+                return Err(
+                    "corrupt door distances: columns out of order or outside the grid".into(),
+                );
+            }
+        }
+        if self.mm.iter().any(|v| *v > max_mm) {
+            return Err("door distances exceed the recorded maximum range".into());
+        }
+        Ok(())
+    }
 }
 
 fn tick(

@@ -93,6 +93,11 @@ pub struct Floorplan {
     resolution: f64,
     origin: Pose2,
     cells: Vec<Cell>,
+    /// The door layer: per cell (image row order) 0 for no door, else the
+    /// 1-based index of the door (a 4-connected group of door cells). Empty when
+    /// the map has no door layer.
+    door_ids: Vec<u32>,
+    doors: usize,
 }
 
 #[derive(serde::Deserialize)]
@@ -105,6 +110,10 @@ struct MapYaml {
     occupied_thresh: Option<serde_yaml::Value>,
     free_thresh: Option<serde_yaml::Value>,
     mode: Option<String>,
+    /// f3loc's door layer: a mask image beside the YAML.
+    doors: Option<String>,
+    /// f3loc's door layer: the grey value that marks door cells in `image`.
+    door_value: Option<serde_yaml::Value>,
 }
 
 fn yaml_number(path: &Path, field: &'static str, v: &serde_yaml::Value) -> Result<f64> {
@@ -157,7 +166,121 @@ impl Floorplan {
             resolution,
             origin,
             cells,
+            door_ids: Vec::new(),
+            doors: 0,
         })
+    }
+
+    /// Adds a door layer: `mask[i]` (image row order, one per cell) marks the
+    /// cells of doors. Door cells become free (the floorplan as drawn has its
+    /// doors open); each 4-connected group of door cells is one door, numbered
+    /// 0, 1, … in image order of its first cell. An IMDF `opening` or a CAD door
+    /// maps onto this by rasterising the door leaf's footprint (the opening's
+    /// segment, as thick as the wall) into the mask. A mask with no door cell
+    /// removes the layer.
+    pub fn with_door_mask(mut self, mask: &[bool]) -> Result<Floorplan> {
+        if mask.len() != self.cells.len() {
+            return Err(Error::invalid(
+                "doors",
+                format!(
+                    "the door mask has {} cells, the {} x {} floorplan {}",
+                    mask.len(),
+                    self.width,
+                    self.height,
+                    self.cells.len()
+                ),
+            ));
+        }
+        let (w, h) = (self.width, self.height);
+        let mut ids = vec![0u32; w * h];
+        let mut n = 0u32;
+        let mut stack = Vec::new();
+        for start in 0..w * h {
+            if !mask[start] || ids[start] != 0 {
+                continue;
+            }
+            n += 1;
+            ids[start] = n;
+            stack.push(start);
+            while let Some(k) = stack.pop() {
+                let (r, c) = (k / w, k % w);
+                let mut visit = |q: usize| {
+                    if mask[q] && ids[q] == 0 {
+                        ids[q] = n;
+                        stack.push(q);
+                    }
+                };
+                if c > 0 {
+                    visit(k - 1);
+                }
+                if c + 1 < w {
+                    visit(k + 1);
+                }
+                if r > 0 {
+                    visit(k - w);
+                }
+                if r + 1 < h {
+                    visit(k + w);
+                }
+            }
+        }
+        if n == 0 {
+            self.door_ids = Vec::new();
+            self.doors = 0;
+            return Ok(self);
+        }
+        for (c, m) in self.cells.iter_mut().zip(mask) {
+            if *m {
+                *c = Cell::Free;
+            }
+        }
+        self.door_ids = ids;
+        self.doors = n as usize;
+        Ok(self)
+    }
+
+    /// Number of doors in the door layer (0 without one).
+    pub fn door_count(&self) -> usize {
+        self.doors
+    }
+
+    /// Whether the map has a door layer with at least one door.
+    pub fn has_doors(&self) -> bool {
+        self.doors > 0
+    }
+
+    /// The door (0-based index) at image row `row` and column `col`, if any.
+    #[inline]
+    pub fn door_at(&self, row: usize, col: usize) -> Option<usize> {
+        match self.door_ids.get(row * self.width + col) {
+            Some(&id) if id > 0 => Some(id as usize - 1),
+            _ => None,
+        }
+    }
+
+    /// The cells (image row order) of each door: `result[d]` lists the flat
+    /// indices `row * width + col` of door `d`.
+    pub fn door_cells(&self) -> Vec<Vec<usize>> {
+        let mut out = vec![Vec::new(); self.doors];
+        for (k, &id) in self.door_ids.iter().enumerate() {
+            if id > 0 {
+                out[id as usize - 1].push(k);
+            }
+        }
+        out
+    }
+
+    /// This floorplan with the doors for which `closed(d)` holds drawn as
+    /// walls (occupied cells). The door layer is kept, so the result still
+    /// knows where its doors are.
+    pub fn with_doors_closed(&self, closed: impl Fn(usize) -> bool) -> Floorplan {
+        let mut out = self.clone();
+        for (c, &id) in out.cells.iter_mut().zip(&self.door_ids) {
+            if id > 0 && closed(id as usize - 1) {
+                *c = Cell::Occupied;
+            }
+        }
+        out
     }
 
     /// Loads a map from a map_server YAML, or from a PNG when `png_resolution`
@@ -271,9 +394,44 @@ impl Floorplan {
                 ))
             }
         };
+        let door_value = match &y.door_value {
+            None => None,
+            Some(v) => match v.as_u64() {
+                Some(d) if d <= 255 => Some(d as u8),
+                _ => {
+                    return Err(field(
+                        "door_value",
+                        "expected a grey value 0 ..= 255".into(),
+                    ))
+                }
+            },
+        };
         let image_path = path.parent().unwrap_or(Path::new(".")).join(&image);
         let img = decode_image(&image_path, budget)?;
-        Ok(Floorplan::classified(
+        let mut door_mask: Option<Vec<bool>> =
+            door_value.map(|d| img.px.iter().map(|&(v, a)| a != 0 && v == d).collect());
+        if let Some(doors) = &y.doors {
+            let dp = path.parent().unwrap_or(Path::new(".")).join(doors);
+            let dimg = decode_image(&dp, budget)?;
+            if (dimg.width, dimg.height) != (img.width, img.height) {
+                return Err(field(
+                    "doors",
+                    format!(
+                        "{} is {} x {}, the floorplan image {} x {}",
+                        dp.display(),
+                        dimg.width,
+                        dimg.height,
+                        img.width,
+                        img.height
+                    ),
+                ));
+            }
+            let m = door_mask.get_or_insert_with(|| vec![false; img.px.len()]);
+            for (k, &(v, a)) in dimg.px.iter().enumerate() {
+                m[k] |= a != 0 && v >= 128;
+            }
+        }
+        let plan = Floorplan::classified(
             path,
             &img,
             resolution,
@@ -311,7 +469,11 @@ impl Floorplan {
                     }
                 }
             },
-        ))
+        );
+        match door_mask {
+            Some(m) => plan.with_door_mask(&m),
+            None => Ok(plan),
+        }
     }
 
     /// Loads a bare occupancy PNG as the reference implementation reads it:
@@ -362,6 +524,8 @@ impl Floorplan {
             resolution,
             origin,
             cells: img.px.iter().map(|&(v, a)| f(v, a)).collect(),
+            door_ids: Vec::new(),
+            doors: 0,
         }
     }
 
@@ -447,7 +611,9 @@ impl Floorplan {
 
     /// Writes the floorplan as a map_server pair: `<stem>.png` (free 255,
     /// occupied 0, unknown 205) and `<stem>.yaml` (trinary, the usual
-    /// thresholds) in `dir`, which is created. Returns the YAML's path.
+    /// thresholds) in `dir`, which is created; with a door layer also
+    /// `<stem>_doors.png` (door cells 255, others 0), named by the YAML's
+    /// `doors` key. Returns the YAML's path.
     pub fn save_map_server(&self, dir: impl AsRef<Path>, stem: &str) -> Result<PathBuf> {
         let dir = dir.as_ref();
         std::fs::create_dir_all(dir).map_err(|e| Error::io(dir, e))?;
@@ -467,13 +633,28 @@ impl Floorplan {
             "image: {stem}.png\nresolution: {}\norigin: [{}, {}, {}]\nnegate: 0\noccupied_thresh: 0.65\nfree_thresh: 0.196\nmode: trinary\n",
             self.resolution, o.x, o.y, o.yaw
         );
+        let text = if self.has_doors() {
+            let dpng = dir.join(format!("{stem}_doors.png"));
+            let w = self.width;
+            let dimg = image::GrayImage::from_fn(self.width as u32, self.height as u32, |x, y| {
+                image::Luma([if self.door_ids[y as usize * w + x as usize] > 0 {
+                    255
+                } else {
+                    0
+                }])
+            });
+            dimg.save(&dpng)
+                .map_err(|e| Error::io(&dpng, std::io::Error::other(e)))?;
+            format!("{text}doors: {stem}_doors.png\n")
+        } else {
+            text
+        };
         std::fs::write(&yaml, text).map_err(|e| Error::io(&yaml, e))?;
         Ok(yaml)
     }
 
-    /// A checksum of the cells, size and resolution: DESDF caches record it to
-
-    /// detect that they belong to another map.
+    /// A checksum of the cells, size, resolution and door layer: DESDF caches
+    /// record it to detect that they belong to another map.
     pub fn checksum(&self) -> u32 {
         let mut h = crc32fast::Hasher::new();
         h.update(&(self.width as u64).to_le_bytes());
@@ -481,6 +662,12 @@ impl Floorplan {
         h.update(&self.resolution.to_le_bytes());
         let bytes: Vec<u8> = self.cells.iter().map(|c| *c as u8).collect();
         h.update(&bytes);
+        // Maps without doors keep the checksum they always had.
+        if self.has_doors() {
+            h.update(b"doors");
+            let d: Vec<u8> = self.door_ids.iter().map(|id| (*id > 0) as u8).collect();
+            h.update(&d);
+        }
         h.finalize()
     }
 }

@@ -75,7 +75,7 @@ pub struct Door {
 /// A generated floorplan and its doors.
 #[derive(Debug, Clone)]
 pub struct Layout {
-    /// The floorplan (origin (0, 0, 0)).
+    /// The floorplan (origin (0, 0, 0)), with the doors as its door layer.
     pub floorplan: Floorplan,
     /// The doors carved into it.
     pub doors: Vec<Door>,
@@ -472,6 +472,12 @@ pub fn generate(params: &LayoutParams, seed: u64) -> Result<Layout> {
             true,
         );
         let doors = g.doors();
+        let mut mask = vec![false; w * h];
+        for d in &doors {
+            for r in d.r0..d.r1 {
+                mask[r * w + d.c0..r * w + d.c1].fill(true);
+            }
+        }
         let fp = Floorplan::from_cells(
             format!("layout-{seed}"),
             w,
@@ -479,7 +485,8 @@ pub fn generate(params: &LayoutParams, seed: u64) -> Result<Layout> {
             p.resolution,
             Pose2::default(),
             g.cells,
-        )?;
+        )?
+        .with_door_mask(&mask)?;
         if free_components(&fp) == 1 {
             return Ok(Layout {
                 floorplan: fp,

@@ -66,10 +66,11 @@ pub mod uniffi_api;
 uniffi::setup_scaffolding!();
 
 pub use camera::{ImageView, Intrinsics, PixelFormat};
-pub use desdf::{Desdf, DesdfParams, Progress};
+pub use desdf::{Desdf, DesdfParams, DoorDistances, Progress};
 pub use error::{Error, Result};
 pub use filter::{
-    Estimate, FilterConfig, GridEstimate, HistogramFilter, MassMask, MotionNoise, TransitionModel,
+    DoorModel, Estimate, FilterConfig, GridEstimate, HistogramFilter, MassMask, MotionNoise,
+    TransitionModel,
 };
 pub use floorplan::{Cell, Floorplan, MemoryBudget};
 pub use geometry::{GridMotion, GridPose, Motion2, Pose2};

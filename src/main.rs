@@ -75,6 +75,12 @@ enum Command {
         /// Image size, WIDTHxHEIGHT pixels.
         #[arg(long = "image-size", default_value = "640x480")]
         image_size: String,
+        /// Fraction of the floorplan's doors (its door layer) closed at the start, 0–1.
+        #[arg(long = "doors-closed", default_value_t = 0.0)]
+        doors_closed: f64,
+        /// Doors opening or closing per minute during the walk.
+        #[arg(long = "door-changes-per-min", default_value_t = 0.0)]
+        door_changes_per_min: f64,
     },
     /// Generate a procedural floorplan (rooms, corridors, doors, halls, L-shapes)
 
@@ -116,6 +122,11 @@ enum Command {
         /// A JSON file with localizer settings (`LocalizerConfig`'s fields; missing ones take defaults).
         #[arg(long)]
         config: Option<PathBuf>,
+        /// How the likelihood treats the floorplan's doors: `best-of` (default;
+        /// a closed door costs nothing), `open` (the floorplan as drawn, the
+        /// reference) or `prior=P` (prior P that a door is closed; 0.5 = best-of).
+        #[arg(long)]
+        doors: Option<String>,
         /// End with one JSON object on its own line (and print frames as JSON lines).
         #[arg(long)]
         json: bool,
@@ -134,6 +145,11 @@ enum Command {
         /// A JSON file with localizer settings (`LocalizerConfig`'s fields; missing ones take defaults).
         #[arg(long)]
         config: Option<PathBuf>,
+        /// How the likelihood treats the floorplan's doors: `best-of` (default;
+        /// a closed door costs nothing), `open` (the floorplan as drawn, the
+        /// reference) or `prior=P` (prior P that a door is closed; 0.5 = best-of).
+        #[arg(long)]
+        doors: Option<String>,
         /// End with one JSON object on its own line.
         #[arg(long)]
         json: bool,
@@ -162,6 +178,9 @@ enum Command {
         /// Timed filter steps per figure.
         #[arg(long = "step-runs", default_value_t = 15)]
         step_runs: usize,
+        /// The likelihood's door model, for a map with a door layer (see `replay --doors`).
+        #[arg(long)]
+        doors: Option<String>,
     },
 }
 
@@ -182,10 +201,27 @@ fn budget(mb: f64) -> Result<MemoryBudget, String> {
     })
 }
 
+/// Parses `--doors`.
+fn door_model(s: &str) -> Result<f3loc::DoorModel, String> {
+    match s {
+        "best-of" => Ok(f3loc::DoorModel::BestOf),
+        "open" => Ok(f3loc::DoorModel::Open),
+        _ => s
+            .strip_prefix("prior=")
+            .and_then(|p| p.parse::<f64>().ok())
+            .filter(|p| (0.0..=1.0).contains(p))
+            .map(|p_closed| f3loc::DoorModel::Prior { p_closed })
+            .ok_or_else(|| {
+                format!("--doors: `{s}` is not best-of, open or prior=P with P in [0, 1]")
+            }),
+    }
+}
+
 fn localizer_config(
     models: Option<PathBuf>,
     threads: usize,
     config: Option<&PathBuf>,
+    doors: Option<&str>,
 ) -> Result<f3loc::LocalizerConfig, String> {
     let mut c = match config {
         Some(p) => {
@@ -198,6 +234,9 @@ fn localizer_config(
         c.model = if m.is_dir() { m.join("mono.json") } else { m };
     }
     c.runtime.intra_threads = threads;
+    if let Some(d) = doors {
+        c.filter.doors = door_model(d)?;
+    }
     Ok(c)
 }
 
@@ -243,10 +282,11 @@ fn run(cli: Cli) -> Result<(), String> {
             posterior,
             threads,
             config,
+            doors,
             json,
         } => {
             let opts = f3loc::replay::ReplayOptions {
-                config: localizer_config(models, threads, config.as_ref())?,
+                config: localizer_config(models, threads, config.as_ref(), doors.as_deref())?,
                 out,
                 posterior_frames: posterior,
                 floorplan: map,
@@ -286,6 +326,7 @@ fn run(cli: Cli) -> Result<(), String> {
             models,
             threads,
             config,
+            doors,
             json,
         } => {
             let recs = f3loc::replay::find_recordings(&dirs).map_err(|e| e.to_string())?;
@@ -293,7 +334,7 @@ fn run(cli: Cli) -> Result<(), String> {
                 return Err("no recordings (directories with a session.json) found".into());
             }
             let opts = f3loc::replay::ReplayOptions {
-                config: localizer_config(models, threads, config.as_ref())?,
+                config: localizer_config(models, threads, config.as_ref(), doors.as_deref())?,
                 ..Default::default()
             };
             let mut all = Vec::new();
@@ -328,7 +369,7 @@ fn run(cli: Cli) -> Result<(), String> {
         Command::Demo { out } => {
             let recording = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("tests/data/demo_small");
             let opts = f3loc::replay::ReplayOptions {
-                config: localizer_config(None, 1, None)?,
+                config: localizer_config(None, 1, None, None)?,
                 out: Some(out.clone()),
                 posterior_frames: vec![0, 10, 30, 60, 120],
                 floorplan: None,
@@ -415,6 +456,17 @@ fn run(cli: Cli) -> Result<(), String> {
                 dt.as_secs_f64(),
                 out.display()
             );
+            if let Some(doors) = d.doors() {
+                eprintln!(
+                    "{} doors: {} of {} distances differ with the doors closed ({:.2} %), stored in {:.2} MB beside the {:.2} MB of open distances",
+                    fp.door_count(),
+                    doors.len(),
+                    g.cells() * g.orientations,
+                    100.0 * doors.len() as f64 / (g.cells() * g.orientations) as f64,
+                    doors.heap_bytes() as f64 / 1e6,
+                    (d.heap_bytes() - doors.heap_bytes()) as f64 / 1e6
+                );
+            }
             Ok(())
         }
         Command::Sim {
@@ -427,6 +479,8 @@ fn run(cli: Cli) -> Result<(), String> {
             roll_pitch,
             fps,
             image_size,
+            doors_closed,
+            door_changes_per_min,
         } => {
             let (w, h): (u32, u32) = parse_size("--image-size", &image_size, "pixels")?;
             let fp = Floorplan::load(&map, resolution, &MemoryBudget::default())
@@ -439,6 +493,8 @@ fn run(cli: Cli) -> Result<(), String> {
                 width: w,
                 height: h,
                 roll_pitch_deg: roll_pitch,
+                doors_closed,
+                door_changes_per_min,
                 ..Default::default()
             };
             let s = f3loc::sim::record(&fp, &cfg, &out).map_err(|e| e.to_string())?;
@@ -490,14 +546,18 @@ fn run(cli: Cli) -> Result<(), String> {
             json,
             desdf_runs,
             step_runs,
+            doors,
         } => {
             let fp = Floorplan::load(&map, resolution, &MemoryBudget::default())
                 .map_err(|e| e.to_string())?;
-            let opts = f3loc::bench::BenchOptions {
+            let mut opts = f3loc::bench::BenchOptions {
                 desdf_runs,
                 step_runs,
                 ..Default::default()
             };
+            if let Some(d) = doors {
+                opts.doors = door_model(&d)?;
+            }
             if !json {
                 println!(
                     "{:<12} {:<15} {:>7} {:>11} {:>10} {:>9} {:>12} {:>9}",

@@ -85,10 +85,16 @@ pub struct Furniture {
     pub color: [f32; 3],
 }
 
+/// Height of a closed door's leaf, metres; the wall continues above it.
+const DOOR_HEIGHT_M: f64 = 2.05;
+
 /// A renderable scene built from a floorplan.
 pub struct Scene {
     map: Floorplan,
     blk: Blocking,
+    /// Per door of the floorplan's door layer, whether it is closed now.
+    closed: Vec<bool>,
+    door_color: [f32; 3],
     /// Ceiling height, metres.
     pub ceiling_m: f64,
     /// Furniture boxes.
@@ -179,9 +185,16 @@ impl Scene {
                 });
             }
         }
+        let door_color = [
+            rng.random_range(0.35f32..0.6),
+            rng.random_range(0.2f32..0.4),
+            rng.random_range(0.1f32..0.25),
+        ];
         Scene {
             map: map.clone(),
             blk: Blocking::up(map),
+            closed: vec![false; map.door_count()],
+            door_color,
             ceiling_m,
             furniture,
             wall_colors,
@@ -195,6 +208,23 @@ impl Scene {
     /// The floorplan.
     pub fn floorplan(&self) -> &Floorplan {
         &self.map
+    }
+
+    /// Opens and closes the floorplan's doors: `closed[d]` for door `d` of its
+    /// door layer (missing entries are open). A closed door is a wooden leaf
+    /// filling the doorway: it stops rays, walks and renders like a wall.
+    pub fn set_doors_closed(&mut self, closed: &[bool]) {
+        let n = self.map.door_count();
+        self.closed = (0..n)
+            .map(|d| closed.get(d).copied().unwrap_or(false))
+            .collect();
+        let c = &self.closed;
+        self.blk = Blocking::up(&self.map.with_doors_closed(|d| c[d]));
+    }
+
+    /// Per door, whether it is closed now.
+    pub fn doors_closed(&self) -> &[bool] {
+        &self.closed
     }
 
     /// Distance in metres along the horizontal direction `heading` (CCW from
@@ -385,6 +415,14 @@ impl Scene {
                             ^ (((q[1] * 2.0).floor() as i64 as u64) << 20),
                     )),
             ),
+            3 if q[2] < DOOR_HEIGHT_M
+                && self.closed_door_at(q[0] + 0.02 * d[0] / hn, q[1] + 0.02 * d[1] / hn) =>
+            {
+                // A wooden door leaf with a faint horizontal grain (the wall
+                // continues above it).
+                let grain = 0.9 + 0.1 * unit(hash((q[2] * 60.0) as i64 as u64));
+                (self.door_color, grain)
+            }
             3 => {
                 let (cell_x, cell_y) = ((q[0] / 2.0).floor() as i64, (q[1] / 2.0).floor() as i64);
                 let k = hash(
@@ -407,6 +445,17 @@ impl Scene {
             albedo[1] * tex * light,
             albedo[2] * tex * light,
         ]
+    }
+
+    /// Whether world (x, y) lies in a closed door.
+    fn closed_door_at(&self, x: f64, y: f64) -> bool {
+        if !self.closed.iter().any(|c| *c) {
+            return false;
+        }
+        match self.map.world_to_cell(x, y) {
+            Some((r, c)) => self.map.door_at(r, c).is_some_and(|d| self.closed[d]),
+            None => false,
+        }
     }
 
     fn floor_texture(&self, x: f64, y: f64) -> f32 {
@@ -741,6 +790,14 @@ pub struct SimConfig {
     pub vio_yaw_drift: f64,
     /// VIO position noise, metres per √s (random walk).
     pub vio_noise: f64,
+    /// Fraction of the floorplan's doors (its door layer) closed when the
+    /// walk starts, in [0, 1] (default 0).
+    #[serde(default)]
+    pub doors_closed: f64,
+    /// Door state changes per minute over the walk (a random door more than
+    /// 1.5 m from the camera opens or closes), for long walks (default 0).
+    #[serde(default)]
+    pub door_changes_per_min: f64,
 }
 
 impl Default for SimConfig {
@@ -758,6 +815,8 @@ impl Default for SimConfig {
             vio_scale: 1.01,
             vio_yaw_drift: 0.2f64.to_radians(),
             vio_noise: 0.005,
+            doors_closed: 0.0,
+            door_changes_per_min: 0.0,
         }
     }
 }
@@ -824,7 +883,44 @@ pub fn record(
             format!("{} is outside 0 ..= 20", cfg.roll_pitch_deg),
         ));
     }
-    let scene = Scene::new(map, cfg.seed, cfg.furniture_per_100m2);
+    if !((0.0..=1.0).contains(&cfg.doors_closed)
+        && cfg.door_changes_per_min.is_finite()
+        && cfg.door_changes_per_min >= 0.0)
+    {
+        return Err(crate::Error::invalid(
+            "doors",
+            "doors_closed in [0, 1], door_changes_per_min ≥ 0",
+        ));
+    }
+    let mut scene = Scene::new(map, cfg.seed, cfg.furniture_per_100m2);
+    // Doors draw from their own generator, so that recordings without closed
+    // doors are the same as before doors could close.
+    let mut door_rng = rand_pcg::Pcg64::seed_from_u64(cfg.seed ^ 0xd00c);
+    let door_centres: Vec<(f64, f64)> = map
+        .door_cells()
+        .iter()
+        .map(|cells| {
+            let n = cells.len() as f64;
+            let (sx, sy) = cells.iter().fold((0.0, 0.0), |(sx, sy), k| {
+                let (x, y) = map.cell_center(k / map.width(), k % map.width());
+                (sx + x, sy + y)
+            });
+            (sx / n, sy / n)
+        })
+        .collect();
+    if cfg.doors_closed > 0.0 && !door_centres.is_empty() {
+        let n = door_centres.len();
+        let k = (cfg.doors_closed * n as f64).round() as usize;
+        let mut order: Vec<usize> = (0..n).collect();
+        for i in (1..n).rev() {
+            order.swap(i, door_rng.random_range(0..=i));
+        }
+        let mut closed = vec![false; n];
+        for d in &order[..k] {
+            closed[*d] = true;
+        }
+        scene.set_doors_closed(&closed);
+    }
     let mut rng = rand_pcg::Pcg64::seed_from_u64(cfg.seed ^ 0x7a1c);
     let fx = cfg.width as f64 / 2.0 / (cfg.hfov_deg.to_radians() / 2.0).tan();
     let k = Intrinsics {
@@ -836,12 +932,12 @@ pub fn record(
         height: cfg.height,
     };
     // Start: a free spot with clearance.
-    let clearance = |x: f64, y: f64| {
+    let clearance = |scene: &Scene, x: f64, y: f64| {
         (0..12)
             .map(|i| scene.wall_distance(x, y, i as f64 * 0.5236, 3.0))
             .fold(f64::INFINITY, f64::min)
     };
-    let free_boxes = |x: f64, y: f64| {
+    let free_boxes = |scene: &Scene, x: f64, y: f64| {
         scene
             .furniture
             .iter()
@@ -852,7 +948,8 @@ pub fn record(
         let r = rng.random_range(0..map.height());
         let c = rng.random_range(0..map.width());
         let (x, y) = map.cell_center(r, c);
-        if map.cell(r, c) == Cell::Free && clearance(x, y) > 0.6 && free_boxes(x, y) {
+        if map.cell(r, c) == Cell::Free && clearance(&scene, x, y) > 0.6 && free_boxes(&scene, x, y)
+        {
             start = Some((x, y));
             break;
         }
@@ -894,6 +991,18 @@ pub fn record(
     };
     for i in 0..cfg.frames {
         let t = i as f64 * dt;
+        if cfg.door_changes_per_min > 0.0
+            && !door_centres.is_empty()
+            && door_rng.random_bool((cfg.door_changes_per_min * dt / 60.0).min(1.0))
+        {
+            let d = door_rng.random_range(0..door_centres.len());
+            let (dx, dy) = door_centres[d];
+            if (dx - x).hypot(dy - y) > 1.5 {
+                let mut closed = scene.doors_closed().to_vec();
+                closed[d] = !closed[d];
+                scene.set_doors_closed(&closed);
+            }
+        }
         if mode_left <= 0.0 {
             let pick: f64 = rng.random_range(0.0..1.0);
             (mode, mode_left) = if pick < 0.6 {
@@ -928,7 +1037,7 @@ pub fn record(
         }
         let (nx, ny) = (x + fwd * yaw.cos(), y + fwd * yaw.sin());
         if fwd > 0.0 {
-            if clearance(nx, ny) > 0.3 && free_boxes(nx, ny) {
+            if clearance(&scene, nx, ny) > 0.3 && free_boxes(&scene, nx, ny) {
                 path_m += fwd;
                 x = nx;
                 y = ny;
@@ -989,9 +1098,14 @@ pub fn record(
             gravity,
             vio: vio_pose,
             truth: Some(truth),
-            labels: Some(
-                serde_json::json!({ "depth40": depth, "rays": rays, "roll": pose.roll, "pitch": pose.pitch }),
-            ),
+            labels: Some(if scene.doors_closed().is_empty() {
+                serde_json::json!({ "depth40": depth, "rays": rays, "roll": pose.roll, "pitch": pose.pitch })
+            } else {
+                let closed: Vec<usize> = (0..scene.doors_closed().len())
+                    .filter(|d| scene.doors_closed()[*d])
+                    .collect();
+                serde_json::json!({ "depth40": depth, "rays": rays, "roll": pose.roll, "pitch": pose.pitch, "doors_closed": closed })
+            }),
         };
         w.write(frame, &img)?;
     }

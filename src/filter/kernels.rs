@@ -65,6 +65,9 @@ impl Sample for f32 {
 
 const LANES: usize = 32;
 
+/// Door flags ([`likelihood_row_doors`]) are kept per chunk of this many columns.
+pub const CHUNK: usize = LANES;
+
 /// `out[j] = exp(−inv_lambda · Σ_k |rays[k] − d[starts[k] + j]|)` for `j < out.len()`.
 #[inline(always)]
 fn likelihood_row_impl<T: Sample, const FMA: bool>(
@@ -100,6 +103,98 @@ fn likelihood_row_impl<T: Sample, const FMA: bool>(
             let p = unsafe { d.get_unchecked(starts[k] + j0..starts[k] + j0 + LANES) };
             for l in 0..LANES {
                 acc[l] += (r - p[l].metres()).abs();
+            }
+        }
+        let o = &mut out[j0..j0 + LANES];
+        for l in 0..LANES {
+            o[l] = fast_exp_impl::<FMA>(-acc[l] * inv_lambda);
+        }
+        if j0 + LANES == n {
+            break;
+        }
+        j0 = (j0 + LANES).min(n - LANES);
+    }
+}
+
+/// The door-aware likelihood row: as `likelihood_row_impl`, except that ray `k`
+/// with `cstarts[k] != usize::MAX` whose plane differs with the doors closed
+/// in a chunk (`flags[fstarts[k] + chunk] != 0`) adds
+/// `min(|r − d| + pen[0], |r − closed| + pen[1])` there instead of `|r − d|`.
+/// Where `closed` equals `d` and one penalty is 0 (as
+/// `DoorModel::penalties` gives), both are the same number, so results are
+/// bit-identical to `likelihood_row_impl` away from doors.
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+fn likelihood_row_doors_impl<const FMA: bool>(
+    d: &[f32],
+    starts: &[usize],
+    closed: &[f32],
+    cstarts: &[usize],
+    flags: &[f32],
+    fstarts: &[usize],
+    rays: &[f32],
+    pen: [f32; 2],
+    inv_lambda: f32,
+    out: &mut [f32],
+) {
+    let n = out.len();
+    let v = starts
+        .len()
+        .min(rays.len())
+        .min(cstarts.len())
+        .min(fstarts.len());
+    let nch = n.div_ceil(CHUNK);
+    for k in 0..v {
+        assert!(starts[k] + n <= d.len());
+        if cstarts[k] != usize::MAX {
+            assert!(cstarts[k] + n <= closed.len() && fstarts[k] + nch <= flags.len());
+        }
+    }
+    let [po, pc] = pen;
+    if n < LANES {
+        for j in 0..n {
+            let mut a = 0f32;
+            for k in 0..v {
+                let e = (rays[k] - d[starts[k] + j]).abs();
+                a += if cstarts[k] != usize::MAX && flags[fstarts[k] + j / CHUNK] != 0.0 {
+                    (e + po).min((rays[k] - closed[cstarts[k] + j]).abs() + pc)
+                } else {
+                    e
+                };
+            }
+            out[j] = fast_exp_impl::<FMA>(-a * inv_lambda);
+        }
+        return;
+    }
+    let mut j0 = 0;
+    loop {
+        let mut acc = [0f32; LANES];
+        for k in 0..v {
+            let r = rays[k];
+            let cs = cstarts[k];
+            // Per CHUNK-wide sub-block: the door formula only where flagged.
+            for sb in 0..LANES / CHUNK {
+                let js = j0 + sb * CHUNK;
+                let (ca, cb) = (js / CHUNK, (js + CHUNK - 1) / CHUNK);
+                // SAFETY: starts[k] + n ≤ d.len() (asserted above) and js + CHUNK ≤ n.
+                let p = unsafe { d.get_unchecked(starts[k] + js..starts[k] + js + CHUNK) };
+                let a = &mut acc[sb * CHUNK..(sb + 1) * CHUNK];
+                // SAFETY (both): asserted above for rays with door planes; cb < nch.
+                if cs != usize::MAX
+                    && unsafe {
+                        *flags.get_unchecked(fstarts[k] + ca) != 0.0
+                            || *flags.get_unchecked(fstarts[k] + cb) != 0.0
+                    }
+                {
+                    let q = unsafe { closed.get_unchecked(cs + js..cs + js + CHUNK) };
+                    for l in 0..CHUNK {
+                        a[l] += ((r - p[l]).abs() + po).min((r - q[l]).abs() + pc);
+                    }
+                } else {
+                    for l in 0..CHUNK {
+                        a[l] += (r - p[l]).abs();
+                    }
+                }
             }
         }
         let o = &mut out[j0..j0 + LANES];
@@ -303,6 +398,11 @@ dispatch! {
 }
 
 dispatch! {
+    /// The door-aware likelihood row (see the implementation's comment).
+    pub fn likelihood_row_doors(d: &[f32], starts: &[usize], closed: &[f32], cstarts: &[usize], flags: &[f32], fstarts: &[usize], rays: &[f32], pen: [f32; 2], inv_lambda: f32, out: &mut [f32]) => likelihood_row_doors_impl;
+}
+
+dispatch! {
     /// `dst[j] = Σ_t weights[t] · srcs[t][j]` (added to `dst` when `accumulate`).
     pub fn weighted_sum(dst: &mut [f32], srcs: &[&[f32]], weights: &[f32], accumulate: bool) => weighted_sum_impl;
 }
@@ -379,6 +479,65 @@ mod tests {
             let l1 = (1.5 - a[j] as f64 * 0.001).abs() + (2.5 - b[j] as f64 * 0.001).abs();
             let want = (-l1 / 40.0).exp();
             assert!(((out[j] as f64 - want) / want).abs() < 1e-6);
+        }
+    }
+
+    #[test]
+    fn door_row_equals_plain_row_away_from_doors_and_takes_the_better_ray_at_them() {
+        for n in [13usize, 32, 45, 100] {
+            let v = 3;
+            let d: Vec<f32> = (0..v * n).map(|k| (k * 37 % 1000) as f32 * 0.01).collect();
+            let starts: Vec<usize> = (0..v).map(|k| k * n).collect();
+            let rays = [1.5f32, 4.0, 0.7];
+            let nch = n.div_ceil(CHUNK);
+            // Closed distances: equal to the open ones, except at a few columns of ray 1's plane.
+            let mut closed = d.clone();
+            let mut flags = vec![0f32; v * nch];
+            let doors = [n / 3, n - 1];
+            for &j in &doors {
+                closed[n + j] = 0.5 * d[n + j];
+                flags[nch + j / CHUNK] = 1.0;
+            }
+            // Flag every chunk of plane 2 too, with nothing differing there.
+            flags[2 * nch..].fill(1.0);
+            if nch >= 2 && flags[nch + nch - 1] != 0.0 {
+                flags[nch + nch - 2] = 1.0;
+            }
+            let cstarts = [usize::MAX, n, 2 * n];
+            let fstarts = [0, nch, 2 * nch];
+            let (mut plain, mut door) = (vec![0f32; n], vec![0f32; n]);
+            likelihood_row(&d, &starts, &rays, 0.2, &mut plain);
+            likelihood_row_doors(
+                &d,
+                &starts,
+                &closed,
+                &cstarts,
+                &flags,
+                &fstarts,
+                &rays,
+                [0.0, 0.0],
+                0.2,
+                &mut door,
+            );
+            for j in 0..n {
+                if doors.contains(&j) {
+                    let best: f32 = (0..v)
+                        .map(|k| {
+                            let e = (rays[k] - d[k * n + j]).abs();
+                            if k == 1 {
+                                e.min((rays[k] - closed[n + j]).abs())
+                            } else {
+                                e
+                            }
+                        })
+                        .sum();
+                    let want = (-best * 0.2).exp();
+                    assert!(((door[j] - want) / want).abs() < 1e-5, "n {n} j {j}");
+                    assert!(door[j] >= plain[j]);
+                } else {
+                    assert_eq!(door[j].to_bits(), plain[j].to_bits(), "n {n} j {j}");
+                }
+            }
         }
     }
 }

@@ -150,6 +150,36 @@ pub struct FilterConfig {
 
     /// Estimate extraction.
     pub estimate: EstimateConfig,
+
+    /// How rays are compared where the floorplan has doors (ignored on a
+    /// DESDF without door distances).
+    #[serde(default)]
+    pub doors: DoorModel,
+}
+
+/// How the likelihood treats the floorplan's doors, each of which may be open
+/// or closed today. Only rays whose open and closed distances differ (rays
+/// through a doorway) are affected; elsewhere every model is the reference's
+/// L1 likelihood, bit for bit.
+#[derive(Debug, Clone, Copy, PartialEq, Default, serde::Serialize, serde::Deserialize)]
+#[serde(tag = "kind", rename_all = "snake_case")]
+pub enum DoorModel {
+    /// The floorplan as drawn, doors open: the reference's behaviour.
+    Open,
+    /// Per ray the better of the two hypotheses, `min(|r̂ − d_open|, |r̂ − d_closed|)`:
+    /// a closed door costs nothing (the default).
+    #[default]
+    BestOf,
+    /// Per ray the more likely hypothesis under a prior `p_closed` that the
+    /// door it meets is closed (a max-mixture: the likelier state costs nothing,
+    /// the other `λ·ln(max(p, 1 − p) / its prior)` metres more):
+    /// `e = min(|r̂ − d_open| + λ·ln(m / (1 − p)), |r̂ − d_closed| + λ·ln(m / p))`,
+    /// `m = max(p, 1 − p)`. `p_closed = 0.5` is [`DoorModel::BestOf`], 0 is
+    /// [`DoorModel::Open`]; at λ = 5 m, 0.4 charges a closed door 2 m.
+    Prior {
+        /// Prior probability, in [0, 1], that a door is closed.
+        p_closed: f64,
+    },
 }
 
 impl Default for FilterConfig {
@@ -160,7 +190,29 @@ impl Default for FilterConfig {
             transition: TransitionModel::Exact(MotionNoise::default()),
             prune_below: 1e-15,
             estimate: EstimateConfig::default(),
+            doors: DoorModel::default(),
         }
+    }
+}
+
+impl DoorModel {
+    /// The extra cost in metres of the (open, closed) hypothesis for a
+    /// likelihood of temperature `lambda` metres (infinite for an impossible one).
+    pub fn penalties(&self, lambda: f64) -> (f32, f32) {
+        let p = match *self {
+            DoorModel::Open => 0.0,
+            DoorModel::BestOf => 0.5,
+            DoorModel::Prior { p_closed } => p_closed,
+        };
+        let m = p.max(1.0 - p);
+        let cost = |q: f64| {
+            if q > 0.0 {
+                (lambda * (m / q).ln()) as f32
+            } else {
+                f32::INFINITY
+            }
+        };
+        (cost(1.0 - p), cost(p))
     }
 }
 
@@ -192,6 +244,14 @@ impl FilterConfig {
                 "prune_below",
                 format!("{} is outside [0, 1e-3)", self.prune_below),
             ));
+        }
+        if let DoorModel::Prior { p_closed } = self.doors {
+            if !(0.0..=1.0).contains(&p_closed) {
+                return Err(Error::invalid(
+                    "doors.p_closed",
+                    format!("{p_closed} is outside [0, 1]"),
+                ));
+            }
         }
         self.transition
             .validate()
@@ -721,6 +781,14 @@ impl HistogramFilter {
         let allowed = &self.mask.allowed;
         let pool = &self.pool;
         let desdf = &self.desdf;
+        let doors = match self.config.doors {
+            DoorModel::Open => None,
+            _ => desdf.doors().filter(|d| !d.is_empty()),
+        };
+        let penalties = {
+            let (po, pc) = self.config.doors.penalties(self.config.lambda);
+            [po, pc]
+        };
         let est = &mut self.est;
         est.resize(w);
         let rows_out: Vec<RowStat> = self.belief[w.r0 * block..w.r1 * block]
@@ -753,11 +821,90 @@ impl HistogramFilter {
                 maxv.fill(-1.0);
                 let arow = &allowed[i * cols + w.c0..i * cols + w.c1];
                 let mut starts = [0usize; 64];
+                // Door rows: per orientation plane, the distances with the
+                // doors closed (metres, dense over the window) and per chunk of
+                // columns whether they differ there.
+                let nch = n.div_ceil(kernels::CHUNK);
+                let mut door_lease = None;
+                let door_planes = match doors.filter(|d| d.row_has_entries(i, on)) {
+                    None => None,
+                    Some(dd) => {
+                        let lease = door_lease.insert(pool.lease(on * (n + nch)));
+                        let (closed, flags) = lease.buf.split_at_mut(on * n);
+                        let flags = &mut flags[..on * nch];
+                        let mut has = [false; 720];
+                        for (p, hp) in has.iter_mut().enumerate().take(on) {
+                            let (dcols, dmm) = dd.entries(i, p, on);
+                            let first = dcols.partition_point(|c| (*c as usize) < w.c0);
+                            let last = dcols.partition_point(|c| (*c as usize) < w.c1);
+                            if first == last {
+                                continue;
+                            }
+                            *hp = true;
+                            let fp = &mut flags[p * nch..(p + 1) * nch];
+                            fp.fill(0.0);
+                            for c in &dcols[first..last] {
+                                fp[(*c as usize - w.c0) / kernels::CHUNK] = 1.0;
+                            }
+                            // The kernel reads closed distances only in
+                            // CHUNK-wide blocks that touch a flagged chunk (at
+                            // the row's end a block may straddle two): copy
+                            // the open distances there and next to it, then
+                            // the closed ones over them.
+                            let cp = &mut closed[p * n..(p + 1) * n];
+                            let op = &src[p * stride..p * stride + n];
+                            let ck = kernels::CHUNK;
+                            for (ch, f) in fp.iter().enumerate() {
+                                if *f != 0.0 {
+                                    let (a, b) =
+                                        (ch.saturating_sub(1) * ck, ((ch + 2) * ck).min(n));
+                                    cp[a..b].copy_from_slice(&op[a..b]);
+                                }
+                            }
+                            for (c, mm) in dcols[first..last].iter().zip(&dmm[first..last]) {
+                                cp[*c as usize - w.c0] = *mm as f32 * 0.001;
+                            }
+                        }
+                        let lease = door_lease.as_ref().unwrap();
+                        let (closed, flags) = lease.buf.split_at(on * n);
+                        Some((closed, &flags[..on * nch], has))
+                    }
+                };
                 for o in 0..on {
                     for (k, off) in offs.iter().enumerate() {
                         starts[k] = ((o + off) % on) * stride;
                     }
-                    kernels::likelihood_row(src, &starts[..offs.len()], rays, inv_lambda, lik);
+                    match &door_planes {
+                        None => kernels::likelihood_row(
+                            src,
+                            &starts[..offs.len()],
+                            rays,
+                            inv_lambda,
+                            lik,
+                        ),
+                        Some((closed, flags, has)) => {
+                            let (mut cst, mut fst) = ([usize::MAX; 64], [0usize; 64]);
+                            for (k, off) in offs.iter().enumerate() {
+                                let p = (o + off) % on;
+                                if has[p] {
+                                    cst[k] = p * n;
+                                    fst[k] = p * nch;
+                                }
+                            }
+                            kernels::likelihood_row_doors(
+                                src,
+                                &starts[..offs.len()],
+                                closed,
+                                &cst[..offs.len()],
+                                flags,
+                                &fst[..offs.len()],
+                                rays,
+                                penalties,
+                                inv_lambda,
+                                lik,
+                            );
+                        }
+                    }
                     let b = &mut brow[o * cols + w.c0..o * cols + w.c1];
                     let (sum, lo, hi) = kernels::posterior_row(
                         b, lik, arow, scale, thr, o as u32, marg, maxv, argo,

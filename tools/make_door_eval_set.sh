@@ -1,0 +1,33 @@
+#!/usr/bin/env bash
+# Renders the door evaluation set of issue 8: 100-frame walks (320 x 240, the
+# reference's field of view, roll/pitch wobble ±2°) through procedural layouts
+# whose seeds no training, validation or issue-5 evaluation run used (40000+),
+# each walked three times with the same seed: with 0 %, 50 % and 100 % of the
+# layout's doors closed. The floorplan each recording carries has every door
+# open and the doors as its door layer, as a building's plan would.
+#
+#   tools/make_door_eval_set.sh OUT_DIR [LAYOUTS]
+#
+# then, for example:
+#   f3loc eval OUT_DIR/closed50 --doors best-of
+#   f3loc eval OUT_DIR/closed50 --doors open
+set -euo pipefail
+out=${1:?usage: make_door_eval_set.sh OUT_DIR [LAYOUTS]}
+n=${2:-40}
+root=$(cd "$(dirname "$0")/.." && pwd)
+bin="$root/target/release/f3loc"
+[ -x "$bin" ] || (cd "$root" && cargo build --release --locked)
+sizes=(16x12 20x15 24x18 30x20 18x18 26x14)
+for i in $(seq 0 $((n - 1))); do
+  seed=$((40000 + i))
+  size=${sizes[$((i % ${#sizes[@]}))]}
+  map="$out/maps/$seed"
+  [ -f "$map/map.yaml" ] || "$bin" sim-map --seed "$seed" --size "$size" --out "$map" > /dev/null
+  for pct in 0 50 100; do
+    rec="$out/closed$pct/$seed"
+    frac=$(awk "BEGIN { print $pct / 100 }")
+    [ -f "$rec/frames.jsonl" ] || "$bin" sim --map "$map/map.yaml" --seed "$seed" --frames 100 --fps 10 \
+      --roll-pitch 2 --image-size 320x240 --doors-closed "$frac" --out "$rec" > /dev/null 2>&1
+  done
+done
+echo "door evaluation set in $out: $n layouts, 0 / 50 / 100 % of doors closed"
