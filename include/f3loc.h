@@ -54,6 +54,18 @@ typedef enum F3locStatus {
   F3LOC_STATUS_PANIC = 9,
 } F3locStatus;
 
+// The localizer's state.
+typedef enum F3locState {
+  // No observation used yet.
+  F3LOC_STATE_INITIALIZING = 0,
+  // Several places fit (see `modes`).
+  F3LOC_STATE_LOCALIZING = 1,
+  // One accurate pose.
+  F3LOC_STATE_TRACKING = 2,
+  // The views stopped fitting; relocalizing.
+  F3LOC_STATE_LOST = 3,
+} F3locState;
+
 // Why the state is what it is; `f3loc_reason_hint` gives a UI text.
 typedef enum F3locReason {
   // Nothing to report.
@@ -85,18 +97,6 @@ typedef enum F3locPixelFormat {
   // Y plane, then interleaved V, U at half resolution (Android).
   F3LOC_PIXEL_FORMAT_NV21 = 4,
 } F3locPixelFormat;
-
-// The localizer's state.
-typedef enum F3locState {
-  // No observation used yet.
-  F3LOC_STATE_INITIALIZING = 0,
-  // Several places fit (see `modes`).
-  F3LOC_STATE_LOCALIZING = 1,
-  // One accurate pose.
-  F3LOC_STATE_TRACKING = 2,
-  // The views stopped fitting; relocalizing.
-  F3LOC_STATE_LOST = 3,
-} F3locState;
 
 // An opaque localizer handle.
 typedef struct F3locLocalizer F3locLocalizer;
@@ -132,8 +132,10 @@ typedef struct F3locImage {
   uint32_t height;
   // Bytes per row of the first plane.
   size_t stride;
-  // The pixel format.
-  enum F3locPixelFormat format;
+  // The pixel format: an `F3locPixelFormat` value (an integer, so that a
+  // value outside the enum is refused with `F3LOC_STATUS_INVALID_ARGUMENT`
+  // instead of being undefined behaviour).
+  uint32_t format;
   // NV12/NV21: the chroma plane, or NULL when it follows the Y plane in
   // `data` (at `stride × height`, same stride).
   const uint8_t *chroma;
@@ -228,8 +230,9 @@ const char *f3loc_localizer_last_error(const struct F3locLocalizer *localizer);
 // on (creation, NULL or dead handles); valid until the next such failure.
 const char *f3loc_last_error(void);
 
-// A short hint a UI can show for `reason` (static storage, UTF-8).
-const char *f3loc_reason_hint(enum F3locReason reason);
+// A short hint a UI can show for `reason`, an `F3locReason` value (static
+// storage, UTF-8; an empty string for a value outside the enum).
+const char *f3loc_reason_hint(uint32_t reason);
 
 // Processes a frame. `gravity`: 3 doubles, IMU gravity in the image's camera
 // frame (x right, y down, z forward), any magnitude. `motion`: the tracker's

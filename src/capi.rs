@@ -96,8 +96,10 @@ pub struct F3locImage {
     pub height: u32,
     /// Bytes per row of the first plane.
     pub stride: usize,
-    /// The pixel format.
-    pub format: F3locPixelFormat,
+    /// The pixel format: an `F3locPixelFormat` value (an integer, so that a
+    /// value outside the enum is refused with `F3LOC_STATUS_INVALID_ARGUMENT`
+    /// instead of being undefined behaviour).
+    pub format: u32,
     /// NV12/NV21: the chroma plane, or NULL when it follows the Y plane in
     /// `data` (at `stride × height`, same stride).
     pub chroma: *const u8,
@@ -512,17 +514,20 @@ pub extern "C" fn f3loc_last_error() -> *const c_char {
     LAST_ERROR.with(|e| e.borrow().as_ptr())
 }
 
-/// A short hint a UI can show for `reason` (static storage, UTF-8).
+/// A short hint a UI can show for `reason`, an `F3locReason` value (static
+/// storage, UTF-8; an empty string for a value outside the enum).
 #[no_mangle]
-pub extern "C" fn f3loc_reason_hint(reason: F3locReason) -> *const c_char {
+pub extern "C" fn f3loc_reason_hint(reason: u32) -> *const c_char {
+    use F3locReason as R;
     let r = match reason {
-        F3locReason::F3locReasonNone => StateReason::None,
-        F3locReason::F3locReasonNotEnoughFrames => StateReason::NotEnoughFrames,
-        F3locReason::F3locReasonAmbiguous => StateReason::Ambiguous,
-        F3locReason::F3locReasonUncertain => StateReason::Uncertain,
-        F3locReason::F3locReasonViewsDoNotFit => StateReason::ViewsDoNotFit,
-        F3locReason::F3locReasonTooTilted => StateReason::TooTilted,
-        F3locReason::F3locReasonRestarted => StateReason::Restarted,
+        x if x == R::F3locReasonNone as u32 => StateReason::None,
+        x if x == R::F3locReasonNotEnoughFrames as u32 => StateReason::NotEnoughFrames,
+        x if x == R::F3locReasonAmbiguous as u32 => StateReason::Ambiguous,
+        x if x == R::F3locReasonUncertain as u32 => StateReason::Uncertain,
+        x if x == R::F3locReasonViewsDoNotFit as u32 => StateReason::ViewsDoNotFit,
+        x if x == R::F3locReasonTooTilted as u32 => StateReason::TooTilted,
+        x if x == R::F3locReasonRestarted as u32 => StateReason::Restarted,
+        _ => return c"".as_ptr(),
     };
     r.hint_c().as_ptr()
 }
@@ -531,12 +536,23 @@ unsafe fn image_view<'a>(img: &F3locImage) -> Result<ImageView<'a>, (F3locStatus
     if img.data.is_null() {
         return Err(null("image.data"));
     }
+    const RGBA8: u32 = F3locPixelFormat::F3locPixelFormatRgba8 as u32;
+    const RGB8: u32 = F3locPixelFormat::F3locPixelFormatRgb8 as u32;
+    const BGRA8: u32 = F3locPixelFormat::F3locPixelFormatBgra8 as u32;
+    const NV12: u32 = F3locPixelFormat::F3locPixelFormatNv12 as u32;
+    const NV21: u32 = F3locPixelFormat::F3locPixelFormatNv21 as u32;
     let format = match img.format {
-        F3locPixelFormat::F3locPixelFormatRgba8 => PixelFormat::Rgba8,
-        F3locPixelFormat::F3locPixelFormatRgb8 => PixelFormat::Rgb8,
-        F3locPixelFormat::F3locPixelFormatBgra8 => PixelFormat::Bgra8,
-        F3locPixelFormat::F3locPixelFormatNv12 => PixelFormat::Nv12,
-        F3locPixelFormat::F3locPixelFormatNv21 => PixelFormat::Nv21,
+        RGBA8 => PixelFormat::Rgba8,
+        RGB8 => PixelFormat::Rgb8,
+        BGRA8 => PixelFormat::Bgra8,
+        NV12 => PixelFormat::Nv12,
+        NV21 => PixelFormat::Nv21,
+        other => {
+            return Err((
+                F3locStatus::F3locStatusInvalidArgument,
+                format!("image.format: {other} is not an F3locPixelFormat (0 ..= 4)"),
+            ))
+        }
     };
     let data = unsafe { std::slice::from_raw_parts(img.data, img.data_len) };
     if format.is_yuv() && !img.chroma.is_null() {

@@ -439,6 +439,24 @@ fn lock<T>(m: &Mutex<T>) -> std::sync::MutexGuard<'_, T> {
     m.lock().unwrap_or_else(|e| e.into_inner())
 }
 
+/// The smallest floorplan a localizer accepts, metres along each axis.
+pub const MIN_FLOORPLAN_M: f64 = 1.0;
+
+fn check_floorplan(map: &Floorplan) -> Result<()> {
+    if map.width_m() < MIN_FLOORPLAN_M || map.height_m() < MIN_FLOORPLAN_M {
+        return Err(Error::invalid(
+            "floorplan",
+            format!(
+                "{} is {:.2} x {:.2} m; a floorplan must be at least {MIN_FLOORPLAN_M} m across both ways",
+                map.name(),
+                map.width_m(),
+                map.height_m()
+            ),
+        ));
+    }
+    Ok(())
+}
+
 impl Localizer {
     /// A localizer for the floorplan at `map_yaml` (map_server YAML).
     pub fn from_map_file(map_yaml: impl AsRef<Path>, config: LocalizerConfig) -> Result<Localizer> {
@@ -447,8 +465,10 @@ impl Localizer {
     }
 
     /// A localizer for `map`: builds (or loads from `config.desdf_cache`) the
-    /// DESDF and loads the model.
+    /// DESDF and loads the model. Refuses a floorplan under 1 m across (no
+    /// room for a camera) and one with no free cell.
     pub fn new(map: Arc<Floorplan>, config: LocalizerConfig) -> Result<Localizer> {
+        check_floorplan(&map)?;
         let budget = MemoryBudget::default();
         let desdf = match &config.desdf_cache {
             Some(p) => Desdf::load_or_build(&map, &config.desdf, &budget, p, None)?.0,
@@ -464,6 +484,7 @@ impl Localizer {
         config: LocalizerConfig,
     ) -> Result<Localizer> {
         check_config(&config)?;
+        check_floorplan(&map)?;
         desdf.check_matches(&map, &config.desdf)?;
         let model = MonoModel::load(&config.model, &config.runtime)?;
         let manifest = model.manifest().clone();

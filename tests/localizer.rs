@@ -126,25 +126,26 @@ fn frames_between_keyframes_are_predicted_without_an_update() {
 
 fn assert_send_sync<T: Send + Sync>() {}
 
+/// One thread pushes frames while four read estimates and one resets now and
+/// then: no deadlock, no torn or impossible estimate, and afterwards the
+/// published estimate is the last frame's.
 #[test]
-fn one_thread_pushes_while_others_read() {
+fn one_thread_pushes_while_four_read_and_one_resets() {
     assert_send_sync::<Localizer>();
     let (loc, rec) = localizer();
     let loc = Arc::new(loc);
     let fr = frames(&rec);
     let stop = Arc::new(std::sync::atomic::AtomicBool::new(false));
-    let readers: Vec<_> = (0..3)
+    let readers: Vec<_> = (0..4)
         .map(|_| {
             let (loc, stop) = (loc.clone(), stop.clone());
             std::thread::spawn(move || {
                 let mut seen = 0u64;
-                let mut last = 0u64;
                 while !stop.load(std::sync::atomic::Ordering::Relaxed) {
                     if let Some(e) = loc.estimate() {
-                        // Frames only move forward.
-                        assert!(e.frame >= last);
-                        last = e.frame;
                         assert!(e.pose.is_finite());
+                        assert!(e.frame < 200);
+                        assert!(e.horizontal_accuracy_m.is_finite());
                         seen += 1;
                     }
                     std::thread::yield_now();
@@ -153,13 +154,37 @@ fn one_thread_pushes_while_others_read() {
             })
         })
         .collect();
-    for (f, img, d) in fr.iter().take(60) {
-        push(&loc, &rec, f, img, d).unwrap();
+    let resetter = {
+        let (loc, stop) = (loc.clone(), stop.clone());
+        std::thread::spawn(move || {
+            let mut resets = 0;
+            while !stop.load(std::sync::atomic::Ordering::Relaxed) {
+                std::thread::sleep(std::time::Duration::from_millis(25));
+                loc.reset();
+                resets += 1;
+            }
+            resets
+        })
+    };
+    let mut refused = 0;
+    for (f, img, d) in fr.iter().take(80) {
+        // After a reset the next frame is a first frame again; a timestamp
+        // check can never fail here, as frames move forward.
+        match push(&loc, &rec, f, img, d) {
+            Ok(l) => assert!(l.pose.is_finite()),
+            Err(_) => refused += 1,
+        }
     }
     stop.store(true, std::sync::atomic::Ordering::Relaxed);
     for r in readers {
         assert!(r.join().unwrap() > 0);
     }
+    assert!(resetter.join().unwrap() > 0);
+    assert_eq!(refused, 0);
+    // Quiet again: the published estimate is the last push's.
+    let (f, img, d) = &fr[80];
+    let l = push(&loc, &rec, f, img, d).unwrap();
+    assert_eq!(loc.estimate(), Some(l));
 }
 
 /// Runs the first `n` frames, then the bad frame `bad` (must be refused), then
@@ -469,4 +494,255 @@ fn kidnapped_localizer_recovers() {
         "error {:.2} m",
         l.pose.distance(&truth)
     );
+}
+
+#[test]
+fn bad_input_gravity_pointing_up() {
+    // A phone held upside down (gravity towards the image's top): no floorplan
+    // evidence can be read, so the frame is a documented degradation, not an
+    // error: its motion is kept, the keyframe does no update, the reason says
+    // why; the next good frames localize as a run that never saw it.
+    let (a, rec) = localizer();
+    let (b, _) = localizer();
+    let fr = frames(&rec);
+    for (f, img, d) in &fr[..40] {
+        push(&a, &rec, f, img, d).unwrap();
+        push(&b, &rec, f, img, d).unwrap();
+    }
+    let (f, img, d) = &fr[40];
+    let view = ImageView::new(
+        &img.data,
+        img.width,
+        img.height,
+        img.width as usize * 3,
+        PixelFormat::Rgb8,
+    )
+    .unwrap();
+    let up = [-f.gravity[0], -f.gravity[1], -f.gravity[2]];
+    let l = b.push_frame(&frame_with(&rec, f, view, up), d).unwrap();
+    assert_eq!(l.reason, StateReason::TooTilted, "{l:?}");
+    assert!(l.pose.is_finite());
+    push(&a, &rec, f, img, d).unwrap();
+    let (mut la, mut lb) = (None, None);
+    for (f, img, d) in &fr[41..] {
+        la = Some(push(&a, &rec, f, img, d).unwrap());
+        lb = Some(push(&b, &rec, f, img, d).unwrap());
+    }
+    let (la, lb) = (la.unwrap(), lb.unwrap());
+    assert_eq!(lb.state, TrackingState::Tracking, "{lb:?}");
+    let gap = (la.pose.x - lb.pose.x).hypot(la.pose.y - lb.pose.y);
+    assert!(gap < 0.2, "{gap} m apart");
+}
+
+#[test]
+fn bad_input_unsupported_pixel_format_through_the_c_abi() {
+    use f3loc::capi::*;
+    let rec = Recording::open(demo()).unwrap();
+    let fr = frames(&rec);
+    let map = std::ffi::CString::new(rec.floorplan_path().unwrap().to_str().unwrap()).unwrap();
+    let mut h: *mut F3locLocalizer = std::ptr::null_mut();
+    let push = |h: *mut F3locLocalizer, k: usize, format: u32| {
+        let (f, img, d) = &fr[k];
+        let c = rec.header().camera;
+        let image = F3locImage {
+            data: img.data.as_ptr(),
+            data_len: img.data.len(),
+            width: img.width,
+            height: img.height,
+            stride: img.width as usize * 3,
+            format,
+            chroma: std::ptr::null(),
+            chroma_len: 0,
+            chroma_stride: 0,
+        };
+        let k = F3locIntrinsics {
+            fx: c.fx,
+            fy: c.fy,
+            cx: c.cx,
+            cy: c.cy,
+        };
+        let m = F3locVioDelta {
+            translation: d.translation,
+            rotation: d.rotation,
+        };
+        let mut est = std::mem::MaybeUninit::<F3locEstimate>::zeroed();
+        let s = unsafe {
+            f3loc_localizer_push_frame(h, f.t, &image, &k, f.gravity.as_ptr(), &m, est.as_mut_ptr())
+        };
+        (s, unsafe { est.assume_init() })
+    };
+    unsafe {
+        assert_eq!(
+            f3loc_localizer_create(map.as_ptr(), std::ptr::null(), &mut h),
+            F3locStatus::F3locStatusOk
+        );
+        for k in 0..10 {
+            assert_eq!(push(h, k, 1).0, F3locStatus::F3locStatusOk);
+        }
+        let (s, _) = push(h, 10, 99);
+        assert_eq!(s, F3locStatus::F3locStatusInvalidArgument);
+        let msg = std::ffi::CStr::from_ptr(f3loc_localizer_last_error(h));
+        assert!(msg.to_string_lossy().contains("image.format"), "{msg:?}");
+        let (s, e) = push(h, 10, 1);
+        assert_eq!(s, F3locStatus::F3locStatusOk);
+        assert_eq!(e.frame, 10);
+        // An out-of-range reason gives an empty hint, not undefined behaviour.
+        assert_eq!(
+            std::ffi::CStr::from_ptr(f3loc_reason_hint(1000)).to_bytes(),
+            b""
+        );
+        f3loc_localizer_destroy(h);
+    }
+}
+
+fn map_of(cells: Vec<Cell>, w: usize, h: usize) -> Arc<Floorplan> {
+    Arc::new(Floorplan::from_cells("bad", w, h, 0.1, Pose2::default(), cells).unwrap())
+}
+
+#[test]
+fn bad_input_map_with_no_free_cell_or_of_1x1() {
+    for (w, h, cell) in [
+        (50, 40, Cell::Occupied),
+        (50, 40, Cell::Unknown),
+        (1, 1, Cell::Free),
+    ] {
+        let e = Localizer::new(map_of(vec![cell; w * h], w, h), LocalizerConfig::default())
+            .unwrap_err();
+        println!("{w} x {h} {cell:?}: {e}");
+        assert!(matches!(e, Error::InvalidArgument { .. }), "{e:?}");
+    }
+    // A good map still makes a good localizer.
+    let (loc, rec) = localizer();
+    let fr = frames(&rec);
+    push(&loc, &rec, &fr[0].0, &fr[0].1, &fr[0].2).unwrap();
+}
+
+#[test]
+fn bad_input_map_of_100000_x_100000_is_refused_before_allocating() {
+    // A PNG whose header claims 100 000 x 100 000 pixels (and holds no pixels).
+    let dir = tempfile::tempdir().unwrap();
+    let mut png = b"\x89PNG\r\n\x1a\n".to_vec();
+    let chunk = |png: &mut Vec<u8>, kind: &[u8], data: &[u8]| {
+        png.extend_from_slice(&(data.len() as u32).to_be_bytes());
+        let mut body = kind.to_vec();
+        body.extend_from_slice(data);
+        png.extend_from_slice(&body);
+        png.extend_from_slice(&crc32fast::hash(&body).to_be_bytes());
+    };
+    let mut ihdr = Vec::new();
+    ihdr.extend_from_slice(&100_000u32.to_be_bytes());
+    ihdr.extend_from_slice(&100_000u32.to_be_bytes());
+    ihdr.extend_from_slice(&[8, 0, 0, 0, 0]); // 8-bit grey
+    chunk(&mut png, b"IHDR", &ihdr);
+    chunk(&mut png, b"IDAT", b"\x78\x9c\x03\x00\x00\x00\x00\x01");
+    chunk(&mut png, b"IEND", &[]);
+    std::fs::write(dir.path().join("huge.png"), &png).unwrap();
+    std::fs::write(
+        dir.path().join("huge.yaml"),
+        "image: huge.png\nresolution: 0.1\norigin: [0, 0, 0]\n",
+    )
+    .unwrap();
+    let t = std::time::Instant::now();
+    let e = Localizer::from_map_file(dir.path().join("huge.yaml"), LocalizerConfig::default())
+        .unwrap_err();
+    println!("{e} ({:?})", t.elapsed());
+    match &e {
+        Error::MemoryBudget { needed_mb, .. } => assert!(*needed_mb > 1e5),
+        other => panic!("expected a memory budget error, got {other:?}"),
+    }
+    assert!(e.to_string().contains("huge.png"), "{e}");
+}
+
+#[test]
+fn bad_input_corrupt_desdf_cache_is_rebuilt_never_used() {
+    let dir = tempfile::tempdir().unwrap();
+    let cache = dir.path().join("demo.f3d");
+    let cfg = LocalizerConfig {
+        desdf_cache: Some(cache.clone()),
+        ..Default::default()
+    };
+    let rec = Recording::open(demo()).unwrap();
+    let map = rec.floorplan_path().unwrap();
+    // Build the cache, then corrupt it three ways: every one is detected,
+    // rebuilt, and the localizer gives the same estimates as with a good cache.
+    let reference = {
+        let loc = Localizer::from_map_file(&map, cfg.clone()).unwrap();
+        let fr = frames(&rec);
+        fr.iter()
+            .take(30)
+            .map(|(f, img, d)| push(&loc, &rec, f, img, d).unwrap().pose)
+            .collect::<Vec<_>>()
+    };
+    let good = std::fs::read(&cache).unwrap();
+    let flipped = {
+        let mut b = good.clone();
+        let k = b.len() / 2;
+        b[k] ^= 0xff;
+        b
+    };
+    for bad in [
+        flipped,
+        good[..good.len() / 3].to_vec(),
+        b"garbage".to_vec(),
+    ] {
+        std::fs::write(&cache, &bad).unwrap();
+        assert!(matches!(
+            Desdf::load_cache(&cache, &MemoryBudget::default()),
+            Err(Error::DesdfCache { .. })
+        ));
+        let loc = Localizer::from_map_file(&map, cfg.clone()).unwrap();
+        let fr = frames(&rec);
+        let poses: Vec<_> = fr
+            .iter()
+            .take(30)
+            .map(|(f, img, d)| push(&loc, &rec, f, img, d).unwrap().pose)
+            .collect();
+        assert_eq!(poses, reference);
+        assert_eq!(
+            std::fs::read(&cache).unwrap(),
+            good,
+            "the cache was rewritten"
+        );
+    }
+}
+
+/// The same recording gives bit-identical estimates run after run and with 1
+/// or 2 filter threads (its parallel reductions sum rows in a fixed order).
+/// ONNX Runtime's own intra-op threads change the network's summation order,
+/// so with 2 network threads the estimates agree to a documented tolerance.
+#[test]
+fn the_same_recording_gives_bit_identical_estimates_with_1_or_2_threads() {
+    let run = |filter_threads: usize, net_threads: usize| {
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(filter_threads)
+            .build()
+            .unwrap();
+        pool.install(|| {
+            let rec = Recording::open(demo()).unwrap();
+            let mut cfg = LocalizerConfig::default();
+            cfg.runtime.intra_threads = net_threads;
+            let loc = Localizer::from_map_file(rec.floorplan_path().unwrap(), cfg).unwrap();
+            frames(&rec)
+                .iter()
+                .take(80)
+                .map(|(f, img, d)| {
+                    let l = push(&loc, &rec, f, img, d).unwrap();
+                    [l.pose.x, l.pose.y, l.pose.yaw, l.horizontal_accuracy_m]
+                })
+                .collect::<Vec<_>>()
+        })
+    };
+    let bits =
+        |v: &[[f64; 4]]| -> Vec<[u64; 4]> { v.iter().map(|p| p.map(f64::to_bits)).collect() };
+    let one = run(1, 1);
+    assert!(bits(&one) == bits(&run(1, 1)), "run after run");
+    assert!(bits(&one) == bits(&run(2, 1)), "one or two filter threads");
+    let two = run(2, 2);
+    let (mut dxy, mut dyaw) = (0f64, 0f64);
+    for (a, b) in one.iter().zip(&two) {
+        dxy = dxy.max((a[0] - b[0]).hypot(a[1] - b[1]));
+        dyaw = dyaw.max(f3loc::geometry::wrap_angle(a[2] - b[2]).abs());
+    }
+    println!("two network threads: largest difference {dxy:.2e} m, {dyaw:.2e} rad");
+    assert!(dxy < 1e-5 && dyaw < 1e-5, "{dxy} m, {dyaw} rad");
 }
