@@ -301,7 +301,9 @@ impl From<&Location> for LocationEstimate {
 /// Told about new estimates and state changes, on the SDK's notifier thread
 /// (never the thread that pushed the frame). A slow listener only delays its
 /// own notifications: when it falls behind it gets the latest estimate, not a
-/// backlog. A listener that throws is ignored for that notification.
+/// backlog. A listener that throws is ignored for that notification. A listener
+/// that blocks holds up only itself: removing or replacing it waits at most
+/// 200 ms for the notification in progress, then lets it finish on its own.
 #[uniffi::export(with_foreign)]
 pub trait LocalizerListener: Send + Sync {
     /// A new estimate (every accepted frame).
@@ -314,6 +316,8 @@ pub trait LocalizerListener: Send + Sync {
 struct Mailbox {
     latest: Option<LocationEstimate>,
     closed: bool,
+    /// The notifier thread has returned.
+    exited: bool,
 }
 
 struct Notifier {
@@ -338,7 +342,11 @@ impl Notifier {
                         }
                         match g.latest.take() {
                             Some(e) => e,
-                            None => return,
+                            None => {
+                                g.exited = true;
+                                cv.notify_all();
+                                return;
+                            }
                         }
                     };
                     let key = (est.state, est.reason);
@@ -358,22 +366,37 @@ impl Notifier {
     fn post(&self, e: LocationEstimate) {
         let (m, cv) = &*self.mailbox;
         m.lock().unwrap_or_else(|e| e.into_inner()).latest = Some(e);
-        cv.notify_one();
+        cv.notify_all();
     }
 }
 
 impl Drop for Notifier {
     fn drop(&mut self) {
         let (m, cv) = &*self.mailbox;
-        m.lock().unwrap_or_else(|e| e.into_inner()).closed = true;
-        cv.notify_one();
-        // A listener blocked forever would block here: detach instead of joining
-        // from the listener's own thread.
-        if let Some(t) = self.thread.take() {
-            if t.thread().id() != std::thread::current().id() {
-                let _ = t.join();
-            }
+        let mut g = m.lock().unwrap_or_else(|e| e.into_inner());
+        g.closed = true;
+        g.latest = None;
+        cv.notify_all();
+        // Wait for a notification in progress, but never for a listener that
+        // blocks (nor on the listener's own thread, which would deadlock): after
+        // 200 ms the thread is detached and exits once the listener returns.
+        let Some(t) = self.thread.take() else { return };
+        if t.thread().id() == std::thread::current().id() {
+            return;
         }
+        let deadline = std::time::Instant::now() + std::time::Duration::from_millis(200);
+        while !g.exited {
+            let now = std::time::Instant::now();
+            if now >= deadline {
+                return; // detached
+            }
+            g = cv
+                .wait_timeout(g, deadline - now)
+                .unwrap_or_else(|e| e.into_inner())
+                .0;
+        }
+        drop(g);
+        let _ = t.join();
     }
 }
 

@@ -155,3 +155,61 @@ fn c_program_is_clean_under_valgrind() {
     );
     assert!(text.contains("ERROR SUMMARY: 0 errors"), "{text}");
 }
+
+/// Creates and destroys localizers through the C ABI, then localizes a few
+/// frames, in a C program built with AddressSanitizer / LeakSanitizer: any
+/// leak, overflow or use after free fails it. `F3LOC_ASAN_LOOPS` sets the
+/// create/destroy count (default 20; the README's figure is for 1 000).
+#[test]
+fn c_program_is_clean_under_address_sanitizer() {
+    let probe = Command::new("gcc")
+        .args(["-fsanitize=address", "-x", "c", "-", "-o", "/dev/null"])
+        .stdin(std::process::Stdio::piped())
+        .spawn()
+        .and_then(|mut c| {
+            use std::io::Write;
+            c.stdin
+                .take()
+                .unwrap()
+                .write_all(b"int main(void){return 0;}")?;
+            c.wait()
+        });
+    if !probe.is_ok_and(|s| s.success()) {
+        eprintln!("gcc has no AddressSanitizer here: skipped");
+        return;
+    }
+    let lib = lib_dir();
+    let dir = tempfile::tempdir().unwrap();
+    let frames = dir.path().join("frames.bin");
+    write_frames(&root().join("tests/data/demo_small"), 12, &frames);
+    let exe = dir.path().join("localize_asan");
+    let rpath = format!("-Wl,-rpath,{}", lib.display());
+    let l = format!("-L{}", lib.display());
+    compile(
+        "gcc",
+        "localize.c",
+        &exe,
+        &[&l, &rpath, "-lf3loc"],
+        &[
+            "-std=c99",
+            "-fsanitize=address",
+            "-fno-omit-frame-pointer",
+            "-g",
+        ],
+    );
+    let loops = std::env::var("F3LOC_ASAN_LOOPS").unwrap_or_else(|_| "20".into());
+    let t = std::time::Instant::now();
+    let (code, text) = run(Command::new(&exe)
+        .env("ASAN_OPTIONS", "detect_leaks=1:exitcode=99")
+        .arg(map())
+        .arg(&frames)
+        .arg(&loops));
+    println!(
+        "{loops} create/destroy loops under ASan in {:?}",
+        t.elapsed()
+    );
+    // 0 or 2 (too few frames to converge); 99 is a sanitizer report.
+    assert!(code == 0 || code == 2, "ASan: exit {code}\n{text}");
+    assert!(!text.contains("ERROR: LeakSanitizer"), "{text}");
+    assert!(!text.contains("ERROR: AddressSanitizer"), "{text}");
+}

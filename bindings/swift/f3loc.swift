@@ -896,7 +896,9 @@ public func FfiConverterTypeFloorplanLocalizer_lift(_ handle: UInt64) throws -> 
  * Told about new estimates and state changes, on the SDK's notifier thread
  * (never the thread that pushed the frame). A slow listener only delays its
  * own notifications: when it falls behind it gets the latest estimate, not a
- * backlog. A listener that throws is ignored for that notification.
+ * backlog. A listener that throws is ignored for that notification. A listener
+ * that blocks holds up only itself: removing or replacing it waits at most
+ * 200 ms for the notification in progress, then lets it finish on its own.
  */
 public protocol LocalizerListener: AnyObject, Sendable {
     
@@ -915,7 +917,9 @@ public protocol LocalizerListener: AnyObject, Sendable {
  * Told about new estimates and state changes, on the SDK's notifier thread
  * (never the thread that pushed the frame). A slow listener only delays its
  * own notifications: when it falls behind it gets the latest estimate, not a
- * backlog. A listener that throws is ignored for that notification.
+ * backlog. A listener that throws is ignored for that notification. A listener
+ * that blocks holds up only itself: removing or replacing it waits at most
+ * 200 ms for the notification in progress, then lets it finish on its own.
  */
 open class LocalizerListenerImpl: LocalizerListener, @unchecked Sendable {
     fileprivate let handle: UInt64

@@ -1885,7 +1885,9 @@ public object FfiConverterTypeFloorplanLocalizer: FfiConverter<FloorplanLocalize
  * Told about new estimates and state changes, on the SDK's notifier thread
  * (never the thread that pushed the frame). A slow listener only delays its
  * own notifications: when it falls behind it gets the latest estimate, not a
- * backlog. A listener that throws is ignored for that notification.
+ * backlog. A listener that throws is ignored for that notification. A listener
+ * that blocks holds up only itself: removing or replacing it waits at most
+ * 200 ms for the notification in progress, then lets it finish on its own.
  */
 public interface LocalizerListener {
     
@@ -1906,7 +1908,9 @@ public interface LocalizerListener {
  * Told about new estimates and state changes, on the SDK's notifier thread
  * (never the thread that pushed the frame). A slow listener only delays its
  * own notifications: when it falls behind it gets the latest estimate, not a
- * backlog. A listener that throws is ignored for that notification.
+ * backlog. A listener that throws is ignored for that notification. A listener
+ * that blocks holds up only itself: removing or replacing it waits at most
+ * 200 ms for the notification in progress, then lets it finish on its own.
  */
 open class LocalizerListenerImpl: Disposable, AutoCloseable, LocalizerListener
 {
