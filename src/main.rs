@@ -81,6 +81,10 @@ enum Command {
         /// Doors opening or closing per minute during the walk.
         #[arg(long = "door-changes-per-min", default_value_t = 0.0)]
         door_changes_per_min: f64,
+        /// `random`: a phone-like camera (field of view and aspect ratio) chosen
+        /// by the seed, overriding --fov and --image-size.
+        #[arg(long)]
+        camera: Option<String>,
     },
     /// Generate a procedural floorplan (rooms, corridors, doors, halls, L-shapes)
 
@@ -481,8 +485,19 @@ fn run(cli: Cli) -> Result<(), String> {
             image_size,
             doors_closed,
             door_changes_per_min,
+            camera,
         } => {
-            let (w, h): (u32, u32) = parse_size("--image-size", &image_size, "pixels")?;
+            let (mut w, mut h): (u32, u32) = parse_size("--image-size", &image_size, "pixels")?;
+            let mut fov = fov;
+            match camera.as_deref() {
+                None => {}
+                Some("random") => {
+                    let (name, f, cw, ch) = f3loc::sim::phone_camera(seed);
+                    (fov, w, h) = (f, cw, ch);
+                    eprintln!("camera {name}: {f:.1}° horizontal field of view, {cw} x {ch}");
+                }
+                Some(other) => return Err(format!("--camera: `{other}` is not `random`")),
+            }
             let fp = Floorplan::load(&map, resolution, &MemoryBudget::default())
                 .map_err(|e| e.to_string())?;
             let cfg = f3loc::sim::SimConfig {

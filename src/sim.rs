@@ -352,7 +352,9 @@ impl Scene {
     }
 
     fn shade(&self, p: &CameraPose, view: &View, d: [f64; 3], exposure: f32) -> [f32; 3] {
-        let hn = d[0].hypot(d[1]);
+        let hn = (d[0] * d[0] + d[1] * d[1]).sqrt();
+        // The ray's heading in [0, 2π), shared by the wall table and the furniture bins.
+        let heading = fast_atan2(d[1], d[0]).rem_euclid(std::f64::consts::TAU);
         let norm = (hn * hn + d[2] * d[2]).sqrt();
         // Planes: floor z = 0, ceiling z = H.
         let mut t = f64::INFINITY;
@@ -366,11 +368,11 @@ impl Scene {
         }
         // Walls: the floorplan traversal up to where the ray meets floor or ceiling.
         if hn > 1e-9 {
-            let heading = d[1].atan2(d[0]).rem_euclid(std::f64::consts::TAU);
             let max_h = if t.is_finite() { t * hn } else { 50.0 };
             // Linear interpolation in the per-frame table (0.044° apart).
             let fi = heading / std::f64::consts::TAU * HEADINGS as f64;
-            let (i0, fr) = (fi.floor() as usize % HEADINGS, fi.fract());
+            let fl = floor(fi);
+            let (i0, fr) = (fl as usize % HEADINGS, fi - fl);
             let (w0, w1) = (view.walls[i0], view.walls[(i0 + 1) % HEADINGS]);
             let s = if (w0 - w1).abs() < 0.2 {
                 w0 + (w1 - w0) * fr
@@ -387,7 +389,6 @@ impl Scene {
         // Furniture: slab tests.
         let mut fcol = [0f32; 3];
         let mut fnormal_z = false;
-        let heading = d[1].atan2(d[0]).rem_euclid(std::f64::consts::TAU);
         let bin = ((heading / std::f64::consts::TAU * BOX_BINS as f64) as usize).min(BOX_BINS - 1);
         for &bi in &view.boxes[bin] {
             let f = &self.furniture[bi];
@@ -411,8 +412,8 @@ impl Scene {
                 self.ceiling_color,
                 1.0 - 0.04
                     * unit(hash(
-                        ((q[0] * 2.0).floor() as i64 as u64)
-                            ^ (((q[1] * 2.0).floor() as i64 as u64) << 20),
+                        (floor(q[0] * 2.0) as i64 as u64)
+                            ^ ((floor(q[1] * 2.0) as i64 as u64) << 20),
                     )),
             ),
             3 if q[2] < DOOR_HEIGHT_M
@@ -424,7 +425,10 @@ impl Scene {
                 (self.door_color, grain)
             }
             3 => {
-                let (cell_x, cell_y) = ((q[0] / 2.0).floor() as i64, (q[1] / 2.0).floor() as i64);
+                // The colour cell (2 m) of a point 2 cm inside the wall: the
+                // surface itself lies on the grid, where rounding would flicker.
+                let (ix, iy) = (q[0] + 0.02 * d[0] / hn, q[1] + 0.02 * d[1] / hn);
+                let (cell_x, cell_y) = (floor(ix / 2.0) as i64, floor(iy / 2.0) as i64);
                 let k = hash(
                     self.seed
                         ^ (cell_x as u64).wrapping_mul(31)
@@ -468,14 +472,14 @@ impl Scene {
                 } else {
                     0.95 + 0.05
                         * unit(hash(
-                            (x * 2.0).floor() as i64 as u64
-                                ^ (((y * 2.0).floor() as i64 as u64) << 24),
+                            floor(x * 2.0) as i64 as u64
+                                ^ ((floor(y * 2.0) as i64 as u64) << 24),
                         ))
                 }
             }
             1 => {
                 // Wooden boards 0.15 m wide along x.
-                let board = (y / 0.15).floor() as i64;
+                let board = floor(y / 0.15) as i64;
                 0.8 + 0.2 * unit(hash(board as u64))
                     + 0.05 * ((x * 7.0 + board as f64).sin() as f32)
             }
@@ -527,6 +531,47 @@ struct View {
 
 /// Ray (from the camera, direction `d`) against a furniture box; the entry
 /// parameter and whether the top face is hit.
+/// `x.floor()` without a libm call (baseline x86-64 has no rounding
+/// instruction), for |x| < 2⁶³.
+#[inline(always)]
+fn floor(x: f64) -> f64 {
+    let t = x as i64 as f64;
+    if t > x {
+        t - 1.0
+    } else {
+        t
+    }
+}
+
+/// `y.atan2(x)` to within 2·10⁻⁵ rad (a minimax polynomial for atan on [0, 1]
+/// and the octant fix-ups), several times faster than libm's; 0 at the origin.
+#[inline(always)]
+fn fast_atan2(y: f64, x: f64) -> f64 {
+    use std::f64::consts::{FRAC_PI_2, PI};
+    let (ax, ay) = (x.abs(), y.abs());
+    let (lo, hi) = if ax < ay { (ax, ay) } else { (ay, ax) };
+    if hi == 0.0 {
+        return 0.0;
+    }
+    let a = lo / hi;
+    let s = a * a;
+    let mut r = a
+        * (0.999_977_26
+            + s * (-0.332_623_47
+                + s * (0.193_543_46 + s * (-0.116_432_87 + s * (0.052_653_32 - s * 0.011_721_20)))));
+    if ay > ax {
+        r = FRAC_PI_2 - r;
+    }
+    if x < 0.0 {
+        r = PI - r;
+    }
+    if y < 0.0 {
+        -r
+    } else {
+        r
+    }
+}
+
 fn ray_box(p: &CameraPose, d: [f64; 3], f: &Furniture) -> Option<(f64, bool)> {
     let o = [p.x, p.y, p.z];
     let lo = [f.x0, f.y0, 0.0];
@@ -589,6 +634,25 @@ mod tests {
             cy: 30.0,
             width: 80,
             height: 60,
+        }
+    }
+
+    #[test]
+    fn fast_atan2_and_floor_match_libm() {
+        let mut worst = 0f64;
+        for i in 0..2000 {
+            for j in 0..50 {
+                let a = i as f64 * 0.00314159;
+                let r = 0.01 + j as f64 * 0.7;
+                let (y, x) = (r * a.sin(), r * a.cos());
+                let e = crate::geometry::wrap_angle(fast_atan2(y, x) - y.atan2(x)).abs();
+                worst = worst.max(e);
+            }
+        }
+        assert!(worst < 2e-5, "{worst}");
+        assert_eq!(fast_atan2(0.0, 0.0), 0.0);
+        for v in [-2.5, -2.0, -0.1, 0.0, 0.3, 1.0, 7.9, -1e9, 1e12] {
+            assert_eq!(floor(v), v.floor(), "{v}");
         }
     }
 
@@ -819,6 +883,23 @@ impl Default for SimConfig {
             door_changes_per_min: 0.0,
         }
     }
+}
+
+/// Phone-like cameras for [`phone_camera`]: (name, horizontal field of view in
+/// degrees, width, height) — the reference dataset's wide 4:3, the usual main
+/// cameras at 4:3 and 16:9 (landscape and portrait), and an ultra-wide.
+pub const PHONE_CAMERAS: [(&str, f64, u32, u32); 5] = [
+    ("reference-4:3", 106.260_204_708_311_96, 640, 480),
+    ("main-4:3", 66.0, 640, 480),
+    ("main-16:9", 70.0, 640, 360),
+    ("main-16:9-portrait", 42.0, 360, 640),
+    ("ultrawide-4:3", 100.0, 640, 480),
+];
+
+/// One of [`PHONE_CAMERAS`], chosen by `seed` (so that a set of recordings
+/// made with consecutive seeds mixes them): (name, hfov degrees, width, height).
+pub fn phone_camera(seed: u64) -> (&'static str, f64, u32, u32) {
+    PHONE_CAMERAS[(hash(seed ^ 0xca3e_7a) % PHONE_CAMERAS.len() as u64) as usize]
 }
 
 /// What [`record`] wrote.

@@ -247,6 +247,21 @@ fn bad_input_nan_gravity() {
 }
 
 #[test]
+fn bad_input_infinite_gravity() {
+    refused_and_harmless(20, |loc, rec, rest| {
+        let (f, img, d) = &rest[0];
+        let view = ImageView::new(
+            &img.data,
+            img.width,
+            img.height,
+            img.width as usize * 3,
+            PixelFormat::Rgb8,
+        )?;
+        loc.push_frame(&frame_with(rec, f, view, [0.0, f64::INFINITY, 0.0]), d)
+    });
+}
+
+#[test]
 fn bad_input_zero_gravity() {
     refused_and_harmless(20, |loc, rec, rest| {
         let (f, img, d) = &rest[0];
