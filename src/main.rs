@@ -157,6 +157,13 @@ enum Command {
         /// End with one JSON object on its own line.
         #[arg(long)]
         json: bool,
+        /// Single-frame localization instead (the paper's Table 1): each frame
+        /// from a uniform belief; recall at 0.1, 0.5, 1 m and 1 m 30°.
+        #[arg(long = "single-frame")]
+        single_frame: bool,
+        /// With --single-frame: evaluate every N-th frame.
+        #[arg(long, default_value_t = 1)]
+        every: usize,
     },
     /// Localize the bundled recording on its bundled floorplan with the default
     /// models, printing the estimates as they converge and writing pictures.
@@ -332,6 +339,8 @@ fn run(cli: Cli) -> Result<(), String> {
             config,
             doors,
             json,
+            single_frame,
+            every,
         } => {
             let recs = f3loc::replay::find_recordings(&dirs).map_err(|e| e.to_string())?;
             if recs.is_empty() {
@@ -341,6 +350,25 @@ fn run(cli: Cli) -> Result<(), String> {
                 config: localizer_config(models, threads, config.as_ref(), doors.as_deref())?,
                 ..Default::default()
             };
+            if single_frame {
+                let s =
+                    f3loc::replay::single_frame(&recs, &opts, every).map_err(|e| e.to_string())?;
+                if json {
+                    println!("{}", serde_json::to_string(&s).expect("summary serialises"));
+                } else {
+                    println!(
+                        "{} frames of {} recordings, single frame: recall at 0.1 m {:.1} %, 0.5 m {:.1} %, 1 m {:.1} %, 1 m 30° {:.1} %; {:.1} ms per frame",
+                        s.frames,
+                        recs.len(),
+                        100.0 * s.recall_01m,
+                        100.0 * s.recall_05m,
+                        100.0 * s.recall_1m,
+                        100.0 * s.recall_1m_30deg,
+                        s.ms_per_frame
+                    );
+                }
+                return Ok(());
+            }
             let mut all = Vec::new();
             for r in &recs {
                 let (s, _) = f3loc::replay::replay(r, &opts, |_| {}).map_err(|e| e.to_string())?;

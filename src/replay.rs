@@ -360,3 +360,97 @@ pub fn find_recordings(dirs: &[PathBuf]) -> Result<Vec<PathBuf>> {
     }
     Ok(out)
 }
+
+/// Single-frame localization over many recordings, as the paper's Table 1:
+/// each evaluated frame is localized from a uniform belief with its own
+/// observation only (the localizer is reset before it), and the estimate is
+/// compared with the ground truth.
+#[derive(Debug, Clone, serde::Serialize, serde::Deserialize, PartialEq)]
+pub struct SingleFrameSummary {
+    /// Frames evaluated.
+    pub frames: u64,
+    /// Fraction within 0.1 m.
+    pub recall_01m: f64,
+    /// Fraction within 0.5 m.
+    pub recall_05m: f64,
+    /// Fraction within 1 m.
+    pub recall_1m: f64,
+    /// Fraction within 1 m and 30° of heading.
+    pub recall_1m_30deg: f64,
+    /// Mean time per frame (alignment, network, one update from uniform), ms.
+    pub ms_per_frame: f64,
+}
+
+/// Runs the single-frame evaluation on every `every`-th frame of `recordings`
+/// (which need ground truth).
+pub fn single_frame(
+    recordings: &[PathBuf],
+    options: &ReplayOptions,
+    every: usize,
+) -> Result<SingleFrameSummary> {
+    let every = every.max(1);
+    let (mut n, mut r01, mut r05, mut r1, mut r1h) = (0u64, 0u64, 0u64, 0u64, 0u64);
+    let mut ms = 0.0;
+    for dir in recordings {
+        let rec = Recording::open(dir)?;
+        let map_path = match (&options.floorplan, rec.floorplan_path()) {
+            (Some(p), _) => p.clone(),
+            (None, Some(p)) => p,
+            (None, None) => {
+                return Err(Error::Recording {
+                    path: dir.clone(),
+                    frame: None,
+                    message: "names no floorplan; pass one".into(),
+                })
+            }
+        };
+        let loc = Localizer::from_map_file(&map_path, options.config.clone())?;
+        let camera = rec.header().camera;
+        for f in rec.frames()?.step_by(every) {
+            let f = f?;
+            let Some(truth) = f.truth else { continue };
+            let img = rec.load_image(&f)?;
+            let view = ImageView::new(
+                &img.data,
+                img.width,
+                img.height,
+                img.width as usize * 3,
+                PixelFormat::Rgb8,
+            )?;
+            loc.reset();
+            let t0 = std::time::Instant::now();
+            let l = loc
+                .push_frame(
+                    &CameraFrame {
+                        timestamp_s: f.t,
+                        image: view,
+                        camera,
+                        gravity: f.gravity,
+                    },
+                    &VioDelta::IDENTITY,
+                )
+                .map_err(|e| Error::Recording {
+                    path: dir.clone(),
+                    frame: Some(f.index),
+                    message: e.to_string(),
+                })?;
+            ms += t0.elapsed().as_secs_f64() * 1e3;
+            let e = (l.pose.x - truth.x).hypot(l.pose.y - truth.y);
+            let h = crate::geometry::wrap_angle(l.pose.yaw - truth.yaw).abs();
+            n += 1;
+            r01 += (e <= 0.1) as u64;
+            r05 += (e <= 0.5) as u64;
+            r1 += (e <= 1.0) as u64;
+            r1h += (e <= 1.0 && h <= 30f64.to_radians()) as u64;
+        }
+    }
+    let frac = |k: u64| if n > 0 { k as f64 / n as f64 } else { 0.0 };
+    Ok(SingleFrameSummary {
+        frames: n,
+        recall_01m: frac(r01),
+        recall_05m: frac(r05),
+        recall_1m: frac(r1),
+        recall_1m_30deg: frac(r1h),
+        ms_per_frame: if n > 0 { ms / n as f64 } else { 0.0 },
+    })
+}
