@@ -761,3 +761,14 @@ fn the_same_recording_gives_bit_identical_estimates_with_1_or_2_threads() {
     println!("two network threads: largest difference {dxy:.2e} m, {dyaw:.2e} rad");
     assert!(dxy < 1e-5 && dyaw < 1e-5, "{dxy} m, {dyaw} rad");
 }
+
+#[test]
+fn single_frame_evaluation_reports_ordered_recalls() {
+    let opts = ReplayOptions::default();
+    let s = f3loc::replay::single_frame(&[demo()], &opts, 20).unwrap();
+    assert_eq!(s.frames, 10);
+    assert!(s.recall_01m <= s.recall_05m && s.recall_05m <= s.recall_1m);
+    assert!(s.recall_1m_30deg <= s.recall_1m);
+    assert!((0.0..=1.0).contains(&s.recall_1m));
+    assert!(s.ms_per_frame > 0.0);
+}
