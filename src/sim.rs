@@ -94,6 +94,7 @@ pub struct Scene {
     blk: Blocking,
     /// Per door of the floorplan's door layer, whether it is closed now.
     closed: Vec<bool>,
+    any_closed: bool,
     door_color: [f32; 3],
     /// Ceiling height, metres.
     pub ceiling_m: f64,
@@ -194,6 +195,7 @@ impl Scene {
             map: map.clone(),
             blk: Blocking::up(map),
             closed: vec![false; map.door_count()],
+            any_closed: false,
             door_color,
             ceiling_m,
             furniture,
@@ -218,6 +220,7 @@ impl Scene {
         self.closed = (0..n)
             .map(|d| closed.get(d).copied().unwrap_or(false))
             .collect();
+        self.any_closed = self.closed.iter().any(|c| *c);
         let c = &self.closed;
         self.blk = Blocking::up(&self.map.with_doors_closed(|d| c[d]));
     }
@@ -453,7 +456,7 @@ impl Scene {
 
     /// Whether world (x, y) lies in a closed door.
     fn closed_door_at(&self, x: f64, y: f64) -> bool {
-        if !self.closed.iter().any(|c| *c) {
+        if !self.any_closed {
             return false;
         }
         match self.map.world_to_cell(x, y) {

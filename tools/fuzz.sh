@@ -16,7 +16,11 @@ cd "$root"
 targets=("$@")
 [ ${#targets[@]} -gt 0 ] || targets=(map_yaml desdf_cache recording manifest push_frame)
 export ORT_DYLIB_PATH=${ORT_DYLIB_PATH:-$root/target/onnxruntime/libonnxruntime.so}
-cargo +nightly fuzz build -O >/dev/null 2>&1
+mkdir -p target
+if ! cargo +nightly fuzz build -O > target/fuzz-build.log 2>&1; then
+  tail -40 target/fuzz-build.log
+  exit 1
+fi
 status=0
 for t in "${targets[@]}"; do
   mkdir -p "fuzz/corpus/$t" "target/fuzz-corpus/$t"
