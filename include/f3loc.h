@@ -118,6 +118,12 @@ typedef struct F3locConfig {
   double keyframe_rotation_rad;
   // Keyframe after this time, seconds.
   double keyframe_interval_s;
+  // An `F3locDoorModel` value (an integer: any other value is refused with
+  // `F3LOC_STATUS_INVALID_ARGUMENT`).
+  uint32_t door_model;
+  // With `F3LOC_DOOR_MODEL_PRIOR`: the prior probability, in [0, 1], that a
+  // door is closed.
+  double door_prior_closed;
 } F3locConfig;
 
 // A camera image, borrowed for the duration of the call.

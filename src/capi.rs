@@ -200,6 +200,19 @@ pub struct F3locEstimate {
     pub keyframe: u8,
 }
 
+/// How the likelihood treats a floorplan's doors (its door layer; no effect on
+/// a map without one). See `f3loc::DoorModel`.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum F3locDoorModel {
+    /// Per ray the better of door open and door closed: a closed door costs nothing.
+    F3locDoorModelBestOf = 0,
+    /// The floorplan as drawn (doors open): the reference's likelihood.
+    F3locDoorModelOpen = 1,
+    /// The likelier state under the prior `door_prior_closed` that a door is closed.
+    F3locDoorModelPrior = 2,
+}
+
 /// Settings of a localizer; `f3loc_config_default` fills the defaults.
 #[repr(C)]
 #[derive(Debug, Clone, Copy)]
@@ -219,6 +232,12 @@ pub struct F3locConfig {
     pub keyframe_rotation_rad: f64,
     /// Keyframe after this time, seconds.
     pub keyframe_interval_s: f64,
+    /// An `F3locDoorModel` value (an integer: any other value is refused with
+    /// `F3LOC_STATUS_INVALID_ARGUMENT`).
+    pub door_model: u32,
+    /// With `F3LOC_DOOR_MODEL_PRIOR`: the prior probability, in [0, 1], that a
+    /// door is closed.
+    pub door_prior_closed: f64,
 }
 
 const MAGIC: u64 = 0x6633_6c6f_635f_6c7a; // "f3loc_lz"
@@ -405,6 +424,8 @@ pub unsafe extern "C" fn f3loc_config_default(config: *mut F3locConfig) -> F3loc
             keyframe_distance_m: d.keyframes.min_distance_m,
             keyframe_rotation_rad: d.keyframes.min_rotation_rad,
             keyframe_interval_s: d.keyframes.max_interval_s,
+            door_model: F3locDoorModel::F3locDoorModelBestOf as u32,
+            door_prior_closed: 0.5,
         }
     };
     F3locStatus::F3locStatusOk
@@ -428,6 +449,19 @@ pub unsafe extern "C" fn f3loc_localizer_create(
             }
             cfg.runtime.library = unsafe { opt_path(c.onnxruntime_path, "onnxruntime_path") }?;
             cfg.desdf_cache = unsafe { opt_path(c.desdf_cache_path, "desdf_cache_path") }?;
+            cfg.filter.doors = match c.door_model {
+                x if x == F3locDoorModel::F3locDoorModelBestOf as u32 => crate::DoorModel::BestOf,
+                x if x == F3locDoorModel::F3locDoorModelOpen as u32 => crate::DoorModel::Open,
+                x if x == F3locDoorModel::F3locDoorModelPrior as u32 => crate::DoorModel::Prior {
+                    p_closed: c.door_prior_closed,
+                },
+                other => {
+                    return Err((
+                        F3locStatus::F3locStatusInvalidArgument,
+                        format!("door_model: {other} is not an F3locDoorModel (0 ..= 2)"),
+                    ))
+                }
+            };
             Ok(())
         };
         if let Err((s, m)) = conv() {

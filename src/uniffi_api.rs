@@ -96,6 +96,22 @@ pub struct LocalizerSettings {
     pub keyframe_rotation_rad: f64,
     /// Keyframe after this time, seconds.
     pub keyframe_interval_s: f64,
+    /// How the likelihood treats the floorplan's doors (its door layer).
+    pub door_model: DoorHandling,
+    /// With [`DoorHandling::Prior`]: the prior probability, in [0, 1], that a door is closed.
+    pub door_prior_closed: f64,
+}
+
+/// How the likelihood treats a floorplan's doors (no effect on a map without a
+/// door layer); see `f3loc::DoorModel`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, uniffi::Enum)]
+pub enum DoorHandling {
+    /// Per ray the better of door open and door closed: a closed door costs nothing.
+    BestOf,
+    /// The floorplan as drawn (doors open): the reference's likelihood.
+    Open,
+    /// The likelier state under the prior `door_prior_closed` that a door is closed.
+    Prior,
 }
 
 /// The default settings.
@@ -110,6 +126,8 @@ pub fn default_settings() -> LocalizerSettings {
         keyframe_distance_m: d.keyframes.min_distance_m,
         keyframe_rotation_rad: d.keyframes.min_rotation_rad,
         keyframe_interval_s: d.keyframes.max_interval_s,
+        door_model: DoorHandling::BestOf,
+        door_prior_closed: 0.5,
     }
 }
 
@@ -431,6 +449,13 @@ impl FloorplanLocalizer {
             cfg.keyframes.min_distance_m = settings.keyframe_distance_m;
             cfg.keyframes.min_rotation_rad = settings.keyframe_rotation_rad;
             cfg.keyframes.max_interval_s = settings.keyframe_interval_s;
+            cfg.filter.doors = match settings.door_model {
+                DoorHandling::BestOf => crate::DoorModel::BestOf,
+                DoorHandling::Open => crate::DoorModel::Open,
+                DoorHandling::Prior => crate::DoorModel::Prior {
+                    p_closed: settings.door_prior_closed,
+                },
+            };
             let inner = crate::Localizer::from_map_file(&map_yaml, cfg)?;
             Ok(Arc::new(FloorplanLocalizer {
                 inner,

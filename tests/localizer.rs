@@ -772,3 +772,41 @@ fn single_frame_evaluation_reports_ordered_recalls() {
     assert!((0.0..=1.0).contains(&s.recall_1m));
     assert!(s.ms_per_frame > 0.0);
 }
+
+#[test]
+fn bad_input_door_model_through_the_c_abi() {
+    use f3loc::capi::*;
+    let rec = Recording::open(demo()).unwrap();
+    let map = std::ffi::CString::new(rec.floorplan_path().unwrap().to_str().unwrap()).unwrap();
+    unsafe {
+        let mut config = std::mem::MaybeUninit::<F3locConfig>::zeroed().assume_init();
+        assert_eq!(
+            f3loc_config_default(&mut config),
+            F3locStatus::F3locStatusOk
+        );
+        assert_eq!(
+            config.door_model,
+            F3locDoorModel::F3locDoorModelBestOf as u32
+        );
+        let mut h: *mut F3locLocalizer = std::ptr::null_mut();
+        for (model, p, ok) in [
+            (7u32, 0.5, false),
+            (2, 1.5, false),
+            (2, 0.3, true),
+            (1, 0.0, true),
+        ] {
+            config.door_model = model;
+            config.door_prior_closed = p;
+            let s = f3loc_localizer_create(map.as_ptr(), &config, &mut h);
+            if ok {
+                assert_eq!(s, F3locStatus::F3locStatusOk, "{model} {p}");
+                f3loc_localizer_destroy(h);
+            } else {
+                assert_eq!(s, F3locStatus::F3locStatusInvalidArgument, "{model} {p}");
+                assert!(h.is_null());
+                let msg = std::ffi::CStr::from_ptr(f3loc_last_error()).to_string_lossy();
+                assert!(msg.contains("door"), "{msg}");
+            }
+        }
+    }
+}

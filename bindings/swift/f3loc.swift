@@ -1423,6 +1423,14 @@ public struct LocalizerSettings: Equatable, Hashable {
      * Keyframe after this time, seconds.
      */
     public var keyframeIntervalS: Double
+    /**
+     * How the likelihood treats the floorplan's doors (its door layer).
+     */
+    public var doorModel: DoorHandling
+    /**
+     * With [`DoorHandling::Prior`]: the prior probability, in [0, 1], that a door is closed.
+     */
+    public var doorPriorClosed: Double
 
     // Default memberwise initializers are never public by default, so we
     // declare one manually.
@@ -1447,7 +1455,13 @@ public struct LocalizerSettings: Equatable, Hashable {
          */keyframeRotationRad: Double, 
         /**
          * Keyframe after this time, seconds.
-         */keyframeIntervalS: Double) {
+         */keyframeIntervalS: Double, 
+        /**
+         * How the likelihood treats the floorplan's doors (its door layer).
+         */doorModel: DoorHandling, 
+        /**
+         * With [`DoorHandling::Prior`]: the prior probability, in [0, 1], that a door is closed.
+         */doorPriorClosed: Double) {
         self.modelPath = modelPath
         self.onnxruntimePath = onnxruntimePath
         self.desdfCachePath = desdfCachePath
@@ -1455,6 +1469,8 @@ public struct LocalizerSettings: Equatable, Hashable {
         self.keyframeDistanceM = keyframeDistanceM
         self.keyframeRotationRad = keyframeRotationRad
         self.keyframeIntervalS = keyframeIntervalS
+        self.doorModel = doorModel
+        self.doorPriorClosed = doorPriorClosed
     }
 
     
@@ -1479,7 +1495,9 @@ public struct FfiConverterTypeLocalizerSettings: FfiConverterRustBuffer {
                 threads: FfiConverterUInt32.read(from: &buf), 
                 keyframeDistanceM: FfiConverterDouble.read(from: &buf), 
                 keyframeRotationRad: FfiConverterDouble.read(from: &buf), 
-                keyframeIntervalS: FfiConverterDouble.read(from: &buf)
+                keyframeIntervalS: FfiConverterDouble.read(from: &buf), 
+                doorModel: FfiConverterTypeDoorHandling.read(from: &buf), 
+                doorPriorClosed: FfiConverterDouble.read(from: &buf)
         )
     }
 
@@ -1491,6 +1509,8 @@ public struct FfiConverterTypeLocalizerSettings: FfiConverterRustBuffer {
         FfiConverterDouble.write(value.keyframeDistanceM, into: &buf)
         FfiConverterDouble.write(value.keyframeRotationRad, into: &buf)
         FfiConverterDouble.write(value.keyframeIntervalS, into: &buf)
+        FfiConverterTypeDoorHandling.write(value.doorModel, into: &buf)
+        FfiConverterDouble.write(value.doorPriorClosed, into: &buf)
     }
 }
 
@@ -1807,6 +1827,92 @@ public func FfiConverterTypeTrackerMotion_lift(_ buf: RustBuffer) throws -> Trac
 @Sendable public func FfiConverterTypeTrackerMotion_lower(_ value: TrackerMotion) -> RustBuffer {
     return FfiConverterTypeTrackerMotion.lower(value)
 }
+
+
+/**
+ * How the likelihood treats a floorplan's doors (no effect on a map without a
+ * door layer); see `f3loc::DoorModel`.
+ */
+
+public enum DoorHandling: Equatable, Hashable {
+    
+    /**
+     * Per ray the better of door open and door closed: a closed door costs nothing.
+     */
+    case bestOf
+    /**
+     * The floorplan as drawn (doors open): the reference's likelihood.
+     */
+    case `open`
+    /**
+     * The likelier state under the prior `door_prior_closed` that a door is closed.
+     */
+    case prior
+
+
+
+
+
+}
+
+#if compiler(>=6)
+extension DoorHandling: Sendable {}
+#endif
+
+#if swift(>=5.8)
+@_documentation(visibility: private)
+#endif
+public struct FfiConverterTypeDoorHandling: FfiConverterRustBuffer {
+    typealias SwiftType = DoorHandling
+
+    public static func read(from buf: inout (data: Data, offset: Data.Index)) throws -> DoorHandling {
+        let variant: Int32 = try readInt(&buf)
+        switch variant {
+        
+        case 1: return .bestOf
+        
+        case 2: return .`open`
+        
+        case 3: return .prior
+        
+        default: throw UniffiInternalError.unexpectedEnumCase
+        }
+    }
+
+    public static func write(_ value: DoorHandling, into buf: inout [UInt8]) {
+        switch value {
+        
+        
+        case .bestOf:
+            writeInt(&buf, Int32(1))
+        
+        
+        case .`open`:
+            writeInt(&buf, Int32(2))
+        
+        
+        case .prior:
+            writeInt(&buf, Int32(3))
+        
+        }
+    }
+}
+
+
+#if swift(>=5.8)
+@_documentation(visibility: private)
+#endif
+public func FfiConverterTypeDoorHandling_lift(_ buf: RustBuffer) throws -> DoorHandling {
+    return try FfiConverterTypeDoorHandling.lift(buf)
+}
+
+#if swift(>=5.8)
+@_documentation(visibility: private)
+#endif
+@Sendable public func FfiConverterTypeDoorHandling_lower(_ value: DoorHandling) -> RustBuffer {
+    return FfiConverterTypeDoorHandling.lower(value)
+}
+
 
 
 /**

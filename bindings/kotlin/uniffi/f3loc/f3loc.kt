@@ -2367,6 +2367,16 @@ data class LocalizerSettings (
      * Keyframe after this time, seconds.
      */
     var `keyframeIntervalS`: kotlin.Double
+    , 
+    /**
+     * How the likelihood treats the floorplan's doors (its door layer).
+     */
+    var `doorModel`: DoorHandling
+    , 
+    /**
+     * With [`DoorHandling::Prior`]: the prior probability, in [0, 1], that a door is closed.
+     */
+    var `doorPriorClosed`: kotlin.Double
     
 ){
     
@@ -2390,6 +2400,8 @@ public object FfiConverterTypeLocalizerSettings: FfiConverterRustBuffer<Localize
             FfiConverterDouble.read(buf),
             FfiConverterDouble.read(buf),
             FfiConverterDouble.read(buf),
+            FfiConverterTypeDoorHandling.read(buf),
+            FfiConverterDouble.read(buf),
         )
     }
 
@@ -2400,7 +2412,9 @@ public object FfiConverterTypeLocalizerSettings: FfiConverterRustBuffer<Localize
             FfiConverterUInt.allocationSize(value.`threads`) +
             FfiConverterDouble.allocationSize(value.`keyframeDistanceM`) +
             FfiConverterDouble.allocationSize(value.`keyframeRotationRad`) +
-            FfiConverterDouble.allocationSize(value.`keyframeIntervalS`)
+            FfiConverterDouble.allocationSize(value.`keyframeIntervalS`) +
+            FfiConverterTypeDoorHandling.allocationSize(value.`doorModel`) +
+            FfiConverterDouble.allocationSize(value.`doorPriorClosed`)
     )
 
     override fun write(value: LocalizerSettings, buf: ByteBuffer) {
@@ -2411,6 +2425,8 @@ public object FfiConverterTypeLocalizerSettings: FfiConverterRustBuffer<Localize
             FfiConverterDouble.write(value.`keyframeDistanceM`, buf)
             FfiConverterDouble.write(value.`keyframeRotationRad`, buf)
             FfiConverterDouble.write(value.`keyframeIntervalS`, buf)
+            FfiConverterTypeDoorHandling.write(value.`doorModel`, buf)
+            FfiConverterDouble.write(value.`doorPriorClosed`, buf)
     }
 }
 
@@ -2636,6 +2652,54 @@ public object FfiConverterTypeTrackerMotion: FfiConverterRustBuffer<TrackerMotio
             FfiConverterDouble.write(value.`qw`, buf)
     }
 }
+
+
+
+/**
+ * How the likelihood treats a floorplan's doors (no effect on a map without a
+ * door layer); see `f3loc::DoorModel`.
+ */
+
+enum class DoorHandling {
+    
+    /**
+     * Per ray the better of door open and door closed: a closed door costs nothing.
+     */
+    BEST_OF,
+    /**
+     * The floorplan as drawn (doors open): the reference's likelihood.
+     */
+    OPEN,
+    /**
+     * The likelier state under the prior `door_prior_closed` that a door is closed.
+     */
+    PRIOR;
+
+    
+
+
+    companion object
+}
+
+
+/**
+ * @suppress
+ */
+public object FfiConverterTypeDoorHandling: FfiConverterRustBuffer<DoorHandling> {
+    override fun read(buf: ByteBuffer) = try {
+        DoorHandling.values()[buf.getInt() - 1]
+    } catch (e: IndexOutOfBoundsException) {
+        throw RuntimeException("invalid enum value, something is very wrong!!", e)
+    }
+
+    override fun allocationSize(value: DoorHandling) = 4UL
+
+    override fun write(value: DoorHandling, buf: ByteBuffer) {
+        buf.putInt(value.ordinal + 1)
+    }
+}
+
+
 
 
 
