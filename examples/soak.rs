@@ -53,13 +53,7 @@ fn main() -> Result<()> {
             .map(|j| VioDelta::between(&frames[j].vio, &f.vio))
             .unwrap_or(VioDelta::IDENTITY);
         let img = &images[k];
-        let view = ImageView::new(
-            &img.data,
-            img.width,
-            img.height,
-            img.width as usize * 3,
-            PixelFormat::Rgb8,
-        )?;
+        let view = img.view()?;
         let frame = CameraFrame {
             timestamp_s: i as f64 * dt,
             image: view,

@@ -199,6 +199,20 @@ pub struct RgbImage {
     pub data: Vec<u8>,
 }
 
+impl RgbImage {
+    /// The image as a borrowed [`crate::ImageView`] (RGB8, rows packed);
+    /// fails only when `data` is not `width × height × 3` bytes.
+    pub fn view(&self) -> Result<crate::camera::ImageView<'_>> {
+        crate::camera::ImageView::new(
+            &self.data,
+            self.width,
+            self.height,
+            self.width as usize * 3,
+            crate::camera::PixelFormat::Rgb8,
+        )
+    }
+}
+
 /// A recording opened for reading. See the module documentation.
 #[derive(Debug, Clone)]
 pub struct Recording {

@@ -7,7 +7,6 @@
 use std::io::Write;
 use std::path::{Path, PathBuf};
 
-use crate::camera::{ImageView, PixelFormat};
 use crate::error::{Error, Result};
 use crate::geometry::Pose2;
 use crate::localizer::{CameraFrame, Localizer, LocalizerConfig, Location, StageTimes, VioDelta};
@@ -68,6 +67,20 @@ pub struct ReplaySummary {
     pub final_state: String,
 }
 
+/// The floorplan to replay `rec` (at `dir`) on: the options' if given, else
+/// the recording's own.
+fn floorplan_of(dir: &Path, rec: &Recording, options: &ReplayOptions) -> Result<PathBuf> {
+    match (&options.floorplan, rec.floorplan_path()) {
+        (Some(p), _) => Ok(p.clone()),
+        (None, Some(p)) => Ok(p),
+        (None, None) => Err(Error::Recording {
+            path: dir.to_path_buf(),
+            frame: None,
+            message: "names no floorplan; pass one".into(),
+        }),
+    }
+}
+
 /// Replays `recording` through a new localizer, calling `each` per frame.
 pub fn replay(
     recording: impl AsRef<Path>,
@@ -76,17 +89,7 @@ pub fn replay(
 ) -> Result<(ReplaySummary, Vec<FrameResult>)> {
     let dir = recording.as_ref();
     let rec = Recording::open(dir)?;
-    let map_path = match (&options.floorplan, rec.floorplan_path()) {
-        (Some(p), _) => p.clone(),
-        (None, Some(p)) => p,
-        (None, None) => {
-            return Err(Error::Recording {
-                path: dir.to_path_buf(),
-                frame: None,
-                message: "names no floorplan; pass one".into(),
-            })
-        }
-    };
+    let map_path = floorplan_of(dir, &rec, options)?;
     let loc = Localizer::from_map_file(&map_path, options.config.clone())?;
     let map = loc.floorplan();
     let camera = rec.header().camera;
@@ -101,13 +104,7 @@ pub fn replay(
     for f in rec.frames()? {
         let f = f?;
         let img = rec.load_image(&f)?;
-        let view = ImageView::new(
-            &img.data,
-            img.width,
-            img.height,
-            img.width as usize * 3,
-            PixelFormat::Rgb8,
-        )?;
+        let view = img.view()?;
         let delta = match &prev_vio {
             Some(p) => VioDelta::between(p, &f.vio),
             None => VioDelta::IDENTITY,
@@ -393,30 +390,14 @@ pub fn single_frame(
     let mut ms = 0.0;
     for dir in recordings {
         let rec = Recording::open(dir)?;
-        let map_path = match (&options.floorplan, rec.floorplan_path()) {
-            (Some(p), _) => p.clone(),
-            (None, Some(p)) => p,
-            (None, None) => {
-                return Err(Error::Recording {
-                    path: dir.clone(),
-                    frame: None,
-                    message: "names no floorplan; pass one".into(),
-                })
-            }
-        };
+        let map_path = floorplan_of(dir, &rec, options)?;
         let loc = Localizer::from_map_file(&map_path, options.config.clone())?;
         let camera = rec.header().camera;
         for f in rec.frames()?.step_by(every) {
             let f = f?;
             let Some(truth) = f.truth else { continue };
             let img = rec.load_image(&f)?;
-            let view = ImageView::new(
-                &img.data,
-                img.width,
-                img.height,
-                img.width as usize * 3,
-                PixelFormat::Rgb8,
-            )?;
+            let view = img.view()?;
             loc.reset();
             let t0 = std::time::Instant::now();
             let l = loc

@@ -49,13 +49,7 @@ fn push(
     img: &RgbImage,
     d: &VioDelta,
 ) -> Result<Location> {
-    let view = ImageView::new(
-        &img.data,
-        img.width,
-        img.height,
-        img.width as usize * 3,
-        PixelFormat::Rgb8,
-    )?;
+    let view = img.view()?;
     loc.push_frame(
         &CameraFrame {
             timestamp_s: f.t,
@@ -235,13 +229,7 @@ fn frame_with<'a>(
 fn bad_input_nan_gravity() {
     refused_and_harmless(20, |loc, rec, rest| {
         let (f, img, d) = &rest[0];
-        let view = ImageView::new(
-            &img.data,
-            img.width,
-            img.height,
-            img.width as usize * 3,
-            PixelFormat::Rgb8,
-        )?;
+        let view = img.view()?;
         loc.push_frame(&frame_with(rec, f, view, [f64::NAN, 9.8, 0.0]), d)
     });
 }
@@ -250,13 +238,7 @@ fn bad_input_nan_gravity() {
 fn bad_input_infinite_gravity() {
     refused_and_harmless(20, |loc, rec, rest| {
         let (f, img, d) = &rest[0];
-        let view = ImageView::new(
-            &img.data,
-            img.width,
-            img.height,
-            img.width as usize * 3,
-            PixelFormat::Rgb8,
-        )?;
+        let view = img.view()?;
         loc.push_frame(&frame_with(rec, f, view, [0.0, f64::INFINITY, 0.0]), d)
     });
 }
@@ -265,13 +247,7 @@ fn bad_input_infinite_gravity() {
 fn bad_input_zero_gravity() {
     refused_and_harmless(20, |loc, rec, rest| {
         let (f, img, d) = &rest[0];
-        let view = ImageView::new(
-            &img.data,
-            img.width,
-            img.height,
-            img.width as usize * 3,
-            PixelFormat::Rgb8,
-        )?;
+        let view = img.view()?;
         loc.push_frame(&frame_with(rec, f, view, [0.0; 3]), d)
     });
 }
@@ -280,13 +256,7 @@ fn bad_input_zero_gravity() {
 fn bad_input_vio_delta_of_100_m() {
     refused_and_harmless(20, |loc, rec, rest| {
         let (f, img, d) = &rest[0];
-        let view = ImageView::new(
-            &img.data,
-            img.width,
-            img.height,
-            img.width as usize * 3,
-            PixelFormat::Rgb8,
-        )?;
+        let view = img.view()?;
         let far = VioDelta {
             translation: [100.0, 0.0, 0.0],
             ..*d
@@ -299,13 +269,7 @@ fn bad_input_vio_delta_of_100_m() {
 fn bad_input_vio_delta_nan_and_non_unit_quaternion() {
     refused_and_harmless(20, |loc, rec, rest| {
         let (f, img, d) = &rest[0];
-        let view = ImageView::new(
-            &img.data,
-            img.width,
-            img.height,
-            img.width as usize * 3,
-            PixelFormat::Rgb8,
-        )?;
+        let view = img.view()?;
         let nan = VioDelta {
             translation: [f64::NAN, 0.0, 0.0],
             ..*d
@@ -325,13 +289,7 @@ fn bad_input_vio_delta_nan_and_non_unit_quaternion() {
 fn bad_input_timestamp_going_backwards() {
     refused_and_harmless(20, |loc, rec, rest| {
         let (f, img, d) = &rest[0];
-        let view = ImageView::new(
-            &img.data,
-            img.width,
-            img.height,
-            img.width as usize * 3,
-            PixelFormat::Rgb8,
-        )?;
+        let view = img.view()?;
         let mut fr = frame_with(rec, f, view, f.gravity);
         fr.timestamp_s -= 10.0;
         loc.push_frame(&fr, d)
@@ -382,14 +340,7 @@ fn a_too_tilted_frame_keeps_its_motion_and_says_so() {
         push(&loc, &rec, f, img, d).unwrap();
     }
     let (f, img, d) = &fr[10];
-    let view = ImageView::new(
-        &img.data,
-        img.width,
-        img.height,
-        img.width as usize * 3,
-        PixelFormat::Rgb8,
-    )
-    .unwrap();
+    let view = img.view().unwrap();
     // Camera looking at the floor: gravity along the optical axis. The tracker
     // motion is still used; a keyframe at that time does no update.
     let mut fr10 = frame_with(&rec, f, view, [0.0, 3.0, 9.3]);
@@ -478,14 +429,7 @@ fn kidnapped_localizer_recovers() {
     let mut last = None;
     let mut lost_seen = false;
     for (i, (f, img, d)) in of.iter().enumerate() {
-        let view = ImageView::new(
-            &img.data,
-            img.width,
-            img.height,
-            img.width as usize * 3,
-            PixelFormat::Rgb8,
-        )
-        .unwrap();
+        let view = img.view().unwrap();
         let fr = CameraFrame {
             timestamp_s: t0 + 0.1 * (i + 1) as f64,
             image: view,
@@ -525,14 +469,7 @@ fn bad_input_gravity_pointing_up() {
         push(&b, &rec, f, img, d).unwrap();
     }
     let (f, img, d) = &fr[40];
-    let view = ImageView::new(
-        &img.data,
-        img.width,
-        img.height,
-        img.width as usize * 3,
-        PixelFormat::Rgb8,
-    )
-    .unwrap();
+    let view = img.view().unwrap();
     let up = [-f.gravity[0], -f.gravity[1], -f.gravity[2]];
     let l = b.push_frame(&frame_with(&rec, f, view, up), d).unwrap();
     assert_eq!(l.reason, StateReason::TooTilted, "{l:?}");
