@@ -398,10 +398,16 @@ impl Desdf {
 
     /// As [`Desdf::rays_at`], with every door closed.
     pub fn rays_at_closed(&self, row: usize, col: usize, o: usize, count: usize) -> Vec<f32> {
+        self.fan(o, count, |b| self.get_closed(row, col, b))
+    }
+
+    /// `count` values `at(bin)` for the bins of a ray fan centred on `o`, left
+    /// to right (see [`Desdf::rays_at`]).
+    fn fan(&self, o: usize, count: usize, at: impl Fn(usize) -> f32) -> Vec<f32> {
         let on = self.geometry.orientations as i64;
         let c = (count as i64 - 1) / 2;
         (0..count as i64)
-            .map(|k| self.get_closed(row, col, (o as i64 + c - k).rem_euclid(on) as usize))
+            .map(|k| at((o as i64 + c - k).rem_euclid(on) as usize))
             .collect()
     }
 
@@ -421,11 +427,7 @@ impl Desdf {
     /// (c − k) bins anticlockwise of `o`, c = (count − 1)/2 — what
     /// [`crate::HistogramFilter::update`] compares with. Metres.
     pub fn rays_at(&self, row: usize, col: usize, o: usize, count: usize) -> Vec<f32> {
-        let on = self.geometry.orientations as i64;
-        let c = (count as i64 - 1) / 2;
-        (0..count as i64)
-            .map(|k| self.get(row, col, (o as i64 + c - k).rem_euclid(on) as usize))
-            .collect()
+        self.fan(o, count, |b| self.get(row, col, b))
     }
 
     /// The distances as (H, W, O) `f32` metres, row-major with orientation
