@@ -103,7 +103,9 @@ typedef struct F3locLocalizer F3locLocalizer;
 
 // Settings of a localizer; `f3loc_config_default` fills the defaults.
 typedef struct F3locConfig {
-  // The model manifest (UTF-8 path), or NULL for the bundled default.
+  // The models (UTF-8 path): a directory with `mono.json` (and `mv.json`
+  // + `fusion.json` for the full observation model), or one mono manifest
+  // (the mono model alone); NULL for the bundled models.
   const char *model_path;
   // The ONNX Runtime library (UTF-8 path), or NULL: `ORT_DYLIB_PATH`, then
   // beside the executable.

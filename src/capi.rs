@@ -217,7 +217,9 @@ pub enum F3locDoorModel {
 #[repr(C)]
 #[derive(Debug, Clone, Copy)]
 pub struct F3locConfig {
-    /// The model manifest (UTF-8 path), or NULL for the bundled default.
+    /// The models (UTF-8 path): a directory with `mono.json` (and `mv.json`
+    /// + `fusion.json` for the full observation model), or one mono manifest
+    /// (the mono model alone); NULL for the bundled models.
     pub model_path: *const c_char,
     /// The ONNX Runtime library (UTF-8 path), or NULL: `ORT_DYLIB_PATH`, then
     /// beside the executable.
@@ -445,7 +447,7 @@ pub unsafe extern "C" fn f3loc_localizer_create(
         let c = unsafe { *config };
         let mut conv = || -> Result<(), (F3locStatus, String)> {
             if let Some(p) = unsafe { opt_path(c.model_path, "model_path") }? {
-                cfg.model = p;
+                cfg.use_models(p);
             }
             cfg.runtime.library = unsafe { opt_path(c.onnxruntime_path, "onnxruntime_path") }?;
             cfg.desdf_cache = unsafe { opt_path(c.desdf_cache_path, "desdf_cache_path") }?;

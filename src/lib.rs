@@ -56,6 +56,7 @@ pub mod jni_camera;
 pub mod layout;
 pub mod localizer;
 pub mod model;
+pub mod observation;
 pub mod picture;
 pub mod rays;
 pub mod recording;
@@ -78,3 +79,4 @@ pub use grid::{Convention, GridGeometry};
 pub use localizer::{
     CameraFrame, Localizer, LocalizerConfig, Location, StateReason, TrackingState, VioDelta,
 };
+pub use observation::{MultiViewPolicy, Observation, Observer};

@@ -40,7 +40,8 @@ use crate::filter::{FilterConfig, HistogramFilter, MassMask};
 use crate::floorplan::{Floorplan, MemoryBudget};
 use crate::geometry::{wrap_angle, Motion2, Pose2};
 use crate::gravity::{AlignedImage, Aligner, Tilt};
-use crate::model::{MonoModel, RuntimeOptions};
+use crate::model::RuntimeOptions;
+use crate::observation::{MultiViewPolicy, Observer};
 use crate::rays::{ColumnCamera, RayFan};
 
 /// When to run the networks and the measurement update.
@@ -102,6 +103,13 @@ impl Default for StatePolicy {
 pub struct LocalizerConfig {
     /// The monocular model's manifest (`models/mono.json` by default).
     pub model: PathBuf,
+    /// The multi-view model's manifest (`models/mv.json` by default); `None`:
+    /// the mono model alone. Needs `fusion` too.
+    pub multi_view: Option<PathBuf>,
+    /// The fusion model's manifest (`models/fusion.json` by default).
+    pub fusion: Option<PathBuf>,
+    /// When the multi-view model runs.
+    pub multi_view_policy: MultiViewPolicy,
     /// ONNX Runtime: library, threads, execution providers.
     pub runtime: RuntimeOptions,
     /// The DESDF's grid.
@@ -129,6 +137,9 @@ impl Default for LocalizerConfig {
     fn default() -> Self {
         LocalizerConfig {
             model: default_model(),
+            multi_view: Some(default_models_dir().join("mv.json")),
+            fusion: Some(default_models_dir().join("fusion.json")),
+            multi_view_policy: MultiViewPolicy::default(),
             runtime: RuntimeOptions::default(),
             desdf: DesdfParams::default(),
             desdf_cache: None,
@@ -152,9 +163,43 @@ impl Default for LocalizerConfig {
 /// 10 frames is 78 % with λ = 40, 90 % with 15, 94 % with 8 and 96 % with 5.
 pub const DEFAULT_LAMBDA: f64 = 5.0;
 
-/// The default model shipped with the crate (`models/mono.json` in the source tree).
+/// The default mono model shipped with the crate (`models/mono.json` in the
+/// source tree).
 pub fn default_model() -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("models/mono.json")
+    default_models_dir().join("mono.json")
+}
+
+/// The directory of the models shipped with the crate (`models/` in the
+/// source tree).
+pub fn default_models_dir() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("models")
+}
+
+impl LocalizerConfig {
+    /// Uses the models at `path`: a directory holding `mono.json` and, when
+    /// present, `mv.json` and `fusion.json` (the full observation model); or
+    /// one mono manifest (the mono model alone).
+    pub fn use_models(&mut self, path: impl AsRef<Path>) {
+        let path = path.as_ref();
+        if path.is_dir() {
+            self.model = path.join("mono.json");
+            let (mv, fu) = (path.join("mv.json"), path.join("fusion.json"));
+            let both = mv.is_file() && fu.is_file();
+            self.multi_view = both.then_some(mv);
+            self.fusion = both.then_some(fu);
+        } else {
+            self.model = path.to_path_buf();
+            self.multi_view = None;
+            self.fusion = None;
+        }
+    }
+
+    /// The mono model alone (no multi-view, no fusion): the paper's "mono only".
+    pub fn mono_only(mut self) -> Self {
+        self.multi_view = None;
+        self.fusion = None;
+        self
+    }
 }
 
 /// The tracker's relative motion between two frames: the pose of the current
@@ -354,8 +399,11 @@ pub struct Mode {
 pub struct StageTimes {
     /// Gravity alignment and resampling.
     pub align_ms: f64,
-    /// The network.
+    /// The networks (mono, and multi-view with fusion when they ran).
     pub inference_ms: f64,
+    /// Of `inference_ms`, the multi-view encoder, matcher and fusion.
+    #[serde(default)]
+    pub multi_view_ms: f64,
     /// The measurement update (likelihood).
     pub likelihood_ms: f64,
     /// The motion update (transition).
@@ -388,6 +436,10 @@ pub struct Location {
     pub hint: String,
     /// Whether this frame was a keyframe (networks and measurement update ran).
     pub keyframe: bool,
+    /// Whether this keyframe's depth came from the fused mono + multi-view
+    /// observation (false: the mono model alone, or not a keyframe).
+    #[serde(default)]
+    pub fused: bool,
     /// Mean absolute difference between the observed rays and the floorplan's
     /// at the estimate, metres (keyframes only).
     pub ray_misfit_m: Option<f64>,
@@ -398,7 +450,7 @@ pub struct Location {
 struct Inner {
     map: Arc<Floorplan>,
     filter: HistogramFilter,
-    model: MonoModel,
+    observer: Observer,
     aligner: Aligner,
     columns: ColumnCamera,
     aligned: AlignedImage,
@@ -486,8 +538,14 @@ impl Localizer {
         check_config(&config)?;
         check_floorplan(&map)?;
         desdf.check_matches(&map, &config.desdf)?;
-        let model = MonoModel::load(&config.model, &config.runtime)?;
-        let manifest = model.manifest().clone();
+        let observer = Observer::load(
+            &config.model,
+            config.multi_view.as_deref(),
+            config.fusion.as_deref(),
+            &config.runtime,
+            config.multi_view_policy,
+        )?;
+        let manifest = observer.manifest().clone();
         let columns = manifest.column_camera();
         config
             .rays
@@ -499,7 +557,7 @@ impl Localizer {
         let inner = Inner {
             map,
             filter,
-            model,
+            observer,
             aligner,
             columns,
             aligned: AlignedImage::default(),
@@ -639,10 +697,23 @@ impl Localizer {
         Ok(())
     }
 
+    /// Restarts global localization: a uniform belief over free space, as if
+    /// lost, while keeping the frame timing and the keyframe history the
+    /// multi-view model matches against. The next frame is a keyframe. (For a
+    /// user who says "this is wrong", and for the single-frame evaluation.)
+    pub fn relocalize(&self) {
+        let mut inner = lock(&self.inner);
+        inner.filter.reset_uniform();
+        inner.last_keyframe_t = None;
+        inner.misfits = 0;
+        inner.lost = false;
+    }
+
     /// Forgets everything: uniform belief, no frames seen.
     pub fn reset(&self) {
         let mut inner = lock(&self.inner);
         inner.filter.reset_uniform();
+        inner.observer.clear();
         inner.frames = 0;
         inner.last_t = None;
         inner.last_gravity = None;
@@ -714,7 +785,8 @@ fn compose(a: &Motion2, b: &Motion2) -> Motion2 {
     Motion2::new(p.x, p.y, wrap_angle(a.yaw + b.yaw))
 }
 
-fn ms(t: Instant) -> f64 {
+/// Milliseconds since `t`.
+pub(crate) fn ms(t: Instant) -> f64 {
     t.elapsed().as_secs_f64() * 1e3
 }
 
@@ -773,14 +845,18 @@ impl Inner {
 
         let mut times = StageTimes::default();
         let mut observed = false;
+        let mut fused = false;
         if !too_tilted {
             let t0 = Instant::now();
             self.aligner
                 .align(&frame.image, &frame.camera, &tilt, &mut self.aligned)?;
             times.align_ms = ms(t0);
-            let t0 = Instant::now();
-            self.model.run(&self.aligned, &mut self.depth)?;
-            times.inference_ms = ms(t0);
+            let obs = self
+                .observer
+                .observe(t, &pending, &self.aligned, &mut self.depth)?;
+            times.inference_ms = obs.mono_ms + obs.multi_view_ms;
+            times.multi_view_ms = obs.multi_view_ms;
+            fused = obs.fused;
             self.config
                 .rays
                 .from_depths(&self.depth, &self.columns, &mut self.rays)?;
@@ -799,6 +875,7 @@ impl Inner {
         }
         // From here on the frame is accepted.
         self.commit_frame(t, frame.gravity, pending);
+        self.observer.commit(t, &pending, observed);
         let g = *self.filter.geometry();
         if self.keyframes > 0 || self.base.is_some() {
             let t0 = Instant::now();
@@ -912,6 +989,7 @@ impl Inner {
             reason,
             hint: reason.hint().to_string(),
             keyframe: true,
+            fused,
             ray_misfit_m: misfit,
             times,
         };
@@ -941,6 +1019,7 @@ impl Inner {
             m.pose = mv(&m.pose);
         }
         loc.keyframe = keyframe;
+        loc.fused = false;
         loc.ray_misfit_m = None;
         loc.times = times;
         Some(loc)
@@ -951,6 +1030,7 @@ impl Inner {
         if self.pending.distance() > 0.0 || self.pending.yaw != 0.0 {
             let g = *self.filter.geometry();
             self.filter.predict(&g.motion_to_grid(&self.pending))?;
+            self.observer.advance(&self.pending);
             self.pending = Motion2::new(0.0, 0.0, 0.0);
         }
         Ok(())

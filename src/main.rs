@@ -108,7 +108,8 @@ enum Command {
     Replay {
         /// The recording's directory.
         recording: PathBuf,
-        /// The model directory (holding mono.json) or a manifest; default: the bundled models.
+        /// The model directory (mono.json, and mv.json + fusion.json when
+        /// there) or a mono manifest (mono alone); default: the bundled models.
         #[arg(long)]
         models: Option<PathBuf>,
         /// Write estimates.csv, estimates.jsonl, trajectory.png and posterior pictures here.
@@ -131,6 +132,9 @@ enum Command {
         /// reference) or `prior=P` (prior P that a door is closed; 0.5 = best-of).
         #[arg(long)]
         doors: Option<String>,
+        /// The mono model alone (no multi-view, no fusion).
+        #[arg(long = "mono-only")]
+        mono_only: bool,
         /// End with one JSON object on its own line (and print frames as JSON lines).
         #[arg(long)]
         json: bool,
@@ -140,7 +144,8 @@ enum Command {
         /// Recordings, or directories holding recordings.
         #[arg(required = true)]
         dirs: Vec<PathBuf>,
-        /// The model directory or manifest; default: the bundled models.
+        /// The model directory (mono.json, and mv.json + fusion.json when
+        /// there) or a mono manifest (mono alone); default: the bundled models.
         #[arg(long)]
         models: Option<PathBuf>,
         /// Threads of the network.
@@ -154,6 +159,9 @@ enum Command {
         /// reference) or `prior=P` (prior P that a door is closed; 0.5 = best-of).
         #[arg(long)]
         doors: Option<String>,
+        /// The mono model alone (no multi-view, no fusion).
+        #[arg(long = "mono-only")]
+        mono_only: bool,
         /// End with one JSON object on its own line.
         #[arg(long)]
         json: bool,
@@ -233,6 +241,7 @@ fn localizer_config(
     threads: usize,
     config: Option<&PathBuf>,
     doors: Option<&str>,
+    mono_only: bool,
 ) -> Result<f3loc::LocalizerConfig, String> {
     let mut c = match config {
         Some(p) => {
@@ -242,7 +251,10 @@ fn localizer_config(
         None => f3loc::LocalizerConfig::default(),
     };
     if let Some(m) = models {
-        c.model = if m.is_dir() { m.join("mono.json") } else { m };
+        c.use_models(m);
+    }
+    if mono_only {
+        c = c.mono_only();
     }
     c.runtime.intra_threads = threads;
     if let Some(d) = doors {
@@ -294,10 +306,17 @@ fn run(cli: Cli) -> Result<(), String> {
             threads,
             config,
             doors,
+            mono_only,
             json,
         } => {
             let opts = f3loc::replay::ReplayOptions {
-                config: localizer_config(models, threads, config.as_ref(), doors.as_deref())?,
+                config: localizer_config(
+                    models,
+                    threads,
+                    config.as_ref(),
+                    doors.as_deref(),
+                    mono_only,
+                )?,
                 out,
                 posterior_frames: posterior,
                 floorplan: map,
@@ -338,6 +357,7 @@ fn run(cli: Cli) -> Result<(), String> {
             threads,
             config,
             doors,
+            mono_only,
             json,
             single_frame,
             every,
@@ -347,7 +367,13 @@ fn run(cli: Cli) -> Result<(), String> {
                 return Err("no recordings (directories with a session.json) found".into());
             }
             let opts = f3loc::replay::ReplayOptions {
-                config: localizer_config(models, threads, config.as_ref(), doors.as_deref())?,
+                config: localizer_config(
+                    models,
+                    threads,
+                    config.as_ref(),
+                    doors.as_deref(),
+                    mono_only,
+                )?,
                 ..Default::default()
             };
             if single_frame {
@@ -401,15 +427,19 @@ fn run(cli: Cli) -> Result<(), String> {
         Command::Demo { out } => {
             let recording = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("tests/data/demo_small");
             let opts = f3loc::replay::ReplayOptions {
-                config: localizer_config(None, 1, None, None)?,
+                config: localizer_config(None, 1, None, None, false)?,
                 out: Some(out.clone()),
                 posterior_frames: vec![0, 10, 30, 60, 120],
                 floorplan: None,
             };
             println!(
-                "localizing {} with {}",
+                "localizing {} with {}{}",
                 recording.display(),
-                opts.config.model.display()
+                opts.config.model.display(),
+                match &opts.config.multi_view {
+                    Some(mv) => format!(" and {} (+ fusion)", mv.display()),
+                    None => String::new(),
+                }
             );
             let mut last_state = String::new();
             let (summary, _) = f3loc::replay::replay(&recording, &opts, |r| {

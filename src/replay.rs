@@ -49,6 +49,8 @@ pub struct ReplaySummary {
     pub frames: u64,
     /// Keyframes (network and measurement update ran).
     pub keyframes: u64,
+    /// Keyframes whose depth came from the fused mono + multi-view observation.
+    pub fused_keyframes: u64,
     /// Within 0.5 m at each of the last 10 frames (null without ground truth).
     pub success_05m: Option<bool>,
     /// Within 1 m at each of the last 10 frames.
@@ -168,6 +170,7 @@ fn summarise(dir: &Path, results: &[FrameResult], between_ms: (f64, u64)) -> Rep
         let t = &k.location.times;
         stages.align_ms += t.align_ms;
         stages.inference_ms += t.inference_ms;
+        stages.multi_view_ms += t.multi_view_ms;
         stages.likelihood_ms += t.likelihood_ms;
         stages.transition_ms += t.transition_ms;
         stages.estimate_ms += t.estimate_ms;
@@ -175,6 +178,7 @@ fn summarise(dir: &Path, results: &[FrameResult], between_ms: (f64, u64)) -> Rep
     let nk = keys.len().max(1) as f64;
     stages.align_ms /= nk;
     stages.inference_ms /= nk;
+    stages.multi_view_ms /= nk;
     stages.likelihood_ms /= nk;
     stages.transition_ms /= nk;
     stages.estimate_ms /= nk;
@@ -203,6 +207,7 @@ fn summarise(dir: &Path, results: &[FrameResult], between_ms: (f64, u64)) -> Rep
         recording: dir.display().to_string(),
         frames: n as u64,
         keyframes: keys.len() as u64,
+        fused_keyframes: keys.iter().filter(|k| k.location.fused).count() as u64,
         success_05m: s05,
         success_1m: s1,
         rmse_last10_m: rmse,
@@ -393,12 +398,23 @@ pub fn single_frame(
         let map_path = floorplan_of(dir, &rec, options)?;
         let loc = Localizer::from_map_file(&map_path, options.config.clone())?;
         let camera = rec.header().camera;
-        for f in rec.frames()?.step_by(every) {
+        let mut prev = None;
+        for f in rec.frames()? {
             let f = f?;
-            let Some(truth) = f.truth else { continue };
+            // Every frame goes through the localizer (so the multi-view model
+            // has its previous keyframes); the belief restarts from uniform
+            // before each evaluated one.
+            let evaluated = f.index % every as u64 == 0 && f.truth.is_some();
+            if evaluated {
+                loc.relocalize();
+            }
             let img = rec.load_image(&f)?;
             let view = img.view()?;
-            loc.reset();
+            let delta = match &prev {
+                Some(p) => VioDelta::between(p, &f.vio),
+                None => VioDelta::IDENTITY,
+            };
+            prev = Some(f.vio);
             let t0 = std::time::Instant::now();
             let l = loc
                 .push_frame(
@@ -408,13 +424,16 @@ pub fn single_frame(
                         camera,
                         gravity: f.gravity,
                     },
-                    &VioDelta::IDENTITY,
+                    &delta,
                 )
                 .map_err(|e| Error::Recording {
                     path: dir.clone(),
                     frame: Some(f.index),
                     message: e.to_string(),
                 })?;
+            let Some(truth) = f.truth.filter(|_| evaluated) else {
+                continue;
+            };
             ms += t0.elapsed().as_secs_f64() * 1e3;
             let e = (l.pose.x - truth.x).hypot(l.pose.y - truth.y);
             let h = crate::geometry::wrap_angle(l.pose.yaw - truth.yaw).abs();

@@ -82,7 +82,9 @@ fn guarded<T>(f: impl FnOnce() -> Result<T, LocalizerError>) -> Result<T, Locali
 /// Settings of a localizer.
 #[derive(Debug, Clone, uniffi::Record)]
 pub struct LocalizerSettings {
-    /// The model manifest; `None`: the bundled default.
+    /// The models: a directory with `mono.json` (and `mv.json` + `fusion.json`
+    /// for the full observation model), or one mono manifest (the mono model
+    /// alone); `None`: the bundled models.
     pub model_path: Option<String>,
     /// The ONNX Runtime library; `None`: `ORT_DYLIB_PATH`, then beside the app's libraries.
     pub onnxruntime_path: Option<String>,
@@ -441,7 +443,7 @@ impl FloorplanLocalizer {
         guarded(|| {
             let mut cfg = LocalizerConfig::default();
             if let Some(m) = path(&settings.model_path) {
-                cfg.model = m;
+                cfg.use_models(m);
             }
             cfg.runtime.library = path(&settings.onnxruntime_path);
             cfg.desdf_cache = path(&settings.desdf_cache_path);

@@ -10,6 +10,8 @@ use f3loc::recording::{Recording, RgbImage};
 use f3loc::replay::{replay, ReplayOptions};
 use f3loc::*;
 
+mod common;
+
 fn root() -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR"))
 }
@@ -25,41 +27,7 @@ fn localizer() -> (Localizer, Recording) {
     (loc, rec)
 }
 
-/// The recording's frames with their images and VIO deltas.
-fn frames(rec: &Recording) -> Vec<(f3loc::recording::Frame, RgbImage, VioDelta)> {
-    let mut prev = None;
-    rec.frames()
-        .unwrap()
-        .map(|f| {
-            let f = f.unwrap();
-            let img = rec.load_image(&f).unwrap();
-            let d = prev
-                .map(|p| VioDelta::between(&p, &f.vio))
-                .unwrap_or(VioDelta::IDENTITY);
-            prev = Some(f.vio);
-            (f, img, d)
-        })
-        .collect()
-}
-
-fn push(
-    loc: &Localizer,
-    rec: &Recording,
-    f: &f3loc::recording::Frame,
-    img: &RgbImage,
-    d: &VioDelta,
-) -> Result<Location> {
-    let view = img.view()?;
-    loc.push_frame(
-        &CameraFrame {
-            timestamp_s: f.t,
-            image: view,
-            camera: rec.header().camera,
-            gravity: f.gravity,
-        },
-        d,
-    )
-}
+use common::{push_recorded as push, recorded_frames as frames};
 
 #[test]
 fn localizes_the_demo_recording_end_to_end() {

@@ -1396,7 +1396,9 @@ public func FfiConverterTypeCandidate_lift(_ buf: RustBuffer) throws -> Candidat
  */
 public struct LocalizerSettings: Equatable, Hashable {
     /**
-     * The model manifest; `None`: the bundled default.
+     * The models: a directory with `mono.json` (and `mv.json` + `fusion.json`
+     * for the full observation model), or one mono manifest (the mono model
+     * alone); `None`: the bundled models.
      */
     public var modelPath: String?
     /**
@@ -1436,7 +1438,9 @@ public struct LocalizerSettings: Equatable, Hashable {
     // declare one manually.
     public init(
         /**
-         * The model manifest; `None`: the bundled default.
+         * The models: a directory with `mono.json` (and `mv.json` + `fusion.json`
+         * for the full observation model), or one mono manifest (the mono model
+         * alone); `None`: the bundled models.
          */modelPath: String?, 
         /**
          * The ONNX Runtime library; `None`: `ORT_DYLIB_PATH`, then beside the app's libraries.

@@ -4,6 +4,9 @@
 use std::io::Write;
 use std::path::Path;
 
+use f3loc::recording::{Recording, RgbImage};
+use f3loc::{CameraFrame, Localizer, Location, Result, VioDelta};
+
 /// Reads a NumPy `.npy` file of float32 or float64 values: (shape, values as f64).
 pub fn read_npy(path: &Path) -> (Vec<u64>, Vec<f64>) {
     let bytes = std::fs::read(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
@@ -52,4 +55,40 @@ pub fn write_frames(rec_dir: &Path, frames: usize, out: &Path) {
         }
         w.write_all(&rec.load_image(f).unwrap().data).unwrap();
     }
+}
+
+/// The recording's frames with their images and VIO deltas.
+pub fn recorded_frames(rec: &Recording) -> Vec<(f3loc::recording::Frame, RgbImage, VioDelta)> {
+    let mut prev = None;
+    rec.frames()
+        .unwrap()
+        .map(|f| {
+            let f = f.unwrap();
+            let img = rec.load_image(&f).unwrap();
+            let d = prev
+                .map(|p| VioDelta::between(&p, &f.vio))
+                .unwrap_or(VioDelta::IDENTITY);
+            prev = Some(f.vio);
+            (f, img, d)
+        })
+        .collect()
+}
+
+pub fn push_recorded(
+    loc: &Localizer,
+    rec: &Recording,
+    f: &f3loc::recording::Frame,
+    img: &RgbImage,
+    d: &VioDelta,
+) -> Result<Location> {
+    let view = img.view()?;
+    loc.push_frame(
+        &CameraFrame {
+            timestamp_s: f.t,
+            image: view,
+            camera: rec.header().camera,
+            gravity: f.gravity,
+        },
+        d,
+    )
 }

@@ -2334,7 +2334,9 @@ public object FfiConverterTypeCandidate: FfiConverterRustBuffer<Candidate> {
  */
 data class LocalizerSettings (
     /**
-     * The model manifest; `None`: the bundled default.
+     * The models: a directory with `mono.json` (and `mv.json` + `fusion.json`
+     * for the full observation model), or one mono manifest (the mono model
+     * alone); `None`: the bundled models.
      */
     var `modelPath`: kotlin.String?
     , 

@@ -1,0 +1,312 @@
+//! From a keyframe's gravity-aligned image to per-column floorplan depth: the
+//! monocular model alone, or with the multi-view model over the previous
+//! keyframes and the fusion model that weighs the two per column (the paper's
+//! full observation model, §3.3–3.4).
+//!
+//! The [`Observer`] keeps the last `L` observed keyframes' column features
+//! (computed once per keyframe by the multi-view encoder) with their poses in
+//! a local odometry frame built from the tracker's motion between keyframes.
+//! The multi-view path runs when `L` keyframes are at hand, none older than
+//! [`MultiViewPolicy::max_age_s`], the farthest at least
+//! [`MultiViewPolicy::min_baseline_m`] away (a camera turning in place gives
+//! plane sweep nothing to triangulate) and none farther than
+//! [`MultiViewPolicy::max_baseline_m`]; otherwise the mono depth is used.
+//!
+//! [`Observer::observe`] computes without changing anything; the caller
+//! accepts the keyframe with [`Observer::commit`], so a frame refused later
+//! leaves the history as it was.
+
+use std::collections::VecDeque;
+use std::path::Path;
+use std::time::Instant;
+
+use crate::error::{Error, Result};
+use crate::geometry::{Motion2, Pose2};
+use crate::gravity::AlignedImage;
+use crate::localizer::ms;
+use crate::model::{FusionModel, Manifest, MonoModel, MultiViewModel, RuntimeOptions};
+
+/// When the multi-view path may run.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(default)]
+pub struct MultiViewPolicy {
+    /// The farthest source keyframe must be at least this far from the
+    /// keyframe, metres.
+    pub min_baseline_m: f64,
+    /// No source keyframe may be farther than this, metres.
+    pub max_baseline_m: f64,
+    /// No source keyframe may be older than this, seconds.
+    pub max_age_s: f64,
+}
+
+impl Default for MultiViewPolicy {
+    fn default() -> Self {
+        MultiViewPolicy {
+            min_baseline_m: 0.1,
+            max_baseline_m: 4.0,
+            max_age_s: 6.0,
+        }
+    }
+}
+
+impl MultiViewPolicy {
+    pub(crate) fn check(&self) -> Result<()> {
+        let ok = |v: f64| v.is_finite() && v >= 0.0;
+        if !(ok(self.min_baseline_m)
+            && ok(self.max_baseline_m)
+            && ok(self.max_age_s)
+            && self.max_baseline_m > self.min_baseline_m)
+        {
+            return Err(Error::invalid(
+                "multi_view_policy",
+                format!("{self:?}: finite, ≥ 0 and max_baseline_m > min_baseline_m expected"),
+            ));
+        }
+        Ok(())
+    }
+}
+
+/// How a keyframe's depth was obtained, and what it took.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct Observation {
+    /// True when the multi-view and fusion models ran (false: mono alone).
+    pub fused: bool,
+    /// The mono network, milliseconds.
+    pub mono_ms: f64,
+    /// The multi-view encoder, matcher and the fusion, milliseconds (0 without
+    /// a multi-view model).
+    pub multi_view_ms: f64,
+}
+
+struct Keyframe {
+    features: Vec<f32>,
+    /// Pose in the observer's odometry frame.
+    pose: Pose2,
+    t: f64,
+}
+
+struct MultiView {
+    model: MultiViewModel,
+    fusion: FusionModel,
+    history: VecDeque<Keyframe>,
+    /// The features of the keyframe being observed, until committed.
+    candidate: Option<Vec<f32>>,
+    /// The buffer of the last keyframe that dropped out, for the next one.
+    spare: Vec<f32>,
+    poses: Vec<Motion2>,
+    mono_prob: Vec<f32>,
+    mv_prob: Vec<f32>,
+    mv_depth: Vec<f32>,
+    mono_depth: Vec<f32>,
+}
+
+/// The observation models of a localizer and the keyframe history the
+/// multi-view model needs. See the module documentation.
+pub struct Observer {
+    mono: MonoModel,
+    mv: Option<MultiView>,
+    policy: MultiViewPolicy,
+    /// The last committed keyframe's pose in the odometry frame (the frame of
+    /// the first keyframe; only differences matter).
+    odometry: Pose2,
+}
+
+impl std::fmt::Debug for Observer {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Observer")
+            .field("mono", &self.mono)
+            .field("multi_view", &self.mv.as_ref().map(|m| m.model.manifest()))
+            .field("policy", &self.policy)
+            .finish()
+    }
+}
+
+impl Observer {
+    /// The mono model of the manifest `mono`, and, when `multi_view` is given,
+    /// the multi-view model and the fusion model `fusion` (which must then be
+    /// given too). All must share the mono model's camera, columns and depth
+    /// hypotheses, and the fusion model take the multi-view model's sources.
+    pub fn load(
+        mono: &Path,
+        multi_view: Option<&Path>,
+        fusion: Option<&Path>,
+        runtime: &RuntimeOptions,
+        policy: MultiViewPolicy,
+    ) -> Result<Observer> {
+        policy.check()?;
+        let mono_model = MonoModel::load(mono, runtime)?;
+        let mv = match (multi_view, fusion) {
+            (None, None) => None,
+            (Some(mvp), Some(fp)) => {
+                let model = MultiViewModel::load(mvp, runtime)?;
+                let fusion = FusionModel::load(fp, runtime)?;
+                let base = mono_model.manifest();
+                base.check_compatible(model.manifest())
+                    .map_err(|m| Error::model(mvp, m))?;
+                base.check_compatible(fusion.manifest())
+                    .map_err(|m| Error::model(fp, m))?;
+                if base.outputs.prob.is_none() {
+                    return Err(Error::model(
+                        mono,
+                        "the fusion needs the mono model's distribution, but it has no `prob` output",
+                    ));
+                }
+                if fusion.manifest().sources != model.manifest().sources {
+                    return Err(Error::model(
+                        fp,
+                        format!(
+                            "takes {:?} sources, the multi-view model {:?}",
+                            fusion.manifest().sources,
+                            model.manifest().sources
+                        ),
+                    ));
+                }
+                let n = base.columns * base.depth.count;
+                let l = model.sources();
+                Some(MultiView {
+                    history: VecDeque::with_capacity(l + 1),
+                    candidate: None,
+                    spare: Vec::new(),
+                    poses: Vec::with_capacity(l),
+                    mono_prob: vec![0.0; n],
+                    mv_prob: vec![0.0; n],
+                    mv_depth: vec![0.0; base.columns],
+                    mono_depth: vec![0.0; base.columns],
+                    model,
+                    fusion,
+                })
+            }
+            (Some(_), None) => {
+                return Err(Error::invalid(
+                    "fusion",
+                    "a multi-view model needs a fusion model beside it",
+                ))
+            }
+            (None, Some(_)) => {
+                return Err(Error::invalid(
+                    "multi_view",
+                    "a fusion model needs a multi-view model",
+                ))
+            }
+        };
+        Ok(Observer {
+            mono: mono_model,
+            mv,
+            policy,
+            odometry: Pose2::new(0.0, 0.0, 0.0),
+        })
+    }
+
+    /// The mono model's manifest (the camera, columns and hypotheses every
+    /// model of this observer shares).
+    pub fn manifest(&self) -> &Manifest {
+        self.mono.manifest()
+    }
+
+    /// True when a multi-view and a fusion model are loaded.
+    pub fn has_multi_view(&self) -> bool {
+        self.mv.is_some()
+    }
+
+    /// The per-column depth (metres along the optical axis, left to right) of
+    /// the keyframe at time `t` (seconds) whose aligned image is `aligned`,
+    /// `motion` after the last committed keyframe. Changes nothing until
+    /// [`Observer::commit`].
+    pub fn observe(
+        &mut self,
+        t: f64,
+        motion: &Motion2,
+        aligned: &AlignedImage,
+        depth: &mut [f32],
+    ) -> Result<Observation> {
+        let mut obs = Observation::default();
+        let t0 = Instant::now();
+        let Some(mv) = self.mv.as_mut() else {
+            self.mono.run(aligned, depth)?;
+            obs.mono_ms = ms(t0);
+            return Ok(obs);
+        };
+        mv.candidate = None;
+        self.mono
+            .run_with_prob(aligned, depth, Some(&mut mv.mono_prob))?;
+        obs.mono_ms = ms(t0);
+        let t0 = Instant::now();
+        let mut features = std::mem::take(&mut mv.spare);
+        features.resize(mv.model.feature_len(), 0.0);
+        mv.model.encode(aligned, &mut features)?;
+        let here = self.odometry.compose(motion);
+        let l = mv.model.sources();
+        mv.poses.clear();
+        for k in mv.history.iter().take(l) {
+            if t - k.t > self.policy.max_age_s {
+                break;
+            }
+            mv.poses.push(here.motion_to(&k.pose));
+        }
+        let far = mv.poses.iter().map(|p| p.distance()).fold(0.0, f64::max);
+        if mv.poses.len() == l
+            && far >= self.policy.min_baseline_m
+            && far <= self.policy.max_baseline_m
+        {
+            let sources: Vec<&[f32]> = mv.history.iter().take(l).map(|k| &k.features[..]).collect();
+            mv.model.run(
+                &features,
+                &sources,
+                &mv.poses,
+                &mut mv.mv_depth,
+                &mut mv.mv_prob,
+            )?;
+            mv.mono_depth.copy_from_slice(depth);
+            mv.fusion
+                .run(&mv.poses, &mv.mono_prob, &mv.mv_prob, depth)?;
+            if depth.iter().all(|d| d.is_finite() && *d > 0.0) {
+                obs.fused = true;
+            } else {
+                // A degenerate fusion never costs the keyframe its mono evidence.
+                depth.copy_from_slice(&mv.mono_depth);
+            }
+        }
+        mv.candidate = Some(features);
+        obs.multi_view_ms = ms(t0);
+        Ok(obs)
+    }
+
+    /// Accepts a keyframe at time `t` reached by `motion` from the last one;
+    /// `observed` when [`Observer::observe`] ran on it (its features join the
+    /// history), false for a keyframe used for its motion only.
+    pub fn commit(&mut self, t: f64, motion: &Motion2, observed: bool) {
+        self.advance(motion);
+        if let Some(mv) = self.mv.as_mut() {
+            if let (true, Some(features)) = (observed, mv.candidate.take()) {
+                // The history is newest first, at most `sources()` long.
+                let l = mv.model.sources();
+                while mv.history.len() >= l {
+                    if let Some(old) = mv.history.pop_back() {
+                        mv.spare = old.features;
+                    }
+                }
+                mv.history.push_front(Keyframe {
+                    features,
+                    pose: self.odometry,
+                    t,
+                });
+            }
+            mv.candidate = None;
+        }
+    }
+
+    /// Moves the odometry frame by `motion` without a keyframe (motion the
+    /// localizer applied to the belief on its own, before a fix).
+    pub fn advance(&mut self, motion: &Motion2) {
+        self.odometry = self.odometry.compose(motion);
+    }
+
+    /// Forgets the keyframe history (after a reset).
+    pub fn clear(&mut self) {
+        self.odometry = Pose2::new(0.0, 0.0, 0.0);
+        if let Some(mv) = self.mv.as_mut() {
+            mv.history.clear();
+            mv.candidate = None;
+        }
+    }
+}
