@@ -135,6 +135,10 @@ enum Command {
         /// The mono model alone (no multi-view, no fusion).
         #[arg(long = "mono-only")]
         mono_only: bool,
+        /// The multi-view model's depth alone where it runs (no fusion; mono
+        /// while it cannot run): to evaluate the multi-view network.
+        #[arg(long = "multi-view-only", conflicts_with = "mono_only")]
+        multi_view_only: bool,
         /// End with one JSON object on its own line (and print frames as JSON lines).
         #[arg(long)]
         json: bool,
@@ -162,6 +166,10 @@ enum Command {
         /// The mono model alone (no multi-view, no fusion).
         #[arg(long = "mono-only")]
         mono_only: bool,
+        /// The multi-view model's depth alone where it runs (no fusion; mono
+        /// while it cannot run): to evaluate the multi-view network.
+        #[arg(long = "multi-view-only", conflicts_with = "mono_only")]
+        multi_view_only: bool,
         /// End with one JSON object on its own line.
         #[arg(long)]
         json: bool,
@@ -236,12 +244,30 @@ fn door_model(s: &str) -> Result<f3loc::DoorModel, String> {
     }
 }
 
+/// Which observation models the CLI runs (`--mono-only`, `--multi-view-only`).
+#[derive(Clone, Copy)]
+enum Observation {
+    Full,
+    MonoOnly,
+    MultiViewOnly,
+}
+
+impl Observation {
+    fn from_flags(mono_only: bool, multi_view_only: bool) -> Observation {
+        match (mono_only, multi_view_only) {
+            (true, _) => Observation::MonoOnly,
+            (_, true) => Observation::MultiViewOnly,
+            _ => Observation::Full,
+        }
+    }
+}
+
 fn localizer_config(
     models: Option<PathBuf>,
     threads: usize,
     config: Option<&PathBuf>,
     doors: Option<&str>,
-    mono_only: bool,
+    observation: Observation,
 ) -> Result<f3loc::LocalizerConfig, String> {
     let mut c = match config {
         Some(p) => {
@@ -253,8 +279,17 @@ fn localizer_config(
     if let Some(m) = models {
         c.use_models(m);
     }
-    if mono_only {
-        c = c.mono_only();
+    match observation {
+        Observation::Full => {}
+        Observation::MonoOnly => c = c.mono_only(),
+        Observation::MultiViewOnly => {
+            if c.multi_view.is_none() {
+                return Err(
+                    "--multi-view-only: the models have no multi-view model (mv.json)".into(),
+                );
+            }
+            c.multi_view_policy.fuse = false;
+        }
     }
     c.runtime.intra_threads = threads;
     if let Some(d) = doors {
@@ -307,6 +342,7 @@ fn run(cli: Cli) -> Result<(), String> {
             config,
             doors,
             mono_only,
+            multi_view_only,
             json,
         } => {
             let opts = f3loc::replay::ReplayOptions {
@@ -315,7 +351,7 @@ fn run(cli: Cli) -> Result<(), String> {
                     threads,
                     config.as_ref(),
                     doors.as_deref(),
-                    mono_only,
+                    Observation::from_flags(mono_only, multi_view_only),
                 )?,
                 out,
                 posterior_frames: posterior,
@@ -358,6 +394,7 @@ fn run(cli: Cli) -> Result<(), String> {
             config,
             doors,
             mono_only,
+            multi_view_only,
             json,
             single_frame,
             every,
@@ -372,7 +409,7 @@ fn run(cli: Cli) -> Result<(), String> {
                     threads,
                     config.as_ref(),
                     doors.as_deref(),
-                    mono_only,
+                    Observation::from_flags(mono_only, multi_view_only),
                 )?,
                 ..Default::default()
             };
@@ -427,7 +464,7 @@ fn run(cli: Cli) -> Result<(), String> {
         Command::Demo { out } => {
             let recording = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("tests/data/demo_small");
             let opts = f3loc::replay::ReplayOptions {
-                config: localizer_config(None, 1, None, None, false)?,
+                config: localizer_config(None, 1, None, None, Observation::Full)?,
                 out: Some(out.clone()),
                 posterior_frames: vec![0, 10, 30, 60, 120],
                 floorplan: None,

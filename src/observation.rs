@@ -37,6 +37,10 @@ pub struct MultiViewPolicy {
     pub max_baseline_m: f64,
     /// No source keyframe may be older than this, seconds.
     pub max_age_s: f64,
+    /// Fuse the multi-view depth with the mono depth (the fusion model);
+    /// false: take the multi-view depth alone where it runs (to evaluate the
+    /// multi-view network by itself, as the paper's Table 1 does).
+    pub fuse: bool,
 }
 
 impl Default for MultiViewPolicy {
@@ -45,6 +49,7 @@ impl Default for MultiViewPolicy {
             min_baseline_m: 0.1,
             max_baseline_m: 4.0,
             max_age_s: 6.0,
+            fuse: true,
         }
     }
 }
@@ -69,7 +74,9 @@ impl MultiViewPolicy {
 /// How a keyframe's depth was obtained, and what it took.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub struct Observation {
-    /// True when the multi-view and fusion models ran (false: mono alone).
+    /// True when the multi-view model ran and its depth was used (fused with
+    /// the mono depth, or alone without `MultiViewPolicy::fuse`); false: mono
+    /// alone.
     pub fused: bool,
     /// The mono network, milliseconds.
     pub mono_ms: f64,
@@ -257,8 +264,12 @@ impl Observer {
                 &mut mv.mv_prob,
             )?;
             mv.mono_depth.copy_from_slice(depth);
-            mv.fusion
-                .run(&mv.poses, &mv.mono_prob, &mv.mv_prob, depth)?;
+            if self.policy.fuse {
+                mv.fusion
+                    .run(&mv.poses, &mv.mono_prob, &mv.mv_prob, depth)?;
+            } else {
+                depth.copy_from_slice(&mv.mv_depth);
+            }
             if depth.iter().all(|d| d.is_finite() && *d > 0.0) {
                 obs.fused = true;
             } else {

@@ -21,6 +21,10 @@ fn models() -> PathBuf {
 }
 
 fn observer(full: bool) -> Observer {
+    observer_with(full, MultiViewPolicy::default())
+}
+
+fn observer_with(full: bool, policy: MultiViewPolicy) -> Observer {
     let m = models();
     let (mv, fu) = (m.join("mv.json"), m.join("fusion.json"));
     Observer::load(
@@ -28,7 +32,7 @@ fn observer(full: bool) -> Observer {
         full.then_some(mv.as_path()),
         full.then_some(fu.as_path()),
         &model::RuntimeOptions::default(),
-        MultiViewPolicy::default(),
+        policy,
     )
     .unwrap()
 }
@@ -83,20 +87,32 @@ fn mean_abs(a: &[f32], b: &[f32]) -> f64 {
         / a.len() as f64
 }
 
+/// Depth error of an observer at each keyframe, and whether it was fused.
+fn observer_errors(
+    obs: &mut Observer,
+    keys: &[(f64, Motion2, AlignedImage, Vec<f32>)],
+) -> Vec<(f64, bool)> {
+    let mut depth = vec![0.0f32; obs.manifest().columns];
+    let mut out = Vec::new();
+    for (t, motion, aligned, labels) in keys {
+        let o = obs.observe(*t, motion, aligned, &mut depth).unwrap();
+        obs.commit(*t, motion, true);
+        out.push((mean_abs(&depth, labels), o.fused));
+    }
+    out
+}
+
 /// Mean depth error of an observer over the keyframes, and the fraction fused.
 fn observer_error(
     obs: &mut Observer,
     keys: &[(f64, Motion2, AlignedImage, Vec<f32>)],
 ) -> (f64, f64) {
-    let mut depth = vec![0.0f32; obs.manifest().columns];
-    let (mut err, mut fused) = (0.0, 0usize);
-    for (t, motion, aligned, labels) in keys {
-        let o = obs.observe(*t, motion, aligned, &mut depth).unwrap();
-        obs.commit(*t, motion, true);
-        fused += o.fused as usize;
-        err += mean_abs(&depth, labels);
-    }
-    (err / keys.len() as f64, fused as f64 / keys.len() as f64)
+    let e = observer_errors(obs, keys);
+    let n = e.len() as f64;
+    (
+        e.iter().map(|x| x.0).sum::<f64>() / n,
+        e.iter().filter(|x| x.1).count() as f64 / n,
+    )
 }
 
 /// Mean depth error of the multi-view model alone over the keyframes that have
@@ -163,6 +179,19 @@ fn multi_view_depth_follows_the_geometry_and_the_fusion_never_costs_accuracy() {
             mv < 0.8 * negated,
             "{rec}: multi-view {mv:.3} m vs negated poses {negated:.3} m"
         );
+        // Without the fusion (and with a policy that lets it run on every
+        // keyframe with three predecessors), the observer gives the
+        // multi-view depth itself.
+        let anywhere = MultiViewPolicy {
+            fuse: false,
+            min_baseline_m: 0.0,
+            max_baseline_m: 1e3,
+            max_age_s: 1e9,
+        };
+        let alone = observer_errors(&mut observer_with(true, anywhere), &keys);
+        assert!(alone[..3].iter().all(|e| !e.1) && alone[3..].iter().all(|e| e.1));
+        let alone = alone[3..].iter().map(|e| e.0).sum::<f64>() / (alone.len() - 3) as f64;
+        assert!((alone - mv).abs() < 1e-9, "{alone} vs {mv}");
         // The fusion falls back on mono where the multi-view depth is worse.
         assert!(
             full <= mono * 1.05,
