@@ -11,7 +11,9 @@ use std::time::{Duration, Instant};
 
 use f3loc::recording::Recording;
 use f3loc::uniffi_api::*;
-use f3loc::VioDelta;
+
+mod common;
+use common::recorded_frames;
 
 fn demo() -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("tests/data/demo_small")
@@ -40,15 +42,8 @@ impl LocalizerListener for Unruly {
 
 fn push_all(loc: &FloorplanLocalizer, rec: &Recording, n: usize) -> Vec<LocationEstimate> {
     let c = rec.header().camera;
-    let mut prev = None;
     let mut out = Vec::new();
-    for f in rec.frames().unwrap().take(n) {
-        let f = f.unwrap();
-        let img = rec.load_image(&f).unwrap();
-        let d = prev
-            .map(|p| VioDelta::between(&p, &f.vio))
-            .unwrap_or(VioDelta::IDENTITY);
-        prev = Some(f.vio);
+    for (f, img, d) in recorded_frames(rec).into_iter().take(n) {
         let image = CameraImage {
             data: img.data,
             width: img.width,

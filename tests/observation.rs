@@ -3,7 +3,7 @@
 //! mono model alone on recorded walks, and how it handles history, turning in
 //! place and reset. Needs ONNX Runtime (`tools/fetch-onnxruntime.sh`).
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 
 use f3loc::gravity::{AlignedImage, Aligner, Tilt};
 use f3loc::recording::Recording;
@@ -277,59 +277,37 @@ fn mismatched_model_sets_are_refused_with_what_is_wrong() {
     let rt = model::RuntimeOptions::default();
     let p = MultiViewPolicy::default();
     // A multi-view model without its fusion model, and the reverse.
-    let e =
-        Observer::load(&m.join("mono.json"), Some(&m.join("mv.json")), None, &rt, p).unwrap_err();
-    assert!(e.to_string().contains("fusion"), "{e}");
-    let e = Observer::load(
-        &m.join("mono.json"),
-        None,
-        Some(&m.join("fusion.json")),
-        &rt,
-        p,
-    )
-    .unwrap_err();
-    assert!(e.to_string().contains("multi-view"), "{e}");
+    // The error `Observer::load` gives for mono + these models.
+    let refused = |mv: Option<&Path>, fu: Option<&Path>, policy: MultiViewPolicy| {
+        Observer::load(&m.join("mono.json"), mv, fu, &rt, policy)
+            .unwrap_err()
+            .to_string()
+    };
+    let (mvj, fuj) = (m.join("mv.json"), m.join("fusion.json"));
+    let e = refused(Some(&mvj), None, p);
+    assert!(e.contains("fusion"), "{e}");
+    let e = refused(None, Some(&fuj), p);
+    assert!(e.contains("multi-view"), "{e}");
     // The wrong kind in a slot.
-    let e = Observer::load(
-        &m.join("mono.json"),
-        Some(&m.join("fusion.json")),
-        Some(&m.join("fusion.json")),
-        &rt,
-        p,
-    )
-    .unwrap_err();
-    assert!(e.to_string().contains("MultiView"), "{e}");
+    let e = refused(Some(&fuj), Some(&fuj), p);
+    assert!(e.contains("MultiView"), "{e}");
     // A multi-view model for another camera.
     let mut mv: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(m.join("mv.json")).unwrap()).unwrap();
+        serde_json::from_str(&std::fs::read_to_string(&mvj).unwrap()).unwrap();
     mv["camera"]["fx"] = serde_json::json!(100.0);
     for f in ["mv.onnx", "mv_encoder.onnx"] {
         std::fs::copy(m.join(f), dir.path().join(f)).unwrap();
     }
     let other = dir.path().join("mv.json");
     std::fs::write(&other, mv.to_string()).unwrap();
-    let e = Observer::load(
-        &m.join("mono.json"),
-        Some(&other),
-        Some(&m.join("fusion.json")),
-        &rt,
-        p,
-    )
-    .unwrap_err();
-    assert!(e.to_string().contains("camera"), "{e}");
+    let e = refused(Some(&other), Some(&fuj), p);
+    assert!(e.contains("camera"), "{e}");
     // A missing encoder file.
     std::fs::remove_file(dir.path().join("mv_encoder.onnx")).unwrap();
     mv["camera"]["fx"] = serde_json::json!(60.0);
     std::fs::write(&other, mv.to_string()).unwrap();
-    let e = Observer::load(
-        &m.join("mono.json"),
-        Some(&other),
-        Some(&m.join("fusion.json")),
-        &rt,
-        p,
-    )
-    .unwrap_err();
-    assert!(e.to_string().contains("mv_encoder.onnx"), "{e}");
+    let e = refused(Some(&other), Some(&fuj), p);
+    assert!(e.contains("mv_encoder.onnx"), "{e}");
     // A policy that makes no sense.
     let bad = MultiViewPolicy {
         min_baseline_m: 2.0,
