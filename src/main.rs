@@ -108,10 +108,8 @@ enum Command {
     Replay {
         /// The recording's directory.
         recording: PathBuf,
-        /// The model directory (mono.json, and mv.json + fusion.json when
-        /// there) or a mono manifest (mono alone); default: the bundled models.
-        #[arg(long)]
-        models: Option<PathBuf>,
+        #[command(flatten)]
+        localizer: LocalizerArgs,
         /// Write estimates.csv, estimates.jsonl, trajectory.png and posterior pictures here.
         #[arg(long)]
         out: Option<PathBuf>,
@@ -121,24 +119,6 @@ enum Command {
         /// Draw the posterior at these frames (comma-separated).
         #[arg(long, value_delimiter = ',')]
         posterior: Vec<u64>,
-        /// Threads of the network.
-        #[arg(long, default_value_t = 1)]
-        threads: usize,
-        /// A JSON file with localizer settings (`LocalizerConfig`'s fields; missing ones take defaults).
-        #[arg(long)]
-        config: Option<PathBuf>,
-        /// How the likelihood treats the floorplan's doors: `best-of` (default;
-        /// a closed door costs nothing), `open` (the floorplan as drawn, the
-        /// reference) or `prior=P` (prior P that a door is closed; 0.5 = best-of).
-        #[arg(long)]
-        doors: Option<String>,
-        /// The mono model alone (no multi-view, no fusion).
-        #[arg(long = "mono-only")]
-        mono_only: bool,
-        /// The multi-view model's depth alone where it runs (no fusion; mono
-        /// while it cannot run): to evaluate the multi-view network.
-        #[arg(long = "multi-view-only", conflicts_with = "mono_only")]
-        multi_view_only: bool,
         /// End with one JSON object on its own line (and print frames as JSON lines).
         #[arg(long)]
         json: bool,
@@ -148,28 +128,8 @@ enum Command {
         /// Recordings, or directories holding recordings.
         #[arg(required = true)]
         dirs: Vec<PathBuf>,
-        /// The model directory (mono.json, and mv.json + fusion.json when
-        /// there) or a mono manifest (mono alone); default: the bundled models.
-        #[arg(long)]
-        models: Option<PathBuf>,
-        /// Threads of the network.
-        #[arg(long, default_value_t = 1)]
-        threads: usize,
-        /// A JSON file with localizer settings (`LocalizerConfig`'s fields; missing ones take defaults).
-        #[arg(long)]
-        config: Option<PathBuf>,
-        /// How the likelihood treats the floorplan's doors: `best-of` (default;
-        /// a closed door costs nothing), `open` (the floorplan as drawn, the
-        /// reference) or `prior=P` (prior P that a door is closed; 0.5 = best-of).
-        #[arg(long)]
-        doors: Option<String>,
-        /// The mono model alone (no multi-view, no fusion).
-        #[arg(long = "mono-only")]
-        mono_only: bool,
-        /// The multi-view model's depth alone where it runs (no fusion; mono
-        /// while it cannot run): to evaluate the multi-view network.
-        #[arg(long = "multi-view-only", conflicts_with = "mono_only")]
-        multi_view_only: bool,
+        #[command(flatten)]
+        localizer: LocalizerArgs,
         /// End with one JSON object on its own line.
         #[arg(long)]
         json: bool,
@@ -244,45 +204,50 @@ fn door_model(s: &str) -> Result<f3loc::DoorModel, String> {
     }
 }
 
-/// Which observation models the CLI runs (`--mono-only`, `--multi-view-only`).
-#[derive(Clone, Copy)]
-enum Observation {
-    Full,
-    MonoOnly,
-    MultiViewOnly,
-}
-
-impl Observation {
-    fn from_flags(mono_only: bool, multi_view_only: bool) -> Observation {
-        match (mono_only, multi_view_only) {
-            (true, _) => Observation::MonoOnly,
-            (_, true) => Observation::MultiViewOnly,
-            _ => Observation::Full,
-        }
-    }
-}
-
-fn localizer_config(
+/// The localizer's settings on the command line (replay and eval).
+#[derive(clap::Args, Default)]
+struct LocalizerArgs {
+    /// The model directory (mono.json, and mv.json + fusion.json when
+    /// there) or a mono manifest (mono alone); default: the bundled models.
+    #[arg(long)]
     models: Option<PathBuf>,
+    /// Threads of the network.
+    #[arg(long, default_value_t = 1)]
     threads: usize,
-    config: Option<&PathBuf>,
-    doors: Option<&str>,
-    observation: Observation,
-) -> Result<f3loc::LocalizerConfig, String> {
-    let mut c = match config {
-        Some(p) => {
-            let text = std::fs::read_to_string(p).map_err(|e| format!("{}: {e}", p.display()))?;
-            serde_json::from_str(&text).map_err(|e| format!("{}: {e}", p.display()))?
+    /// A JSON file with localizer settings (`LocalizerConfig`'s fields; missing ones take defaults).
+    #[arg(long)]
+    config: Option<PathBuf>,
+    /// How the likelihood treats the floorplan's doors: `best-of` (default;
+    /// a closed door costs nothing), `open` (the floorplan as drawn, the
+    /// reference) or `prior=P` (prior P that a door is closed; 0.5 = best-of).
+    #[arg(long)]
+    doors: Option<String>,
+    /// The mono model alone (no multi-view, no fusion).
+    #[arg(long = "mono-only")]
+    mono_only: bool,
+    /// The multi-view model's depth alone where it runs (no fusion; mono
+    /// while it cannot run): to evaluate the multi-view network.
+    #[arg(long = "multi-view-only", conflicts_with = "mono_only")]
+    multi_view_only: bool,
+}
+
+impl LocalizerArgs {
+    /// The localizer configuration these arguments give.
+    fn config(&self) -> Result<f3loc::LocalizerConfig, String> {
+        let mut c = match &self.config {
+            Some(p) => {
+                let text =
+                    std::fs::read_to_string(p).map_err(|e| format!("{}: {e}", p.display()))?;
+                serde_json::from_str(&text).map_err(|e| format!("{}: {e}", p.display()))?
+            }
+            None => f3loc::LocalizerConfig::default(),
+        };
+        if let Some(m) = &self.models {
+            c.use_models(m);
         }
-        None => f3loc::LocalizerConfig::default(),
-    };
-    if let Some(m) = models {
-        c.use_models(m);
-    }
-    match observation {
-        Observation::Full => {}
-        Observation::MonoOnly => c = c.mono_only(),
-        Observation::MultiViewOnly => {
+        if self.mono_only {
+            c = c.mono_only();
+        } else if self.multi_view_only {
             if c.multi_view.is_none() {
                 return Err(
                     "--multi-view-only: the models have no multi-view model (mv.json)".into(),
@@ -290,12 +255,12 @@ fn localizer_config(
             }
             c.multi_view_policy.fuse = false;
         }
+        c.runtime.intra_threads = self.threads;
+        if let Some(d) = &self.doors {
+            c.filter.doors = door_model(d)?;
+        }
+        Ok(c)
     }
-    c.runtime.intra_threads = threads;
-    if let Some(d) = doors {
-        c.filter.doors = door_model(d)?;
-    }
-    Ok(c)
 }
 
 fn state_name(l: &f3loc::Location) -> String {
@@ -334,25 +299,14 @@ fn run(cli: Cli) -> Result<(), String> {
     match cli.command {
         Command::Replay {
             recording,
-            models,
+            localizer,
             out,
             map,
             posterior,
-            threads,
-            config,
-            doors,
-            mono_only,
-            multi_view_only,
             json,
         } => {
             let opts = f3loc::replay::ReplayOptions {
-                config: localizer_config(
-                    models,
-                    threads,
-                    config.as_ref(),
-                    doors.as_deref(),
-                    Observation::from_flags(mono_only, multi_view_only),
-                )?,
+                config: localizer.config()?,
                 out,
                 posterior_frames: posterior,
                 floorplan: map,
@@ -389,12 +343,7 @@ fn run(cli: Cli) -> Result<(), String> {
         }
         Command::Eval {
             dirs,
-            models,
-            threads,
-            config,
-            doors,
-            mono_only,
-            multi_view_only,
+            localizer,
             json,
             single_frame,
             every,
@@ -404,13 +353,7 @@ fn run(cli: Cli) -> Result<(), String> {
                 return Err("no recordings (directories with a session.json) found".into());
             }
             let opts = f3loc::replay::ReplayOptions {
-                config: localizer_config(
-                    models,
-                    threads,
-                    config.as_ref(),
-                    doors.as_deref(),
-                    Observation::from_flags(mono_only, multi_view_only),
-                )?,
+                config: localizer.config()?,
                 ..Default::default()
             };
             if single_frame {
@@ -464,7 +407,11 @@ fn run(cli: Cli) -> Result<(), String> {
         Command::Demo { out } => {
             let recording = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("tests/data/demo_small");
             let opts = f3loc::replay::ReplayOptions {
-                config: localizer_config(None, 1, None, None, Observation::Full)?,
+                config: LocalizerArgs {
+                    threads: 1,
+                    ..Default::default()
+                }
+                .config()?,
                 out: Some(out.clone()),
                 posterior_frames: vec![0, 10, 30, 60, 120],
                 floorplan: None,
