@@ -33,9 +33,8 @@ fn main() {
     pool.install(|| {
         for _ in 0..steps {
             f.reset_uniform();
-            f.update(&rays).unwrap();
+            f.step(&m, &rays).unwrap();
             std::hint::black_box(f.estimate());
-            f.predict(&m).unwrap();
         }
     });
 }

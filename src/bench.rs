@@ -225,7 +225,9 @@ pub fn run(
         doors: opts.doors,
         ..FilterConfig::default()
     };
-    let bytes_per_voxel = 30.0; // likelihood 10, transition 16, estimate 4: see README.
+    // One fused pass: the belief read and written (f32), the DESDF read (u16);
+    // the estimate's per-cell planes add a third of a byte: see README.
+    let bytes_per_voxel = 10.0;
     for &threads in &opts.threads {
         let p = pool(threads)?;
         // Spread: reset to uniform before each step (not timed).
@@ -238,9 +240,8 @@ pub fn run(
             let t = Instant::now();
             voxels = f.active_window().cells() * g.orientations;
             p.install(|| -> Result<()> {
-                f.update(&rays)?;
+                f.step(&motion, &rays)?;
                 std::hint::black_box(f.estimate());
-                f.predict(&motion)?;
                 Ok(())
             })?;
             if k >= 2 {
@@ -282,10 +283,8 @@ pub fn run(
             let t = Instant::now();
             let active = f.active_window().cells() * g.orientations;
             let e = p.install(|| -> Result<_> {
-                f.update(&r)?;
-                let e = f.estimate();
-                f.predict(&m)?;
-                Ok(e)
+                f.step(&m, &r)?;
+                Ok(f.estimate())
             })?;
             let dt = t.elapsed().as_secs_f64() * 1e3;
             if k >= 2 {

@@ -25,7 +25,6 @@
 //! // One observation: 11 ray distances in metres, left to right, 10° apart.
 //! let g = *desdf.geometry();
 //! let mut rays = desdf.rays_at(60, 90, 0, 11);
-
 //! g.rays_to_grid_order(&mut rays);
 //! let report = filter.update(&rays)?;
 //! assert!(!report.collapsed);
@@ -34,8 +33,12 @@
 //! let estimate = filter.estimate().to_world(&g);
 //! assert!(estimate.pose.is_finite());
 //!
-//! // Then the motion since this keyframe: 0.5 m forward, a 10° turn to the left.
-//! filter.predict(&g.motion_to_grid(&Motion2::new(0.5, 0.0, 10f64.to_radians())))?;
+//! // At the next keyframe, the motion since this one (0.5 m forward, a 10° turn
+//! // to the left) and the new rays, in one pass over the belief (the same as
+//! // `predict` then `update`).
+//! let motion = g.motion_to_grid(&Motion2::new(0.5, 0.0, 10f64.to_radians()));
+//! let (moved, observed) = filter.step(&motion, &rays)?;
+//! assert!(!moved.collapsed && !observed.collapsed);
 //! # Ok(())
 //! # }
 //! ```

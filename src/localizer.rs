@@ -404,9 +404,11 @@ pub struct StageTimes {
     /// Of `inference_ms`, the multi-view encoder, matcher and fusion.
     #[serde(default)]
     pub multi_view_ms: f64,
-    /// The measurement update (likelihood).
+    /// The measurement update (likelihood). When the motion update ran with
+    /// it (a keyframe after the first), both are one fused pass over the
+    /// belief, timed here, and `transition_ms` is 0.
     pub likelihood_ms: f64,
-    /// The motion update (transition).
+    /// The motion update (transition), when it ran alone.
     pub transition_ms: f64,
     /// Estimate extraction.
     pub estimate_ms: f64,
@@ -877,18 +879,23 @@ impl Inner {
         self.commit_frame(t, frame.gravity, pending);
         self.observer.commit(t, &pending, observed);
         let g = *self.filter.geometry();
-        if self.keyframes > 0 || self.base.is_some() {
-            let t0 = Instant::now();
-            let gm = g.motion_to_grid(&self.pending);
-            self.filter.predict(&gm)?;
-            times.transition_ms = ms(t0);
-        }
+        let moving = self.keyframes > 0 || self.base.is_some();
+        let gm = g.motion_to_grid(&self.pending);
+        let t0 = Instant::now();
+        let update = match (moving, observed) {
+            (true, true) => Some(self.filter.step(&gm, &self.rays)?.1),
+            (true, false) => {
+                self.filter.predict(&gm)?;
+                times.transition_ms = ms(t0);
+                None
+            }
+            (false, true) => Some(self.filter.update(&self.rays)?),
+            (false, false) => None,
+        };
         self.pending = Motion2::new(0.0, 0.0, 0.0);
         self.last_keyframe_t = Some(t);
         let mut restarted = false;
-        if observed {
-            let t0 = Instant::now();
-            let report = self.filter.update(&self.rays)?;
+        if let Some(report) = update {
             times.likelihood_ms = ms(t0);
             restarted = report.collapsed;
             self.keyframes += 1;

@@ -290,7 +290,7 @@ fn print_summary(s: &f3loc::replay::ReplaySummary) {
     );
     let t = &s.stages_ms;
     println!(
-        "time per keyframe {:.2} ms (alignment {:.2}, inference {:.2}, likelihood {:.2}, transition {:.2}, estimate {:.2}); between keyframes {:.3} ms per frame",
+        "time per keyframe {:.2} ms (alignment {:.2}, inference {:.2}, filter {:.2} [motion and likelihood in one pass], motion alone {:.2}, estimate {:.2}); between keyframes {:.3} ms per frame",
         s.ms_per_keyframe, t.align_ms, t.inference_ms, t.likelihood_ms, t.transition_ms, t.estimate_ms, s.ms_per_frame_between_keyframes
     );
 }

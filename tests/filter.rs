@@ -428,3 +428,93 @@ fn pruning_does_not_change_the_answer() {
         a.last()
     );
 }
+
+/// `step` (the fused pass, on one thread and on several: bands of rows with
+/// halos) against `predict` then `update` on one thread (a single band), for
+/// small and large motions.
+#[test]
+fn fused_step_equals_predict_then_update() {
+    let map = small_map();
+    let one = rayon::ThreadPoolBuilder::new()
+        .num_threads(1)
+        .build()
+        .unwrap();
+    for threads in [1, 3] {
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .build()
+            .unwrap();
+        let mut a = setup(&map, FilterConfig::default());
+        let mut b = setup(&map, FilterConfig::default());
+        let mut pose = GridPose {
+            row: 60.0,
+            col: 90.0,
+            theta: 0.0,
+        };
+        let motions = [
+            GridMotion::new(0.3, 0.0, 0.1),
+            GridMotion::new(0.0, 0.0, 0.35),
+            GridMotion::new(1.5, -0.4, 2.1),
+            GridMotion::new(0.05, 0.02, -0.05),
+        ];
+        // A rough belief (independent values per voxel), so that a row taken
+        // from the wrong place anywhere shows.
+        let mut seed = 12345u64;
+        let rough: Vec<f32> = (0..a.belief_hwo().len())
+            .map(|_| {
+                seed = seed
+                    .wrapping_mul(6364136223846793005)
+                    .wrapping_add(1442695040888963407);
+                ((seed >> 40) as f32 / (1u64 << 24) as f32).powi(4)
+            })
+            .collect();
+        for t in 0..12 {
+            if t % 3 == 0 {
+                a.set_belief_hwo(&rough).unwrap();
+                b.set_belief_hwo(&rough).unwrap();
+            }
+            let m = motions[t % motions.len()];
+            // A slightly wrong observation keeps the belief spread.
+            let rays: Vec<f32> = rays_at(&a, &pose)
+                .iter()
+                .enumerate()
+                .map(|(k, r)| (r + 0.3 * ((k + t) % 3) as f32).min(10.0))
+                .collect();
+            let (pa, ua) = one.install(|| (a.predict(&m).unwrap(), a.update(&rays).unwrap()));
+            let (pb, ub) = pool.install(|| b.step(&m, &rays).unwrap());
+            let ctx = format!("threads {threads} step {t}");
+            assert_eq!(pa.collapsed, pb.collapsed, "{ctx}");
+            assert!((pa.kept - pb.kept).abs() < 1e-5, "{ctx}: {pa:?} {pb:?}");
+            assert!(
+                (ua.evidence - ub.evidence).abs() <= 1e-4 * ua.evidence,
+                "{ctx}: {ua:?} {ub:?}"
+            );
+            let (ea, eb) = (a.estimate(), b.estimate());
+            assert_eq!(ea.argmax, eb.argmax, "{ctx}");
+            let (va, vb) = (a.belief_hwo(), b.belief_hwo());
+            let top = va.iter().cloned().fold(0f32, f32::max);
+            let worst = va
+                .iter()
+                .zip(&vb)
+                .map(|(x, y)| (x - y).abs())
+                .fold(0f32, f32::max);
+            assert!(worst <= 1e-5 * top, "{ctx}: {worst} vs {top}");
+            assert!((b.total_mass() - 1.0).abs() < 1e-4, "{ctx}");
+            pose.theta = (pose.theta + m.theta).rem_euclid(std::f64::consts::TAU);
+        }
+    }
+}
+
+#[test]
+fn fused_step_refuses_bad_input_and_changes_nothing() {
+    let map = small_map();
+    let mut f = setup(&map, FilterConfig::default());
+    let before = f.belief_hwo();
+    let m = GridMotion::new(0.3, 0.0, 0.1);
+    assert!(f.step(&m, &[1.0; 10]).is_err());
+    assert!(f.step(&m, &[f32::NAN; 11]).is_err());
+    assert!(f
+        .step(&GridMotion::new(f64::NAN, 0.0, 0.0), &[1.0; 11])
+        .is_err());
+    assert_eq!(before, f.belief_hwo());
+}

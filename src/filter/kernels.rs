@@ -66,7 +66,7 @@ impl Sample for f32 {
 const LANES: usize = 32;
 
 /// Door flags ([`likelihood_row_doors`]) are kept per chunk of this many columns.
-pub const CHUNK: usize = LANES;
+pub const CHUNK: usize = 32;
 
 /// `out[j] = exp(−inv_lambda · Σ_k |rays[k] − d[starts[k] + j]|)` for `j < out.len()`.
 #[inline(always)]
@@ -304,11 +304,12 @@ fn lane_sum(v: &[f32]) -> f32 {
             acc[l] += c[l];
         }
     }
-    let mut s = chunks.remainder().iter().sum::<f32>();
-    for a in acc {
-        s += a;
+    let mut last = [0f32; LANES];
+    last[..chunks.remainder().len()].copy_from_slice(chunks.remainder());
+    for l in 0..LANES {
+        acc[l] += last[l];
     }
-    s
+    acc.iter().sum()
 }
 
 /// `b[j] *= lik[j] · scale · mask[j]`, returning Σ b and updating the per-cell
@@ -341,15 +342,94 @@ fn posterior_row_impl<const FMA: bool>(
 }
 
 /// The first index with `b ≥ thr` and one past the last (n, 0 when none).
+/// Whole chunks are tested with a branch-free reduction, so that long runs
+/// of zeros (walls, the outside) are skipped at vector speed.
 #[inline(always)]
 fn extent(b: &[f32], thr: f32) -> (usize, usize) {
-    let lo = b.iter().position(|v| *v >= thr).unwrap_or(b.len());
-    let hi = if lo == b.len() {
-        0
-    } else {
-        b.iter().rposition(|v| *v >= thr).unwrap() + 1
+    let any = |c: &[f32]| c.iter().fold(false, |a, v| a | (*v >= thr));
+    let n = b.len();
+    let mut lo = 0;
+    while lo + LANES <= n && !any(&b[lo..lo + LANES]) {
+        lo += LANES;
+    }
+    let lo = match b[lo..].iter().position(|v| *v >= thr) {
+        Some(k) => lo + k,
+        None => return (n, 0),
     };
+    let mut hi = n;
+    while hi >= lo + LANES && !any(&b[hi - LANES..hi]) {
+        hi -= LANES;
+    }
+    let hi = lo + b[lo..hi].iter().rposition(|v| *v >= thr).unwrap() + 1;
     (lo, hi)
+}
+
+/// The fused motion + observation row: `p[j] = src[j] · mask[j]` (the
+/// predicted value), `b[j] = p[j] · lik[j]`, stored as zero below `thr`;
+/// updates the per-cell marginal (see `marginal_row`) and returns
+/// (Σ p, Σ b, the extent of `b ≥ thr`).
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+fn predicted_posterior_row_impl<const FMA: bool>(
+    b: &mut [f32],
+    src: &[f32],
+    lik: &[f32],
+    mask: &[f32],
+    thr: f32,
+    o: u32,
+    marg: &mut [f32],
+    maxv: &mut [f32],
+    argo: &mut [u32],
+) -> (f32, f32, usize, usize) {
+    let n = b.len();
+    let (src, lik, mask) = (&src[..n], &lik[..n], &mask[..n]);
+    let (marg, maxv, argo) = (&mut marg[..n], &mut maxv[..n], &mut argo[..n]);
+    let (mut ps, mut qs) = ([0f32; LANES], [0f32; LANES]);
+    if n < LANES {
+        for j in 0..n {
+            let p = src[j] * mask[j];
+            let q = p * lik[j];
+            let q = if q >= thr { q } else { 0.0 };
+            b[j] = q;
+            ps[0] += p;
+            qs[0] += q;
+        }
+        marginal_row_impl::<FMA>(b, o, marg, maxv, argo);
+    } else {
+        // Full chunks, then the last LANES elements with the lanes the
+        // previous chunk already did weighted out of the sums (their stored
+        // values are recomputed identically).
+        let ones = [1f32; LANES];
+        let mut tail = [0f32; LANES];
+        let full = n - n % LANES;
+        tail[LANES - (n - full)..].fill(1.0);
+        let mut j0 = 0;
+        loop {
+            let w = if j0 + LANES <= full { &ones } else { &tail };
+            let r = j0..j0 + LANES;
+            let (s, m, l) = (&src[r.clone()], &mask[r.clone()], &lik[r.clone()]);
+            let (bb, mg) = (&mut b[r.clone()], &mut marg[r.clone()]);
+            let (mx, ao) = (&mut maxv[r.clone()], &mut argo[r]);
+            for k in 0..LANES {
+                let p = s[k] * m[k];
+                let q = p * l[k];
+                let q = if q >= thr { q } else { 0.0 };
+                bb[k] = q;
+                ps[k] += p * w[k];
+                qs[k] += q * w[k];
+                mg[k] += q * w[k];
+                let gt = q > mx[k];
+                mx[k] = if gt { q } else { mx[k] };
+                ao[k] = if gt { o } else { ao[k] };
+            }
+            if j0 + LANES >= n {
+                break;
+            }
+            j0 = (j0 + LANES).min(n - LANES);
+        }
+    }
+    let (lo, hi) = extent(b, thr);
+    (ps.iter().sum::<f32>(), qs.iter().sum::<f32>(), lo, hi)
 }
 
 /// `b[j] = src[j] · mask[j]`, returning Σ b and the extent of `b ≥ thr`.
@@ -377,6 +457,18 @@ macro_rules! dispatch {
         pub fn $name $(<$g: $b>)? ($($a: $t),*) $(-> $r)? {
             #[cfg(target_arch = "x86_64")]
             {
+                #[target_feature(enable = "avx512f,avx512vl,avx512bw,avx512dq,avx2,fma")]
+                #[allow(clippy::too_many_arguments)]
+                unsafe fn avx512 $(<$g: $b>)? ($($a: $t),*) $(-> $r)? { $imp::<$($g,)? true>($($a),*) }
+                if std::arch::is_x86_feature_detected!("avx512f")
+                    && std::arch::is_x86_feature_detected!("avx512vl")
+                    && std::arch::is_x86_feature_detected!("avx512bw")
+                    && std::arch::is_x86_feature_detected!("avx512dq")
+                    && std::arch::is_x86_feature_detected!("fma")
+                {
+                    // SAFETY: the CPU supports the features `avx512` was compiled for.
+                    unsafe { return avx512($($a),*) }
+                }
                 #[target_feature(enable = "avx2,fma")]
                 #[allow(clippy::too_many_arguments)]
                 unsafe fn avx2 $(<$g: $b>)? ($($a: $t),*) $(-> $r)? { $imp::<$($g,)? true>($($a),*) }
@@ -418,6 +510,11 @@ fn mm_to_m_impl<const FMA: bool>(src: &[u16], dst: &mut [f32]) {
     for (d, s) in dst.iter_mut().zip(src) {
         *d = *s as f32 * 0.001;
     }
+}
+
+dispatch! {
+    /// The fused motion + observation row, see the implementation's comment.
+    pub fn predicted_posterior_row(b: &mut [f32], src: &[f32], lik: &[f32], mask: &[f32], thr: f32, o: u32, marg: &mut [f32], maxv: &mut [f32], argo: &mut [u32]) -> (f32, f32, usize, usize) => predicted_posterior_row_impl;
 }
 
 dispatch! {

@@ -12,14 +12,21 @@
 //! keeps denormals, slow on x86, out of the belief (`prune_below = 0` keeps
 //! every value, denormals included).
 //!
+//! A keyframe's motion and observation run as one pass over the belief
+//! ([`HistogramFilter::step`], see the `sweep` module): each voxel is read and
+//! written once, with the DESDF row it needs, instead of once per stage;
+//! [`HistogramFilter::predict`] and [`HistogramFilter::update`] remain for a
+//! motion or an observation alone.
+//!
 //! Layout and threads: for each grid row, one run of columns per orientation
 //! (the DESDF's layout too), so a row of every orientation is one contiguous
-//! block and the inner loops run over contiguous columns. Steps run on the current rayon pool
-
-//! (install a one-thread pool for single-threaded use).
+//! block and the inner loops run over contiguous columns. Steps run on the
+//! current rayon pool (install a one-thread pool for single-threaded use).
 
 pub mod estimate;
 pub mod kernels;
+mod likelihood;
+mod sweep;
 pub mod transition;
 
 use std::sync::{Arc, Mutex};
@@ -32,6 +39,8 @@ use crate::floorplan::{Cell, Floorplan};
 use crate::geometry::GridMotion;
 use crate::grid::{Convention, GridGeometry};
 pub use estimate::{Estimate, EstimateConfig, GridEstimate, GridMode};
+use likelihood::{ray_offsets, Scan};
+use sweep::PassRow;
 pub use transition::{MotionNoise, TransitionModel};
 
 /// Which cells may ever hold probability.
@@ -314,26 +323,6 @@ impl Window {
     }
 }
 
-/// A raw pointer to the belief that worker threads write through, each to
-/// rows no other thread touches.
-#[derive(Clone, Copy)]
-struct Planes {
-    ptr: *mut f32,
-    len: usize,
-}
-// SAFETY: used only for disjoint (plane, row) ranges, see the callers.
-unsafe impl Send for Planes {}
-unsafe impl Sync for Planes {}
-impl Planes {
-    /// # Safety
-    /// No other live reference may overlap `start..start + n`, and the slice
-    /// must not outlive the belief the pointer came from.
-    unsafe fn slice<'a>(self, start: usize, n: usize) -> &'a mut [f32] {
-        assert!(start + n <= self.len);
-        std::slice::from_raw_parts_mut(self.ptr.add(start), n)
-    }
-}
-
 /// Reusable scratch buffers, handed to worker threads.
 #[derive(Default)]
 struct Pool(Mutex<Vec<Vec<f32>>>);
@@ -407,8 +396,6 @@ const EMPTY: Window = Window {
     c0: 0,
     c1: 0,
 };
-/// Column block of the rotation pass.
-const BLOCK: usize = 256;
 /// Most taps handed to one weighted sum (longer kernels are split).
 const MAX_TAPS: usize = 16;
 
@@ -754,8 +741,8 @@ impl HistogramFilter {
     /// The number of rays must be odd. Invalid rays (NaN, negative, wrong count)
     /// are refused and the belief is untouched.
     pub fn update(&mut self, rays: &[f32]) -> Result<UpdateReport> {
-        let offs = ray_offsets(rays, self.g.orientations, self.config.ray_step_bins)?;
-        let inv_lambda = (1.0 / self.config.lambda) as f32;
+        let desdf = self.desdf.clone();
+        let scan = Scan::new(&desdf, rays, &self.config)?;
         let w = self.active;
         if w.is_empty() {
             self.reset_uniform();
@@ -766,29 +753,12 @@ impl HistogramFilter {
         }
         let (cols, on) = (self.g.cols, self.g.orientations);
         let n = w.c1 - w.c0;
-        let ncells = w.cells();
         let block = on * cols;
         let scale = self.scale as f32;
         // Threshold in stored units: the new stored values are p·L and sum to z ≈ last_z.
-        // Voxels below it become exact zeros (never below 10⁻³⁰, so that no
-        // denormal reaches the transition's convolutions), unless pruning is
-        // off (prune_below = 0 keeps every value).
-        let thr = if self.config.prune_below > 0.0 {
-            ((self.config.prune_below * self.last_z) as f32).max(1e-30)
-        } else {
-            0.0
-        };
+        let thr = self.posterior_threshold(1.0);
         let allowed = &self.mask.allowed;
         let pool = &self.pool;
-        let desdf = &self.desdf;
-        let doors = match self.config.doors {
-            DoorModel::Open => None,
-            _ => desdf.doors().filter(|d| !d.is_empty()),
-        };
-        let penalties = {
-            let (po, pc) = self.config.doors.penalties(self.config.lambda);
-            [po, pc]
-        };
         let est = &mut self.est;
         est.resize(w);
         let rows_out: Vec<RowStat> = self.belief[w.r0 * block..w.r1 * block]
@@ -799,142 +769,81 @@ impl HistogramFilter {
             .enumerate()
             .map(|(ri, (((brow, marg), maxv), argo))| {
                 let i = w.r0 + ri;
-                // The row of every orientation plane in metres (converted once, read V times).
-                let mut lease = pool.lease(n * (on + 1));
-                let (lik, conv) = lease.buf.split_at_mut(n);
-                let lik = &mut lik[..n];
-                let (src, stride): (&[f32], usize) = match desdf.data() {
-                    DesdfData::Millimetres(d) => {
-                        for o in 0..on {
-                            let at = (i * on + o) * cols;
-                            kernels::mm_to_m(
-                                &d[at + w.c0..at + w.c1],
-                                &mut conv[o * n..(o + 1) * n],
-                            );
-                        }
-                        (&conv[..on * n], n)
-                    }
-                    DesdfData::Metres(d) => (&d[i * block + w.c0..], cols),
-                };
+                let mut lease = pool.lease(on * n);
+                let lik = &mut lease.buf[..on * n];
+                scan.row(i, w.c0, w.c1, pool, lik);
                 let mut st = RowStat::empty();
                 marg.fill(0.0);
                 maxv.fill(-1.0);
                 let arow = &allowed[i * cols + w.c0..i * cols + w.c1];
-                let mut starts = [0usize; 64];
-                // Door rows: per orientation plane, the distances with the
-                // doors closed (metres, dense over the window) and per chunk of
-                // columns whether they differ there.
-                let nch = n.div_ceil(kernels::CHUNK);
-                let mut door_lease = None;
-                let door_planes = match doors.filter(|d| d.row_has_entries(i, on)) {
-                    None => None,
-                    Some(dd) => {
-                        let lease = door_lease.insert(pool.lease(on * (n + nch)));
-                        let (closed, flags) = lease.buf.split_at_mut(on * n);
-                        let flags = &mut flags[..on * nch];
-                        let mut has = [false; 720];
-                        for (p, hp) in has.iter_mut().enumerate().take(on) {
-                            let (dcols, dmm) = dd.entries(i, p, on);
-                            let first = dcols.partition_point(|c| (*c as usize) < w.c0);
-                            let last = dcols.partition_point(|c| (*c as usize) < w.c1);
-                            if first == last {
-                                continue;
-                            }
-                            *hp = true;
-                            let fp = &mut flags[p * nch..(p + 1) * nch];
-                            fp.fill(0.0);
-                            for c in &dcols[first..last] {
-                                fp[(*c as usize - w.c0) / kernels::CHUNK] = 1.0;
-                            }
-                            // The kernel reads closed distances only in
-                            // CHUNK-wide blocks that touch a flagged chunk (at
-                            // the row's end a block may straddle two): copy
-                            // the open distances there and next to it, then
-                            // the closed ones over them.
-                            let cp = &mut closed[p * n..(p + 1) * n];
-                            let op = &src[p * stride..p * stride + n];
-                            let ck = kernels::CHUNK;
-                            for (ch, f) in fp.iter().enumerate() {
-                                if *f != 0.0 {
-                                    let (a, b) =
-                                        (ch.saturating_sub(1) * ck, ((ch + 2) * ck).min(n));
-                                    cp[a..b].copy_from_slice(&op[a..b]);
-                                }
-                            }
-                            for (c, mm) in dcols[first..last].iter().zip(&dmm[first..last]) {
-                                cp[*c as usize - w.c0] = *mm as f32 * 0.001;
-                            }
-                        }
-                        let lease = door_lease.as_ref().unwrap();
-                        let (closed, flags) = lease.buf.split_at(on * n);
-                        Some((closed, &flags[..on * nch], has))
-                    }
-                };
                 for o in 0..on {
-                    for (k, off) in offs.iter().enumerate() {
-                        starts[k] = ((o + off) % on) * stride;
-                    }
-                    match &door_planes {
-                        None => kernels::likelihood_row(
-                            src,
-                            &starts[..offs.len()],
-                            rays,
-                            inv_lambda,
-                            lik,
-                        ),
-                        Some((closed, flags, has)) => {
-                            let (mut cst, mut fst) = ([usize::MAX; 64], [0usize; 64]);
-                            for (k, off) in offs.iter().enumerate() {
-                                let p = (o + off) % on;
-                                if has[p] {
-                                    cst[k] = p * n;
-                                    fst[k] = p * nch;
-                                }
-                            }
-                            kernels::likelihood_row_doors(
-                                src,
-                                &starts[..offs.len()],
-                                closed,
-                                &cst[..offs.len()],
-                                flags,
-                                &fst[..offs.len()],
-                                rays,
-                                penalties,
-                                inv_lambda,
-                                lik,
-                            );
-                        }
-                    }
                     let b = &mut brow[o * cols + w.c0..o * cols + w.c1];
                     let (sum, lo, hi) = kernels::posterior_row(
-                        b, lik, arow, scale, thr, o as u32, marg, maxv, argo,
+                        b,
+                        &lik[o * n..(o + 1) * n],
+                        arow,
+                        scale,
+                        thr,
+                        o as u32,
+                        marg,
+                        maxv,
+                        argo,
                     );
                     st.add(sum, w.c0 + lo, w.c0 + hi);
                 }
                 st
             })
             .collect();
-        debug_assert_eq!(rows_out.len() * n, ncells);
         // Stored values are now p·L in probability units: their sum is Σ p·L.
+        let z: f64 = rows_out.iter().map(|s| s.sum).sum();
+        Ok(self.adopt_posterior(z, z, &rows_out, w))
+    }
+
+    /// The pruning threshold of an observation update in stored units, for
+    /// stored values that sum to about `stored_mass × last_z`: values below it
+    /// become exact zeros (never below 10⁻³⁰, so that no denormal reaches the
+    /// transition's convolutions), unless pruning is off (`prune_below = 0`
+    /// keeps every value).
+    fn posterior_threshold(&self, stored_mass: f64) -> f32 {
+        if self.config.prune_below > 0.0 {
+            ((self.config.prune_below * self.last_z * stored_mass) as f32).max(1e-30)
+        } else {
+            0.0
+        }
+    }
+
+    /// Takes the stored posterior, of sum `stored` and evidence `evidence`
+    /// (Σ p·L), over the rows of `w` whose stats are `rows`; resets to uniform
+    /// when the observation explains nothing.
+    fn adopt_posterior(
+        &mut self,
+        stored: f64,
+        evidence: f64,
+        rows: &[RowStat],
+        w: Window,
+    ) -> UpdateReport {
         // The likelihood is floored at e^−87 ≈ 1.6·10⁻³⁸: evidence below
         // COLLAPSE_EVIDENCE means no cell explains the observation at all.
-        let z: f64 = rows_out.iter().map(|s| s.sum).sum();
-        if !(z.is_finite() && z > COLLAPSE_EVIDENCE) {
+        if !(stored.is_finite() && evidence.is_finite() && evidence > COLLAPSE_EVIDENCE) {
             self.reset_uniform();
-            return Ok(UpdateReport {
-                evidence: if z.is_finite() { z.max(0.0) } else { 0.0 },
+            return UpdateReport {
+                evidence: if evidence.is_finite() {
+                    evidence.max(0.0)
+                } else {
+                    0.0
+                },
                 collapsed: true,
-            });
+            };
         }
-        self.scale = 1.0 / z;
-        self.last_z = z;
-        self.active = window_of(w.r0, &rows_out);
+        self.scale = 1.0 / stored;
+        self.last_z = evidence;
+        self.active = window_of(w.r0, rows);
         self.est.scale = self.scale;
         self.est.valid = true;
-        Ok(UpdateReport {
-            evidence: z,
+        UpdateReport {
+            evidence,
             collapsed: false,
-        })
+        }
     }
 
     fn bounding_window(&self) -> Window {
@@ -971,201 +880,121 @@ impl HistogramFilter {
     /// since the last one. Non-finite motions are refused, leaving the belief as
     /// it was.
     pub fn predict(&mut self, motion: &GridMotion) -> Result<PredictReport> {
+        if !self.prepare_motion(motion)? {
+            return Ok(PredictReport {
+                kept: 0.0,
+                collapsed: true,
+            });
+        }
+        let (rows, wout) = self.motion_pass(None, 0.0);
+        let stats: Vec<RowStat> = rows.iter().map(|r| r.out).collect();
+        Ok(self.adopt_prediction(&rows, &stats, wout))
+    }
+
+    /// The motion update followed by the observation update, in one pass over
+    /// the belief: the same result as [`HistogramFilter::predict`] then
+    /// [`HistogramFilter::update`] (up to rounding and the pruning of values
+    /// below `prune_below`), at about the cost of one of them. Invalid
+    /// motions or rays are refused before anything changes.
+    pub fn step(
+        &mut self,
+        motion: &GridMotion,
+        rays: &[f32],
+    ) -> Result<(PredictReport, UpdateReport)> {
+        let desdf = self.desdf.clone();
+        let scan = Scan::new(&desdf, rays, &self.config)?;
+        if !self.prepare_motion(motion)? {
+            let predicted = PredictReport {
+                kept: 0.0,
+                collapsed: true,
+            };
+            return Ok((predicted, self.update(rays)?));
+        }
+        // The predicted values sum to about rot_sum (in probabilities); their
+        // posterior to about rot_sum × last_z.
+        let rot_sum: f64 = self.kernels.rot.taps.iter().map(|t| *t as f64).sum();
+        let thr = self.posterior_threshold(rot_sum);
+        let (rows, wout) = self.motion_pass(Some(&scan), thr);
+        let zp: f64 = rows.iter().map(|r| r.predicted).sum();
+        self.clear_stale(wout);
+        if !(zp.is_finite() && zp > 0.0) {
+            self.reset_uniform();
+            let predicted = PredictReport {
+                kept: 0.0,
+                collapsed: true,
+            };
+            return Ok((predicted, self.update(rays)?));
+        }
+        let predicted = PredictReport {
+            kept: (zp / rot_sum).min(1.0),
+            collapsed: false,
+        };
+        let stats: Vec<RowStat> = rows.iter().map(|r| r.out).collect();
+        let zq: f64 = stats.iter().map(|s| s.sum).sum();
+        let updated = self.adopt_posterior(zq, zq / zp, &stats, wout);
+        Ok((predicted, updated))
+    }
+
+    /// Validates `motion` and builds its kernels; false (after resetting to
+    /// uniform) when no mass is left to move.
+    fn prepare_motion(&mut self, motion: &GridMotion) -> Result<bool> {
         if !motion.is_finite() {
             return Err(Error::invalid("motion", "components must be finite"));
         }
-        let (rows, cols, on) = (self.g.rows, self.g.cols, self.g.orientations);
         transition::build(
             &self.config.transition,
             motion,
             self.g.cell_size,
-            on,
+            self.g.orientations,
             &mut self.kernels,
         );
-        let win = self.active;
-        if win.is_empty() {
+        if self.active.is_empty() {
             self.reset_uniform();
-            return Ok(PredictReport {
-                kept: 0.0,
-                collapsed: true,
-            });
+            return Ok(false);
         }
         self.est.valid = false;
-        let rx = self.kernels.x.iter().map(|k| k.reach()).max().unwrap_or(0) as usize;
-        let ry = self.kernels.y.iter().map(|k| k.reach()).max().unwrap_or(0) as usize;
-        let wout = win.grow(ry, rx, rows, cols);
+        Ok(true)
+    }
+
+    /// Zeroes what the last pass left outside its output window `wout`
+    /// (within the previously dirty cells), and marks `wout` dirty.
+    fn clear_stale(&mut self, wout: Window) {
+        let (on, cols) = (self.g.orientations, self.g.cols);
         let dirty = self.dirty;
-        let block = on * cols;
-        let scale = self.scale as f32;
-        let kx = &self.kernels.x;
-        let ky = &self.kernels.y;
-        let pool = &self.pool;
-        // Translation, one orientation plane at a time: x-pass from the rows of
-        // `win` into a scratch image over the columns of `wout`, y-pass back into
-        // the rows of `wout`.
-        let planes = Planes {
-            ptr: self.belief.as_mut_ptr(),
-            len: self.belief.len(),
-        };
-        // The (row i, orientation o) run of columns; each task owns one o.
-        // SAFETY (of every use below): runs of different o never overlap, and a
-        // task only touches the runs of its own orientation.
-        let run = move |i: usize, o: usize| unsafe { planes.slice((i * on + o) * cols, cols) };
-        (0..on).into_par_iter().for_each(|o| {
-            let ncols = wout.c1 - wout.c0;
-            let (k, ky) = (&kx[o], &ky[o]);
-            let ntaps = ky.taps.len();
-            let (sh_min, sh_max) = (ky.start, ky.start + ntaps as i64 - 1);
-            // Padded source row, zero outside `win`: output columns reach `rx`
-            // beyond `win` and each tap shifts by up to `rx` more.
-            let pad = 2 * rx + 1;
-            let plen = (win.c1 - win.c0) + 2 * pad + ncols;
-            // A ring of x-passed rows: output row i needs input rows
-            // i − sh_max ..= i − sh_min, `ntaps` of them.
-            let mut lease = pool.lease(ntaps * ncols + plen);
-            let (ring, padded) = lease.buf.split_at_mut(ntaps * ncols);
-            let padded = &mut padded[..plen];
-            padded.fill(0.0);
-            let slot = |r: i64| r.rem_euclid(ntaps as i64) as usize;
-            let mut w_buf = [0f32; MAX_TAPS];
-            // x-pass of input row r (in `win`) into its ring slot.
-            let mut x_pass = |r: usize, ring: &mut [f32]| {
-                padded[pad..pad + (win.c1 - win.c0)].copy_from_slice(&run(r, o)[win.c0..win.c1]);
-                let mut s_buf: [&[f32]; MAX_TAPS] = [&[]; MAX_TAPS];
-                let s0 = slot(r as i64) * ncols;
-                let dst = &mut ring[s0..s0 + ncols];
-                // dst col j (absolute, from wout.c0) takes source col j − sh, which
-                // sits at padded[j − sh − win.c0 + pad].
-                let mut first = true;
-                for (chunk_i, chunk) in k.taps.chunks(MAX_TAPS).enumerate() {
-                    let mut m = 0;
-                    for (t, &wt) in chunk.iter().enumerate() {
-                        let sh = k.start + (chunk_i * MAX_TAPS + t) as i64;
-                        let base = wout.c0 as i64 - sh - win.c0 as i64 + pad as i64;
-                        debug_assert!(base >= 0 && base as usize + ncols <= plen);
-                        w_buf[m] = wt * scale;
-                        s_buf[m] = &padded[base as usize..base as usize + ncols];
-                        m += 1;
-                    }
-                    kernels::weighted_sum(dst, &s_buf[..m], &w_buf[..m], !first);
-                    first = false;
-                }
-            };
-            // y-pass in place, in the order that reads every input row before
-            // it is overwritten: increasing rows when some tap shifts by ≤ 0,
-            // decreasing when all shift forward.
-            let increasing = sh_min <= 0;
-            let (lo, hi) = (win.r0 as i64, win.r1 as i64);
-            let mut next: i64 = if increasing { lo } else { hi - 1 };
-            let mut yw = [0f32; MAX_TAPS];
-            for step in 0..(wout.r1 - wout.r0) {
-                let i = if increasing {
-                    wout.r0 + step
-                } else {
-                    wout.r1 - 1 - step
-                };
-                if increasing {
-                    while next < hi && next <= i as i64 - sh_min {
-                        x_pass(next as usize, ring);
-                        next += 1;
-                    }
-                } else {
-                    while next >= lo && next >= i as i64 - sh_max {
-                        x_pass(next as usize, ring);
-                        next -= 1;
-                    }
-                }
-                let dst = &mut run(i, o)[wout.c0..wout.c1];
-                let mut s_buf: [&[f32]; MAX_TAPS] = [&[]; MAX_TAPS];
-                let mut m = 0;
-                let mut first = true;
-                for (t, &wt) in ky.taps.iter().enumerate() {
-                    let r = i as i64 - (ky.start + t as i64);
-                    if r < lo || r >= hi {
-                        continue;
-                    }
-                    let s0 = slot(r) * ncols;
-                    yw[m] = wt;
-                    s_buf[m] = &ring[s0..s0 + ncols];
-                    m += 1;
-                    if m == MAX_TAPS {
-                        kernels::weighted_sum(dst, &s_buf[..m], &yw[..m], !first);
-                        first = false;
-                        m = 0;
-                    }
-                }
-                if m > 0 || first {
-                    kernels::weighted_sum(dst, &s_buf[..m], &yw[..m], !first);
-                }
+        for i in dirty.r0..dirty.r1 {
+            for o in 0..on {
+                let at = (i * on + o) * cols;
+                clear_outside(&mut self.belief[at..at + cols], i, dirty, wout);
             }
-            clear_outside(|i| run(i, o), dirty, wout);
-        });
-        // Rotation, per row over all orientations, in column blocks.
-        let rot = &self.kernels.rot;
-        let allowed = &self.mask.allowed;
-        let rot_sum: f64 = rot.taps.iter().map(|t| *t as f64).sum();
-        let thr = (self.config.prune_below * rot_sum) as f32;
-        let rows_out: Vec<RowStat> = self.belief[wout.r0 * block..wout.r1 * block]
-            .par_chunks_mut(block)
-            .enumerate()
-            .map(|(ri, brow)| {
-                let i = wout.r0 + ri;
-                let mut lease = pool.lease(on * BLOCK * 2);
-                let (inp, out) = lease.buf.split_at_mut(on * BLOCK);
-                let mut st = RowStat::empty();
-                let mut w_buf = [0f32; MAX_TAPS];
-                let mut c = wout.c0;
-                while c < wout.c1 {
-                    let n = BLOCK.min(wout.c1 - c);
-                    for o in 0..on {
-                        inp[o * BLOCK..o * BLOCK + n]
-                            .copy_from_slice(&brow[o * cols + c..o * cols + c + n]);
-                    }
-                    let arow = &allowed[i * cols + c..i * cols + c + n];
-                    let mut s_buf: [&[f32]; MAX_TAPS] = [&[]; MAX_TAPS];
-                    for o in 0..on {
-                        let dst = &mut out[..n];
-                        let mut first = true;
-                        for (chunk_i, chunk) in rot.taps.chunks(MAX_TAPS).enumerate() {
-                            for (t, &wt) in chunk.iter().enumerate() {
-                                let sh = rot.start + (chunk_i * MAX_TAPS + t) as i64;
-                                let src_o = (o as i64 - sh).rem_euclid(on as i64) as usize;
-                                w_buf[t] = wt;
-                                s_buf[t] = &inp[src_o * BLOCK..src_o * BLOCK + n];
-                            }
-                            kernels::weighted_sum(
-                                dst,
-                                &s_buf[..chunk.len()],
-                                &w_buf[..chunk.len()],
-                                !first,
-                            );
-                            first = false;
-                        }
-                        let b = &mut brow[o * cols + c..o * cols + c + n];
-                        let (sum, lo, hi) = kernels::masked_store(b, dst, arow, thr);
-                        st.add(sum, c + lo, c + hi);
-                    }
-                    c += n;
-                }
-                st
-            })
-            .collect();
-        let z: f64 = rows_out.iter().map(|s| s.sum).sum();
+        }
         self.dirty = wout;
+    }
+
+    /// Takes the stored prediction over `wout` (per-row figures `rows`,
+    /// extents `stats`).
+    fn adopt_prediction(
+        &mut self,
+        rows: &[PassRow],
+        stats: &[RowStat],
+        wout: Window,
+    ) -> PredictReport {
+        self.clear_stale(wout);
+        let rot_sum: f64 = self.kernels.rot.taps.iter().map(|t| *t as f64).sum();
+        let z: f64 = rows.iter().map(|r| r.predicted).sum();
         if !(z.is_finite() && z > 0.0) {
             self.reset_uniform();
-            return Ok(PredictReport {
+            return PredictReport {
                 kept: 0.0,
                 collapsed: true,
-            });
+            };
         }
         self.scale = 1.0 / z;
         self.last_z = 1.0;
-        self.active = window_of(wout.r0, &rows_out);
-        Ok(PredictReport {
+        self.active = window_of(wout.r0, stats);
+        PredictReport {
             kept: (z / rot_sum).min(1.0),
             collapsed: false,
-        })
+        }
     }
 
     /// The estimate from the current belief (see [`GridEstimate`]).
@@ -1174,20 +1003,17 @@ impl HistogramFilter {
     }
 }
 
-/// Zeroes the cells of `dirty` outside `keep` in one orientation, whose row
-/// `i` is `run(i)`.
-fn clear_outside<'a>(run: impl Fn(usize) -> &'a mut [f32], dirty: Window, keep: Window) {
-    for i in dirty.r0..dirty.r1 {
-        let row = run(i);
-        if i < keep.r0 || i >= keep.r1 {
-            row[dirty.c0..dirty.c1].fill(0.0);
-        } else {
-            if dirty.c0 < keep.c0 {
-                row[dirty.c0..keep.c0.min(dirty.c1)].fill(0.0);
-            }
-            if dirty.c1 > keep.c1 {
-                row[keep.c1.max(dirty.c0)..dirty.c1].fill(0.0);
-            }
+/// Zeroes the cells of `dirty` outside `keep` in `row`, grid row `i` of one
+/// orientation.
+fn clear_outside(row: &mut [f32], i: usize, dirty: Window, keep: Window) {
+    if i < keep.r0 || i >= keep.r1 {
+        row[dirty.c0..dirty.c1].fill(0.0);
+    } else {
+        if dirty.c0 < keep.c0 {
+            row[dirty.c0..keep.c0.min(dirty.c1)].fill(0.0);
+        }
+        if dirty.c1 > keep.c1 {
+            row[keep.c1.max(dirty.c0)..dirty.c1].fill(0.0);
         }
     }
 }
@@ -1215,30 +1041,8 @@ fn window_of(r0: usize, rows: &[RowStat]) -> Window {
     }
 }
 
-/// For each ray k (left to right), the orientation offset (c − k)·step mod O of
-/// the DESDF plane it is compared with; validates the rays.
-fn ray_offsets(rays: &[f32], on: usize, step: usize) -> Result<Vec<usize>> {
-    let v = rays.len();
-    if v == 0 || v % 2 == 0 || v > 63 || (v - 1) * step >= on {
-        return Err(Error::invalid(
-            "rays",
-            format!("{v} rays: expected an odd number (at most 63) whose span (V − 1) × {step} bins is under {on} orientations"),
-        ));
-    }
-    if let Some(bad) = rays.iter().find(|r| !r.is_finite() || **r < 0.0) {
-        return Err(Error::invalid(
-            "rays",
-            format!("distances must be finite and non-negative metres, found {bad}"),
-        ));
-    }
-    let c = (v as i64 - 1) / 2;
-    Ok((0..v)
-        .map(|k| ((c - k as i64) * step as i64).rem_euclid(on as i64) as usize)
-        .collect())
-}
-
 #[derive(Clone, Copy)]
-struct RowStat {
+pub(crate) struct RowStat {
     sum: f64,
     lo: usize,
     hi: usize,

@@ -1,0 +1,339 @@
+//! The motion update in one pass over the belief, optionally fused with the
+//! observation update that follows it.
+//!
+//! The transition is separable: per orientation a kernel along columns (the
+//! x-pass) and one along rows (the y-pass), then one circular kernel along
+//! orientations (the rotation). The pass walks the grid rows once, in
+//! increasing order, in place: each input row is x-passed for every
+//! orientation into a ring of the last `2·ry + 1` rows (ry the largest row
+//! shift of any tap) before its own output row overwrites it; each output row
+//! is the y-pass of the ring for every orientation (a row of all orientations,
+//! in cache), rotated, masked, and, fused with an observation, multiplied by
+//! the row's likelihood and reduced to the estimate's per-cell planes. The
+//! belief is read once and written once per step (the DESDF read once with
+//! it), instead of once per stage.
+//!
+//! Threads take contiguous bands of output rows. The rows a band reads but its
+//! neighbours overwrite (its `ry` rows either side) are x-passed before any
+//! band writes, so bands never race.
+
+use rayon::prelude::*;
+
+use super::likelihood::Scan;
+use super::transition::Kernel;
+use super::{kernels, HistogramFilter, RowStat, Window, MAX_TAPS};
+
+/// What one pass produced, per output row.
+#[derive(Clone, Copy)]
+pub(super) struct PassRow {
+    /// Σ of the predicted (motion-updated, masked) values, stored units.
+    pub(super) predicted: f64,
+    /// The stored result: the predicted values, or with an observation the
+    /// posterior's (sum and extent).
+    pub(super) out: RowStat,
+}
+
+/// The x-pass of one orientation plane's row: the column kernel applied to
+/// the `win` columns of a belief row, written over the `wout` columns.
+struct XPass<'k> {
+    kx: &'k [Kernel],
+    win: Window,
+    wout: Window,
+    /// Zero padding either side of the copied source columns.
+    pad: usize,
+    /// Multiplies every weight (stored units → probabilities).
+    scale: f32,
+}
+
+impl XPass<'_> {
+    /// Length of the padded source row scratch.
+    fn padded_len(&self) -> usize {
+        (self.win.c1 - self.win.c0) + 2 * self.pad + (self.wout.c1 - self.wout.c0)
+    }
+
+    /// `dst` (the `wout` columns) = orientation `o`'s column kernel applied to
+    /// `row` (a whole belief row of that orientation), zero outside `win`.
+    fn run(&self, o: usize, row: &[f32], padded: &mut [f32], dst: &mut [f32]) {
+        let (win, wout, pad) = (self.win, self.wout, self.pad);
+        let ncols = wout.c1 - wout.c0;
+        padded[pad..pad + (win.c1 - win.c0)].copy_from_slice(&row[win.c0..win.c1]);
+        let k = &self.kx[o];
+        let mut w_buf = [0f32; MAX_TAPS];
+        let mut s_buf: [&[f32]; MAX_TAPS] = [&[]; MAX_TAPS];
+        // dst col j (absolute, from wout.c0) takes source col j − sh, which
+        // sits at padded[j − sh − win.c0 + pad].
+        let mut first = true;
+        for (chunk_i, chunk) in k.taps.chunks(MAX_TAPS).enumerate() {
+            for (t, &wt) in chunk.iter().enumerate() {
+                let sh = k.start + (chunk_i * MAX_TAPS + t) as i64;
+                let base = wout.c0 as i64 - sh - win.c0 as i64 + pad as i64;
+                debug_assert!(base >= 0 && base as usize + ncols <= padded.len());
+                w_buf[t] = wt * self.scale;
+                s_buf[t] = &padded[base as usize..base as usize + ncols];
+            }
+            kernels::weighted_sum(dst, &s_buf[..chunk.len()], &w_buf[..chunk.len()], !first);
+            first = false;
+        }
+    }
+}
+
+/// One band's share of the pass: its output rows, the belief rows it owns
+/// and, fused with an observation, its rows of the estimate's planes.
+struct Band<'b> {
+    /// First and one-past-last output row.
+    a: usize,
+    b: usize,
+    rows: &'b mut [f32],
+    planes: Option<(&'b mut [f32], &'b mut [f32], &'b mut [u32])>,
+    /// x-passed rows `a − ry .. a` then `b .. b + ry` (every orientation),
+    /// computed before any band writes.
+    halo: Vec<f32>,
+}
+
+impl HistogramFilter {
+    /// The motion update with the kernels in `self.kernels` over the non-empty
+    /// active window, fused with `scan`'s observation update when given.
+    /// Writes the stored values and returns per-row figures and the output
+    /// window; the caller normalises.
+    pub(super) fn motion_pass(
+        &mut self,
+        scan: Option<&Scan>,
+        thr_post: f32,
+    ) -> (Vec<PassRow>, Window) {
+        let (rows, cols, on) = (self.g.rows, self.g.cols, self.g.orientations);
+        let win = self.active;
+        let rx = self.kernels.x.iter().map(|k| k.reach()).max().unwrap_or(0) as usize;
+        let ry = self.kernels.y.iter().map(|k| k.reach()).max().unwrap_or(0) as usize;
+        let wout = win.grow(ry, rx, rows, cols);
+        let ncols = wout.c1 - wout.c0;
+        let block = on * cols;
+        let ring_rows = 2 * ry + 1;
+        let xp = XPass {
+            kx: &self.kernels.x,
+            win,
+            wout,
+            pad: 2 * rx + 1,
+            scale: self.scale as f32,
+        };
+        let (ky, rot) = (&self.kernels.y, &self.kernels.rot);
+        let rot_sum: f64 = rot.taps.iter().map(|t| *t as f64).sum();
+        let thr_extent = (self.config.prune_below * rot_sum) as f32;
+        let pool = &self.pool;
+        let allowed = &self.mask.allowed;
+
+        // Bands of output rows: one per thread, each at least a few rings tall.
+        let nrows = wout.r1 - wout.r0;
+        let nb = rayon::current_num_threads()
+            .min(nrows / (4 * ring_rows).max(8))
+            .max(1);
+        let bounds: Vec<(usize, usize)> = (0..nb)
+            .map(|k| (wout.r0 + nrows * k / nb, wout.r0 + nrows * (k + 1) / nb))
+            .collect();
+
+        // Phase 1: the halo rows of every band, x-passed from the belief as it is.
+        let halos: Vec<Vec<f32>> = {
+            let belief = &self.belief;
+            let xp = &xp;
+            bounds
+                .par_iter()
+                .map(|&(a, b)| {
+                    if nb == 1 {
+                        return Vec::new();
+                    }
+                    let mut halo = vec![0f32; 2 * ry * on * ncols];
+                    let mut padded = pool.lease(xp.padded_len());
+                    padded.buf.fill(0.0);
+                    let head = a.saturating_sub(ry)..a;
+                    let tail = b..b + ry;
+                    for r in head.chain(tail) {
+                        if r < win.r0 || r >= win.r1 {
+                            continue;
+                        }
+                        let h = if r < a { r + ry - a } else { ry + r - b };
+                        for o in 0..on {
+                            let at = (h * on + o) * ncols;
+                            let src = &belief[(r * on + o) * cols..(r * on + o + 1) * cols];
+                            xp.run(o, src, &mut padded.buf, &mut halo[at..at + ncols]);
+                        }
+                    }
+                    halo
+                })
+                .collect()
+        };
+
+        // Phase 2: every band sweeps its rows.
+        let mut bands = Vec::with_capacity(nb);
+        {
+            let mut rest = &mut self.belief[wout.r0 * block..wout.r1 * block];
+            let est = &mut self.est;
+            if scan.is_some() {
+                est.resize(wout);
+            }
+            let (mut marg, mut maxv, mut argo) =
+                (&mut est.marg[..], &mut est.maxv[..], &mut est.argo[..]);
+            for (&(a, b), halo) in bounds.iter().zip(halos) {
+                let (mine, r) = rest.split_at_mut((b - a) * block);
+                rest = r;
+                let planes = if scan.is_some() {
+                    let n = (b - a) * ncols;
+                    let (m, mr) = std::mem::take(&mut marg).split_at_mut(n);
+                    let (x, xr) = std::mem::take(&mut maxv).split_at_mut(n);
+                    let (g, gr) = std::mem::take(&mut argo).split_at_mut(n);
+                    (marg, maxv, argo) = (mr, xr, gr);
+                    Some((m, x, g))
+                } else {
+                    None
+                };
+                bands.push(Band {
+                    a,
+                    b,
+                    rows: mine,
+                    planes,
+                    halo,
+                });
+            }
+        }
+        let xp = &xp;
+        let per_band: Vec<Vec<PassRow>> = bands
+            .into_par_iter()
+            .map(|band| {
+                let Band {
+                    a,
+                    b,
+                    rows: mine,
+                    mut planes,
+                    halo,
+                } = band;
+                let len_ring = on * ring_rows * ncols;
+                let mut lease = pool.lease(len_ring + 2 * on * ncols + ncols + xp.padded_len());
+                let (ring, rest) = lease.buf.split_at_mut(len_ring);
+                let (ybuf, rest) = rest.split_at_mut(on * ncols);
+                let (lik, rest) = rest.split_at_mut(on * ncols);
+                let (rotated, padded) = rest.split_at_mut(ncols);
+                padded.fill(0.0);
+                let slot = |r: usize| r % ring_rows;
+                // Input row r of every orientation into its ring slot.
+                let mut x_pass = |r: usize, mine: &[f32], ring: &mut [f32]| {
+                    for o in 0..on {
+                        let at = (o * ring_rows + slot(r)) * ncols;
+                        let dst = &mut ring[at..at + ncols];
+                        if r >= a && r < b {
+                            let src =
+                                &mine[((r - a) * on + o) * cols..((r - a) * on + o + 1) * cols];
+                            xp.run(o, src, padded, dst);
+                        } else {
+                            let h = if r < a { r + ry - a } else { ry + r - b };
+                            dst.copy_from_slice(
+                                &halo[(h * on + o) * ncols..(h * on + o + 1) * ncols],
+                            );
+                        }
+                    }
+                };
+                let mut next = a.saturating_sub(ry).max(win.r0);
+                let mut out = Vec::with_capacity(b - a);
+                let mut yw = [0f32; MAX_TAPS];
+                let mut rw = [0f32; MAX_TAPS];
+                for i in a..b {
+                    let last = (i + ry).min(win.r1.saturating_sub(1));
+                    while next <= last && next < win.r1 {
+                        x_pass(next, mine, ring);
+                        next += 1;
+                    }
+                    // y-pass: the predicted row i of every orientation, before the rotation.
+                    for o in 0..on {
+                        let k = &ky[o];
+                        let dst = &mut ybuf[o * ncols..(o + 1) * ncols];
+                        let mut s_buf: [&[f32]; MAX_TAPS] = [&[]; MAX_TAPS];
+                        let mut m = 0;
+                        let mut first = true;
+                        for (t, &wt) in k.taps.iter().enumerate() {
+                            let r = i as i64 - (k.start + t as i64);
+                            if r < win.r0 as i64 || r >= win.r1 as i64 {
+                                continue;
+                            }
+                            let at = (o * ring_rows + slot(r as usize)) * ncols;
+                            yw[m] = wt;
+                            s_buf[m] = &ring[at..at + ncols];
+                            m += 1;
+                            if m == MAX_TAPS {
+                                kernels::weighted_sum(dst, &s_buf[..m], &yw[..m], !first);
+                                first = false;
+                                m = 0;
+                            }
+                        }
+                        if m > 0 || first {
+                            kernels::weighted_sum(dst, &s_buf[..m], &yw[..m], !first);
+                        }
+                    }
+                    if let Some(scan) = scan {
+                        scan.row(i, wout.c0, wout.c1, pool, lik);
+                    }
+                    // Rotation along orientations, mask, and the observation.
+                    let arow = &allowed[i * cols + wout.c0..i * cols + wout.c1];
+                    let brow = &mut mine[(i - a) * block..(i - a + 1) * block];
+                    let mut row = PassRow {
+                        predicted: 0.0,
+                        out: RowStat::empty(),
+                    };
+                    let mut planes_row = planes.as_mut().map(|(m, x, g)| {
+                        let at = (i - a) * ncols;
+                        let (m, x, g) = (
+                            &mut m[at..at + ncols],
+                            &mut x[at..at + ncols],
+                            &mut g[at..at + ncols],
+                        );
+                        m.fill(0.0);
+                        x.fill(-1.0);
+                        (m, x, g)
+                    });
+                    let mut s_buf: [&[f32]; MAX_TAPS] = [&[]; MAX_TAPS];
+                    for o in 0..on {
+                        let mut first = true;
+                        for (chunk_i, chunk) in rot.taps.chunks(MAX_TAPS).enumerate() {
+                            for (t, &wt) in chunk.iter().enumerate() {
+                                let sh = rot.start + (chunk_i * MAX_TAPS + t) as i64;
+                                let src_o = (o as i64 - sh).rem_euclid(on as i64) as usize;
+                                rw[t] = wt;
+                                s_buf[t] = &ybuf[src_o * ncols..(src_o + 1) * ncols];
+                            }
+                            kernels::weighted_sum(
+                                rotated,
+                                &s_buf[..chunk.len()],
+                                &rw[..chunk.len()],
+                                !first,
+                            );
+                            first = false;
+                        }
+                        let dst = &mut brow[o * cols + wout.c0..o * cols + wout.c1];
+                        match planes_row.as_mut() {
+                            None => {
+                                let (sum, lo, hi) =
+                                    kernels::masked_store(dst, rotated, arow, thr_extent);
+                                row.predicted += sum as f64;
+                                row.out.add(sum, wout.c0 + lo, wout.c0 + hi);
+                            }
+                            Some((m, x, g)) => {
+                                let (p, q, lo, hi) = kernels::predicted_posterior_row(
+                                    dst,
+                                    rotated,
+                                    &lik[o * ncols..(o + 1) * ncols],
+                                    arow,
+                                    thr_post,
+                                    o as u32,
+                                    m,
+                                    x,
+                                    g,
+                                );
+                                row.predicted += p as f64;
+                                row.out.add(q, wout.c0 + lo, wout.c0 + hi);
+                            }
+                        }
+                    }
+                    out.push(row);
+                }
+                out
+            })
+            .collect();
+        (per_band.into_iter().flatten().collect(), wout)
+    }
+}
