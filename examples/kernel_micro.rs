@@ -34,4 +34,21 @@ fn main() {
         "f32: {:.3} ns per voxel",
         t.elapsed().as_secs_f64() * 1e9 / (reps * n) as f64
     );
+    // The door-aware row with every ray's plane holding doors.
+    let closed: Vec<f32> = df.iter().map(|v| v * 0.9).collect();
+    for pen in [[0.0f32, 0.0], [0.0, 0.5]] {
+        let t = Instant::now();
+        for r in 0..reps {
+            let o = r % planes;
+            let starts: Vec<usize> = (0..nr).map(|k| ((o + k) % planes) * n).collect();
+            f3loc::filter::kernels::likelihood_row_doors(
+                &df, &starts, &closed, &starts, &rays, pen, 0.025, &mut out,
+            );
+            std::hint::black_box(&out);
+        }
+        println!(
+            "doors {pen:?}: {:.3} ns per voxel",
+            t.elapsed().as_secs_f64() * 1e9 / (reps * n) as f64
+        );
+    }
 }

@@ -65,9 +65,6 @@ impl Sample for f32 {
 
 const LANES: usize = 32;
 
-/// Door flags ([`likelihood_row_doors`]) are kept per chunk of this many columns.
-pub const CHUNK: usize = 32;
-
 /// `out[j] = exp(−inv_lambda · Σ_k |rays[k] − d[starts[k] + j]|)` for `j < out.len()`.
 #[inline(always)]
 fn likelihood_row_impl<T: Sample, const FMA: bool>(
@@ -117,12 +114,12 @@ fn likelihood_row_impl<T: Sample, const FMA: bool>(
 }
 
 /// The door-aware likelihood row: as `likelihood_row_impl`, except that ray `k`
-/// with `cstarts[k] != usize::MAX` whose plane differs with the doors closed
-/// in a chunk (`flags[fstarts[k] + chunk] != 0`) adds
-/// `min(|r − d| + pen[0], |r − closed| + pen[1])` there instead of `|r − d|`.
-/// Where `closed` equals `d` and one penalty is 0 (as
-/// `DoorModel::penalties` gives), both are the same number, so results are
-/// bit-identical to `likelihood_row_impl` away from doors.
+/// with `cstarts[k] != usize::MAX` adds `min(|r − d| + pen[0], |r − closed| + pen[1])`
+/// (`closed[cstarts[k] + j]`, the plane's distances with the doors closed,
+/// equal to `d` where no door is in the way). One of the penalties is 0 (as
+/// `DoorModel::penalties` gives) and the other ≥ 0, so where `closed` equals
+/// `d` the term is `|r − d|` exactly: results are bit-identical to
+/// `likelihood_row_impl` away from doors.
 #[inline(always)]
 #[allow(clippy::too_many_arguments)]
 fn likelihood_row_doors_impl<const FMA: bool>(
@@ -130,25 +127,16 @@ fn likelihood_row_doors_impl<const FMA: bool>(
     starts: &[usize],
     closed: &[f32],
     cstarts: &[usize],
-    flags: &[f32],
-    fstarts: &[usize],
     rays: &[f32],
     pen: [f32; 2],
     inv_lambda: f32,
     out: &mut [f32],
 ) {
     let n = out.len();
-    let v = starts
-        .len()
-        .min(rays.len())
-        .min(cstarts.len())
-        .min(fstarts.len());
-    let nch = n.div_ceil(CHUNK);
+    let v = starts.len().min(rays.len()).min(cstarts.len());
     for k in 0..v {
         assert!(starts[k] + n <= d.len());
-        if cstarts[k] != usize::MAX {
-            assert!(cstarts[k] + n <= closed.len() && fstarts[k] + nch <= flags.len());
-        }
+        assert!(cstarts[k] == usize::MAX || cstarts[k] + n <= closed.len());
     }
     let [po, pc] = pen;
     if n < LANES {
@@ -156,7 +144,7 @@ fn likelihood_row_doors_impl<const FMA: bool>(
             let mut a = 0f32;
             for k in 0..v {
                 let e = (rays[k] - d[starts[k] + j]).abs();
-                a += if cstarts[k] != usize::MAX && flags[fstarts[k] + j / CHUNK] != 0.0 {
+                a += if cstarts[k] != usize::MAX {
                     (e + po).min((rays[k] - closed[cstarts[k] + j]).abs() + pc)
                 } else {
                     e
@@ -171,29 +159,93 @@ fn likelihood_row_doors_impl<const FMA: bool>(
         let mut acc = [0f32; LANES];
         for k in 0..v {
             let r = rays[k];
+            // SAFETY: starts[k] + n ≤ d.len() (asserted above) and j0 + LANES ≤ n.
+            let p = unsafe { d.get_unchecked(starts[k] + j0..starts[k] + j0 + LANES) };
             let cs = cstarts[k];
-            // Per CHUNK-wide sub-block: the door formula only where flagged.
-            for sb in 0..LANES / CHUNK {
-                let js = j0 + sb * CHUNK;
-                let (ca, cb) = (js / CHUNK, (js + CHUNK - 1) / CHUNK);
-                // SAFETY: starts[k] + n ≤ d.len() (asserted above) and js + CHUNK ≤ n.
-                let p = unsafe { d.get_unchecked(starts[k] + js..starts[k] + js + CHUNK) };
-                let a = &mut acc[sb * CHUNK..(sb + 1) * CHUNK];
-                // SAFETY (both): asserted above for rays with door planes; cb < nch.
-                if cs != usize::MAX
-                    && unsafe {
-                        *flags.get_unchecked(fstarts[k] + ca) != 0.0
-                            || *flags.get_unchecked(fstarts[k] + cb) != 0.0
-                    }
-                {
-                    let q = unsafe { closed.get_unchecked(cs + js..cs + js + CHUNK) };
-                    for l in 0..CHUNK {
-                        a[l] += ((r - p[l]).abs() + po).min((r - q[l]).abs() + pc);
-                    }
+            if cs != usize::MAX {
+                // SAFETY: cs + n ≤ closed.len() (asserted above).
+                let q = unsafe { closed.get_unchecked(cs + j0..cs + j0 + LANES) };
+                for l in 0..LANES {
+                    acc[l] += ((r - p[l]).abs() + po).min((r - q[l]).abs() + pc);
+                }
+            } else {
+                for l in 0..LANES {
+                    acc[l] += (r - p[l]).abs();
+                }
+            }
+        }
+        let o = &mut out[j0..j0 + LANES];
+        for l in 0..LANES {
+            o[l] = fast_exp_impl::<FMA>(-acc[l] * inv_lambda);
+        }
+        if j0 + LANES == n {
+            break;
+        }
+        j0 = (j0 + LANES).min(n - LANES);
+    }
+}
+
+/// The best-of-two likelihood row (the door model `BestOf`): as
+/// `likelihood_row_impl`, except that ray `k` with `mstarts[k] != usize::MAX`
+/// adds the distance from its ray to the nearer of the plane's open and
+/// closed distances `a`, `b`, as `||r − m| − h|` with the midpoint
+/// `m = mh[mstarts[k] + j]` and the half gap `h = mh[mstarts[k] + n + j]`
+/// (`h = 0`, `m = a` exactly where no door is in the way: bit-identical to
+/// `likelihood_row_impl` there). Five operations per ray where the
+/// two-penalty form takes eight.
+#[inline(always)]
+fn likelihood_row_nearest_impl<const FMA: bool>(
+    d: &[f32],
+    starts: &[usize],
+    mh: &[f32],
+    mstarts: &[usize],
+    rays: &[f32],
+    inv_lambda: f32,
+    out: &mut [f32],
+) {
+    let n = out.len();
+    let v = starts.len().min(rays.len()).min(mstarts.len());
+    for k in 0..v {
+        assert!(starts[k] + n <= d.len());
+        assert!(mstarts[k] == usize::MAX || mstarts[k] + 2 * n <= mh.len());
+    }
+    if n < LANES {
+        for j in 0..n {
+            let mut a = 0f32;
+            for k in 0..v {
+                let ms = mstarts[k];
+                a += if ms != usize::MAX {
+                    ((rays[k] - mh[ms + j]).abs() - mh[ms + n + j]).abs()
                 } else {
-                    for l in 0..CHUNK {
-                        a[l] += (r - p[l]).abs();
-                    }
+                    (rays[k] - d[starts[k] + j]).abs()
+                };
+            }
+            out[j] = fast_exp_impl::<FMA>(-a * inv_lambda);
+        }
+        return;
+    }
+    let mut j0 = 0;
+    loop {
+        let mut acc = [0f32; LANES];
+        for k in 0..v {
+            let r = rays[k];
+            let ms = mstarts[k];
+            if ms != usize::MAX {
+                // SAFETY: ms + 2n ≤ mh.len() (asserted above) and j0 + LANES ≤ n.
+                let (m, h) = unsafe {
+                    (
+                        mh.get_unchecked(ms + j0..ms + j0 + LANES),
+                        mh.get_unchecked(ms + n + j0..ms + n + j0 + LANES),
+                    )
+                };
+                for l in 0..LANES {
+                    acc[l] += ((r - m[l]).abs() - h[l]).abs();
+                }
+            } else {
+                // SAFETY: starts[k] + n ≤ d.len() (asserted above) and j0 + LANES ≤ n.
+                let p = unsafe { d.get_unchecked(starts[k] + j0..starts[k] + j0 + LANES) };
+                for l in 0..LANES {
+                    acc[l] += (r - p[l]).abs();
                 }
             }
         }
@@ -491,7 +543,12 @@ dispatch! {
 
 dispatch! {
     /// The door-aware likelihood row (see the implementation's comment).
-    pub fn likelihood_row_doors(d: &[f32], starts: &[usize], closed: &[f32], cstarts: &[usize], flags: &[f32], fstarts: &[usize], rays: &[f32], pen: [f32; 2], inv_lambda: f32, out: &mut [f32]) => likelihood_row_doors_impl;
+    pub fn likelihood_row_doors(d: &[f32], starts: &[usize], closed: &[f32], cstarts: &[usize], rays: &[f32], pen: [f32; 2], inv_lambda: f32, out: &mut [f32]) => likelihood_row_doors_impl;
+}
+
+dispatch! {
+    /// The best-of-two likelihood row (see the implementation's comment).
+    pub fn likelihood_row_nearest(d: &[f32], starts: &[usize], mh: &[f32], mstarts: &[usize], rays: &[f32], inv_lambda: f32, out: &mut [f32]) => likelihood_row_nearest_impl;
 }
 
 dispatch! {
@@ -586,53 +643,69 @@ mod tests {
             let d: Vec<f32> = (0..v * n).map(|k| (k * 37 % 1000) as f32 * 0.01).collect();
             let starts: Vec<usize> = (0..v).map(|k| k * n).collect();
             let rays = [1.5f32, 4.0, 0.7];
-            let nch = n.div_ceil(CHUNK);
-            // Closed distances: equal to the open ones, except at a few columns of ray 1's plane.
-            let mut closed = d.clone();
-            let mut flags = vec![0f32; v * nch];
+            // Closed planes for rays 1 and 2: equal to the open ones, except at
+            // a few columns of ray 1's.
+            let mut closed = d[n..].to_vec();
             let doors = [n / 3, n - 1];
             for &j in &doors {
-                closed[n + j] = 0.5 * d[n + j];
-                flags[nch + j / CHUNK] = 1.0;
+                closed[j] = 0.5 * d[n + j];
             }
-            // Flag every chunk of plane 2 too, with nothing differing there.
-            flags[2 * nch..].fill(1.0);
-            if nch >= 2 && flags[nch + nch - 1] != 0.0 {
-                flags[nch + nch - 2] = 1.0;
+            let cstarts = [usize::MAX, 0, n];
+            for pen in [[0.0, 0.0], [0.0, 0.7], [0.7, 0.0], [0.0, f32::INFINITY]] {
+                let (mut plain, mut door) = (vec![0f32; n], vec![0f32; n]);
+                likelihood_row(&d, &starts, &rays, 0.2, &mut plain);
+                likelihood_row_doors(&d, &starts, &closed, &cstarts, &rays, pen, 0.2, &mut door);
+                for j in 0..n {
+                    if doors.contains(&j) {
+                        let best: f32 = (0..v)
+                            .map(|k| {
+                                let e = (rays[k] - d[k * n + j]).abs();
+                                if k == 1 {
+                                    (e + pen[0]).min((rays[k] - closed[j]).abs() + pen[1])
+                                } else {
+                                    e
+                                }
+                            })
+                            .sum();
+                        let want = (-best * 0.2).exp();
+                        assert!(((door[j] - want) / want).abs() < 1e-5, "n {n} j {j}");
+                        if pen == [0.0, 0.0] {
+                            assert!(door[j] >= plain[j]);
+                        }
+                    } else {
+                        assert_eq!(door[j].to_bits(), plain[j].to_bits(), "n {n} j {j}");
+                    }
+                }
             }
-            let cstarts = [usize::MAX, n, 2 * n];
-            let fstarts = [0, nch, 2 * nch];
-            let (mut plain, mut door) = (vec![0f32; n], vec![0f32; n]);
+            // The midpoint / half-gap form of the best of the two.
+            let mut mh = vec![0f32; 4 * n];
+            for (p, cs) in [(1usize, 0usize), (2, n)] {
+                let at = (p - 1) * 2 * n;
+                for j in 0..n {
+                    let (a, b) = (d[p * n + j], closed[cs + j]);
+                    mh[at + j] = 0.5 * (a + b);
+                    mh[at + n + j] = 0.5 * (a - b).abs();
+                }
+            }
+            let (mut plain, mut near, mut door) = (vec![0f32; n], vec![0f32; n], vec![0f32; n]);
             likelihood_row(&d, &starts, &rays, 0.2, &mut plain);
             likelihood_row_doors(
+                &d, &starts, &closed, &cstarts, &rays, [0.0; 2], 0.2, &mut door,
+            );
+            likelihood_row_nearest(
                 &d,
                 &starts,
-                &closed,
-                &cstarts,
-                &flags,
-                &fstarts,
+                &mh,
+                &[usize::MAX, 0, 2 * n],
                 &rays,
-                [0.0, 0.0],
                 0.2,
-                &mut door,
+                &mut near,
             );
             for j in 0..n {
                 if doors.contains(&j) {
-                    let best: f32 = (0..v)
-                        .map(|k| {
-                            let e = (rays[k] - d[k * n + j]).abs();
-                            if k == 1 {
-                                e.min((rays[k] - closed[n + j]).abs())
-                            } else {
-                                e
-                            }
-                        })
-                        .sum();
-                    let want = (-best * 0.2).exp();
-                    assert!(((door[j] - want) / want).abs() < 1e-5, "n {n} j {j}");
-                    assert!(door[j] >= plain[j]);
+                    assert!(((near[j] - door[j]) / door[j]).abs() < 1e-5, "n {n} j {j}");
                 } else {
-                    assert_eq!(door[j].to_bits(), plain[j].to_bits(), "n {n} j {j}");
+                    assert_eq!(near[j].to_bits(), plain[j].to_bits(), "n {n} j {j}");
                 }
             }
         }

@@ -78,82 +78,80 @@ impl<'a> Scan<'a> {
         };
         let mut starts = [0usize; 64];
         let v = self.offs.len();
-        // Door rows: per orientation plane, the distances with the doors
-        // closed (metres, dense over the columns) and per chunk of columns
-        // whether they differ there.
-        let nch = n.div_ceil(kernels::CHUNK);
+        // Door rows: the distances with the doors closed (metres, dense over
+        // the columns) of every orientation plane that has a door in reach
+        // here: the open ones with the closed ones written over them. For
+        // the best of the two, each such plane becomes the midpoint and the
+        // half gap of the two distances (see `likelihood_row_nearest`).
         let mut door_lease = None;
-        let door_planes = match self.doors.filter(|d| d.row_has_entries(i, on)) {
-            None => None,
-            Some(dd) => {
-                let lease = door_lease.insert(pool.lease(on * (n + nch)));
-                let (closed, flags) = lease.buf.split_at_mut(on * n);
-                let flags = &mut flags[..on * nch];
-                let mut has = [false; MAX_ORIENTATIONS];
-                for (p, hp) in has.iter_mut().enumerate().take(on) {
-                    let (dcols, dmm) = dd.entries(i, p, on);
-                    let first = dcols.partition_point(|c| (*c as usize) < c0);
-                    let last = dcols.partition_point(|c| (*c as usize) < c1);
-                    if first == last {
-                        continue;
+        let mut has = [false; MAX_ORIENTATIONS];
+        let nearest = self.penalties == [0.0, 0.0];
+        let per_plane = if nearest { 2 * n } else { n };
+        if let Some(dd) = self.doors.filter(|d| d.row_has_entries(i, on)) {
+            let closed = &mut door_lease.insert(pool.lease(on * per_plane)).buf[..on * per_plane];
+            for (p, hp) in has.iter_mut().enumerate().take(on) {
+                let (dcols, dmm) = dd.entries(i, p, on);
+                let first = dcols.partition_point(|c| (*c as usize) < c0);
+                let last = dcols.partition_point(|c| (*c as usize) < c1);
+                if first == last {
+                    continue;
+                }
+                *hp = true;
+                let open = &src[p * stride..p * stride + n];
+                let cp = &mut closed[p * per_plane..(p + 1) * per_plane];
+                cp[..n].copy_from_slice(open);
+                if nearest {
+                    cp[n..].fill(0.0);
+                    for (c, mm) in dcols[first..last].iter().zip(&dmm[first..last]) {
+                        let j = *c as usize - c0;
+                        let (a, b) = (open[j], *mm as f32 * 0.001);
+                        cp[j] = 0.5 * (a + b);
+                        cp[n + j] = 0.5 * (a - b).abs();
                     }
-                    *hp = true;
-                    let fp = &mut flags[p * nch..(p + 1) * nch];
-                    fp.fill(0.0);
-                    for c in &dcols[first..last] {
-                        fp[(*c as usize - c0) / kernels::CHUNK] = 1.0;
-                    }
-                    // The kernel reads closed distances only in CHUNK-wide
-                    // blocks that touch a flagged chunk (at the row's end a
-                    // block may straddle two): copy the open distances there
-                    // and next to it, then the closed ones over them.
-                    let cp = &mut closed[p * n..(p + 1) * n];
-                    let op = &src[p * stride..p * stride + n];
-                    let ck = kernels::CHUNK;
-                    for (ch, f) in fp.iter().enumerate() {
-                        if *f != 0.0 {
-                            let (a, b) = (ch.saturating_sub(1) * ck, ((ch + 2) * ck).min(n));
-                            cp[a..b].copy_from_slice(&op[a..b]);
-                        }
-                    }
+                } else {
                     for (c, mm) in dcols[first..last].iter().zip(&dmm[first..last]) {
                         cp[*c as usize - c0] = *mm as f32 * 0.001;
                     }
                 }
-                let lease = door_lease.as_ref().unwrap();
-                let (closed, flags) = lease.buf.split_at(on * n);
-                Some((closed, &flags[..on * nch], has))
             }
-        };
+        }
         for o in 0..on {
             for (k, off) in self.offs.iter().enumerate() {
                 starts[k] = ((o + off) % on) * stride;
             }
             let lik = &mut out[o * n..(o + 1) * n];
-            match &door_planes {
-                None => kernels::likelihood_row(src, &starts[..v], self.rays, self.inv_lambda, lik),
-                Some((closed, flags, has)) => {
-                    let (mut cst, mut fst) = ([usize::MAX; 64], [0usize; 64]);
-                    for (k, off) in self.offs.iter().enumerate() {
-                        let p = (o + off) % on;
-                        if has[p] {
-                            cst[k] = p * n;
-                            fst[k] = p * nch;
-                        }
-                    }
+            let mut cst = [usize::MAX; 64];
+            for (k, off) in self.offs.iter().enumerate() {
+                let p = (o + off) % on;
+                if has[p] {
+                    cst[k] = p * per_plane;
+                }
+            }
+            match &door_lease {
+                Some(mh) if nearest && cst[..v].iter().any(|c| *c != usize::MAX) => {
+                    kernels::likelihood_row_nearest(
+                        src,
+                        &starts[..v],
+                        &mh.buf,
+                        &cst[..v],
+                        self.rays,
+                        self.inv_lambda,
+                        lik,
+                    );
+                }
+                Some(closed) if cst[..v].iter().any(|c| *c != usize::MAX) => {
                     kernels::likelihood_row_doors(
                         src,
                         &starts[..v],
-                        closed,
+                        &closed.buf,
                         &cst[..v],
-                        flags,
-                        &fst[..v],
                         self.rays,
                         self.penalties,
                         self.inv_lambda,
                         lik,
                     );
                 }
+                _ => kernels::likelihood_row(src, &starts[..v], self.rays, self.inv_lambda, lik),
             }
         }
     }
