@@ -34,6 +34,23 @@ fn main() {
         "f32: {:.3} ns per voxel",
         t.elapsed().as_secs_f64() * 1e9 / (reps * n) as f64
     );
+    // A 7-tap weighted sum over rows of 184 and 750 columns.
+    for w in [184usize, 750] {
+        let src: Vec<f32> = (0..w + 8).map(|k| k as f32 * 0.5).collect();
+        let mut dst = vec![0f32; w];
+        let weights = [0.01f32, 0.2, 0.5, 0.2, 0.01, 0.02, 0.03];
+        let t = Instant::now();
+        for _ in 0..reps {
+            let srcs: Vec<&[f32]> = (0..7).map(|t| &src[t..]).collect();
+            f3loc::filter::kernels::weighted_sum(&mut dst, &srcs, &weights, false);
+            std::hint::black_box(&dst);
+        }
+        println!(
+            "weighted_sum 7 taps, {w} columns: {:.3} ns per output, {:.3} per tap",
+            t.elapsed().as_secs_f64() * 1e9 / (reps * w) as f64,
+            t.elapsed().as_secs_f64() * 1e9 / (reps * w * 7) as f64
+        );
+    }
     // The door-aware row with every ray's plane holding doors.
     let closed: Vec<f32> = df.iter().map(|v| v * 0.9).collect();
     for pen in [[0.0f32, 0.0], [0.0, 0.5]] {

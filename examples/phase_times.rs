@@ -1,4 +1,5 @@
-//! Times each phase of a filter step on a map (a development aid).
+//! Times each phase of a filter step on a map, single-threaded, from a spread
+//! belief (a development aid): `phase_times [MAP] [REPS]`.
 use f3loc::*;
 use std::sync::Arc;
 use std::time::Instant;
@@ -7,6 +8,10 @@ fn main() {
     let map = std::env::args()
         .nth(1)
         .unwrap_or("tests/maps/small.yaml".into());
+    let reps: usize = std::env::args()
+        .nth(2)
+        .map(|s| s.parse().unwrap())
+        .unwrap_or(20);
     let fp = Floorplan::load(&map, None, &MemoryBudget::default()).unwrap();
     let d = Arc::new(
         Desdf::build(&fp, &DesdfParams::default(), &MemoryBudget::default(), None).unwrap(),
@@ -16,36 +21,36 @@ fn main() {
         .num_threads(1)
         .build()
         .unwrap();
-    lik_only(&d);
     let mut f = HistogramFilter::new(d.clone(), mask, FilterConfig::default()).unwrap();
     let rays = vec![2.0f32; 11];
     let m = GridMotion::new(0.3, 0.0, 0.1);
+    let mut best = [f64::INFINITY; 4];
     pool.install(|| {
-        for _ in 0..5 {
-            f.reset_uniform();
-            let t = Instant::now();
-            f.update(&rays).unwrap();
-            let t1 = t.elapsed();
-            f.predict(&m).unwrap();
-            let t2 = t.elapsed();
-            let _ = f.estimate();
-            let t3 = t.elapsed();
-            println!(
-                "update {:?} predict {:?} estimate {:?}",
-                t1,
-                t2 - t1,
-                t3 - t2
-            );
+        for _ in 0..reps {
+            let mut time =
+                |k: usize, f: &mut HistogramFilter, op: &dyn Fn(&mut HistogramFilter)| {
+                    f.reset_uniform();
+                    let t = Instant::now();
+                    op(f);
+                    best[k] = best[k].min(t.elapsed().as_secs_f64() * 1e3);
+                };
+            time(0, &mut f, &|f| {
+                f.update(&rays).unwrap();
+            });
+            time(1, &mut f, &|f| {
+                f.predict(&m).unwrap();
+            });
+            time(2, &mut f, &|f| {
+                f.step(&m, &rays).unwrap();
+            });
+            time(3, &mut f, &|f| {
+                f.update(&rays).unwrap();
+                std::hint::black_box(f.estimate());
+            });
         }
     });
-}
-
-#[allow(dead_code)]
-fn lik_only(d: &Desdf) {
-    let rays = vec![2.0f32; 11];
-    for _ in 0..3 {
-        let t = Instant::now();
-        let v = f3loc::filter::likelihood_volume(d, &rays, 40.0, 1).unwrap();
-        println!("likelihood_volume {:?} {}", t.elapsed(), v[7]);
-    }
+    println!(
+        "fastest of {reps}, ms: update {:.2}, predict {:.2}, step {:.2}, update + estimate {:.2}",
+        best[0], best[1], best[2], best[3]
+    );
 }
