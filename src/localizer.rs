@@ -36,7 +36,7 @@ use std::time::Instant;
 use crate::camera::{ImageView, Intrinsics};
 use crate::desdf::{Desdf, DesdfParams};
 use crate::error::{Error, Result};
-use crate::filter::{FilterConfig, HistogramFilter, MassMask};
+use crate::filter::{FilterConfig, HistogramFilter, MassMask, MotionNoise, TransitionModel};
 use crate::floorplan::{Floorplan, MemoryBudget};
 use crate::geometry::{wrap_angle, Motion2, Pose2};
 use crate::gravity::{AlignedImage, Aligner, Tilt};
@@ -145,6 +145,7 @@ impl Default for LocalizerConfig {
             desdf_cache: None,
             filter: FilterConfig {
                 lambda: DEFAULT_LAMBDA,
+                transition: TransitionModel::Exact(DEFAULT_MOTION_NOISE),
                 ..FilterConfig::default()
             },
             wall_clearance_m: 0.1,
@@ -162,6 +163,23 @@ impl Default for LocalizerConfig {
 /// the README (100 frames each, default model), success at 1 m over the last
 /// 10 frames is 78 % with λ = 40, 90 % with 15, 94 % with 8 and 96 % with 5.
 pub const DEFAULT_LAMBDA: f64 = 5.0;
+
+/// The localizer's motion noise between keyframes: 1.5 cm + 3 % of the
+/// distance, 0.6° + 3 % of the turn (and 3 % cross terms), tighter than the
+/// filter's generic [`MotionNoise::default`] (5 cm + 10 %, 1.7° + 10 %) and
+/// still several times the drift of phone VIO (about 1 % of the distance).
+/// Chosen on a tuning set of 40 simulated walks on layouts used by nothing
+/// else (`tools/make_eval_set.sh /data/tune 40 2 15 50000`): success at 1 m
+/// 90 % with either, RMSE of the successful 0.143 → 0.119 m (roll/pitch ±2°)
+/// and 0.143 → 0.121 m (±15°); 2.5 cm + 5 % gave 0.126 / 0.128 m.
+pub const DEFAULT_MOTION_NOISE: MotionNoise = MotionNoise {
+    trans_floor_m: 0.015,
+    rot_floor_rad: 0.01,
+    alpha1: 0.03,
+    alpha2: 0.03,
+    alpha3: 0.03,
+    alpha4: 0.03,
+};
 
 /// The default mono model shipped with the crate (`models/mono.json` in the
 /// source tree).
