@@ -21,7 +21,7 @@ use rayon::prelude::*;
 
 use super::likelihood::Scan;
 use super::transition::Kernel;
-use super::{kernels, HistogramFilter, RowStat, Window, MAX_TAPS};
+use super::{kernels, HistogramFilter, Lease, RowStat, Window, MAX_TAPS};
 
 /// What one pass produced, per output row.
 #[derive(Clone, Copy)]
@@ -86,8 +86,8 @@ struct Band<'b> {
     rows: &'b mut [f32],
     planes: Option<(&'b mut [f32], &'b mut [f32], &'b mut [u32])>,
     /// x-passed rows `a − ry .. a` then `b .. b + ry` (every orientation),
-    /// computed before any band writes.
-    halo: Vec<f32>,
+    /// computed before any band writes (none with a single band).
+    halo: Option<Lease<'b>>,
 }
 
 impl HistogramFilter {
@@ -131,16 +131,17 @@ impl HistogramFilter {
             .collect();
 
         // Phase 1: the halo rows of every band, x-passed from the belief as it is.
-        let halos: Vec<Vec<f32>> = {
+        let halos: Vec<Option<Lease>> = {
             let belief = &self.belief;
             let xp = &xp;
             bounds
                 .par_iter()
                 .map(|&(a, b)| {
                     if nb == 1 {
-                        return Vec::new();
+                        return None;
                     }
-                    let mut halo = vec![0f32; 2 * ry * on * ncols];
+                    let mut lease = pool.lease(2 * ry * on * ncols);
+                    let halo = &mut lease.buf;
                     let mut padded = pool.lease(xp.padded_len());
                     padded.buf.fill(0.0);
                     let head = a.saturating_sub(ry)..a;
@@ -156,7 +157,7 @@ impl HistogramFilter {
                             xp.run(o, src, &mut padded.buf, &mut halo[at..at + ncols]);
                         }
                     }
-                    halo
+                    Some(lease)
                 })
                 .collect()
         };
@@ -222,6 +223,8 @@ impl HistogramFilter {
                                 &mine[((r - a) * on + o) * cols..((r - a) * on + o + 1) * cols];
                             xp.run(o, src, padded, dst);
                         } else {
+                            // Only bands with neighbours read outside their rows.
+                            let halo = &halo.as_ref().expect("a halo with several bands").buf;
                             let h = if r < a { r + ry - a } else { ry + r - b };
                             dst.copy_from_slice(
                                 &halo[(h * on + o) * ncols..(h * on + o + 1) * ncols],
