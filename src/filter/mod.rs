@@ -387,6 +387,12 @@ impl std::fmt::Debug for HistogramFilter {
     }
 }
 
+/// What a motion update reports when no mass was left to move.
+const MOTION_COLLAPSED: PredictReport = PredictReport {
+    kept: 0.0,
+    collapsed: true,
+};
+
 /// Observation evidence (Σ p·L) below which the belief counts as collapsed.
 pub const COLLAPSE_EVIDENCE: f64 = 1e-30;
 
@@ -881,14 +887,17 @@ impl HistogramFilter {
     /// it was.
     pub fn predict(&mut self, motion: &GridMotion) -> Result<PredictReport> {
         if !self.prepare_motion(motion)? {
-            return Ok(PredictReport {
-                kept: 0.0,
-                collapsed: true,
-            });
+            return Ok(MOTION_COLLAPSED);
         }
         let (rows, wout) = self.motion_pass(None, 0.0);
-        let stats: Vec<RowStat> = rows.iter().map(|r| r.out).collect();
-        Ok(self.adopt_prediction(&rows, &stats, wout))
+        let (z, report) = self.finish_motion(&rows, wout);
+        if !report.collapsed {
+            let stats: Vec<RowStat> = rows.iter().map(|r| r.out).collect();
+            self.scale = 1.0 / z;
+            self.last_z = 1.0;
+            self.active = window_of(wout.r0, &stats);
+        }
+        Ok(report)
     }
 
     /// The motion update followed by the observation update, in one pass over
@@ -904,31 +913,16 @@ impl HistogramFilter {
         let desdf = self.desdf.clone();
         let scan = Scan::new(&desdf, rays, &self.config)?;
         if !self.prepare_motion(motion)? {
-            let predicted = PredictReport {
-                kept: 0.0,
-                collapsed: true,
-            };
-            return Ok((predicted, self.update(rays)?));
+            return Ok((MOTION_COLLAPSED, self.update(rays)?));
         }
         // The predicted values sum to about rot_sum (in probabilities); their
         // posterior to about rot_sum × last_z.
-        let rot_sum: f64 = self.kernels.rot.taps.iter().map(|t| *t as f64).sum();
-        let thr = self.posterior_threshold(rot_sum);
+        let thr = self.posterior_threshold(self.rot_sum());
         let (rows, wout) = self.motion_pass(Some(&scan), thr);
-        let zp: f64 = rows.iter().map(|r| r.predicted).sum();
-        self.clear_stale(wout);
-        if !(zp.is_finite() && zp > 0.0) {
-            self.reset_uniform();
-            let predicted = PredictReport {
-                kept: 0.0,
-                collapsed: true,
-            };
+        let (zp, predicted) = self.finish_motion(&rows, wout);
+        if predicted.collapsed {
             return Ok((predicted, self.update(rays)?));
         }
-        let predicted = PredictReport {
-            kept: (zp / rot_sum).min(1.0),
-            collapsed: false,
-        };
         let stats: Vec<RowStat> = rows.iter().map(|r| r.out).collect();
         let zq: f64 = stats.iter().map(|s| s.sum).sum();
         let updated = self.adopt_posterior(zq, zq / zp, &stats, wout);
@@ -970,31 +964,27 @@ impl HistogramFilter {
         self.dirty = wout;
     }
 
-    /// Takes the stored prediction over `wout` (per-row figures `rows`,
-    /// extents `stats`).
-    fn adopt_prediction(
-        &mut self,
-        rows: &[PassRow],
-        stats: &[RowStat],
-        wout: Window,
-    ) -> PredictReport {
+    /// Σ of the rotation kernel's taps: the mass a motion pass keeps when
+    /// nothing leaves the allowed cells.
+    fn rot_sum(&self) -> f64 {
+        self.kernels.rot.taps.iter().map(|t| *t as f64).sum()
+    }
+
+    /// Ends a motion pass over `wout` (per-row figures `rows`): clears what it
+    /// left stale and returns the predicted mass (stored units) and the
+    /// report; resets to uniform (collapsed) when no mass is left.
+    fn finish_motion(&mut self, rows: &[PassRow], wout: Window) -> (f64, PredictReport) {
         self.clear_stale(wout);
-        let rot_sum: f64 = self.kernels.rot.taps.iter().map(|t| *t as f64).sum();
         let z: f64 = rows.iter().map(|r| r.predicted).sum();
         if !(z.is_finite() && z > 0.0) {
             self.reset_uniform();
-            return PredictReport {
-                kept: 0.0,
-                collapsed: true,
-            };
+            return (0.0, MOTION_COLLAPSED);
         }
-        self.scale = 1.0 / z;
-        self.last_z = 1.0;
-        self.active = window_of(wout.r0, stats);
-        PredictReport {
-            kept: (z / rot_sum).min(1.0),
+        let report = PredictReport {
+            kept: (z / self.rot_sum()).min(1.0),
             collapsed: false,
-        }
+        };
+        (z, report)
     }
 
     /// The estimate from the current belief (see [`GridEstimate`]).

@@ -116,8 +116,7 @@ impl HistogramFilter {
             scale: self.scale as f32,
         };
         let (ky, rot) = (&self.kernels.y, &self.kernels.rot);
-        let rot_sum: f64 = rot.taps.iter().map(|t| *t as f64).sum();
-        let thr_extent = (self.config.prune_below * rot_sum) as f32;
+        let thr_extent = (self.config.prune_below * self.rot_sum()) as f32;
         let pool = &self.pool;
         let allowed = &self.mask.allowed;
 
