@@ -202,6 +202,10 @@ typedef struct F3locEstimate {
   enum F3locReason reason;
   // 1 when this frame ran the networks and the measurement update.
   uint8_t keyframe;
+  // 1 when this keyframe's depth came from the fused mono + multi-view
+  // observation; 0 for the mono model alone, or when not a keyframe. (It
+  // sits in what was the struct's tail padding: the size is unchanged.)
+  uint8_t fused;
 } F3locEstimate;
 
 #ifdef __cplusplus

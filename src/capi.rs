@@ -198,6 +198,10 @@ pub struct F3locEstimate {
     pub reason: F3locReason,
     /// 1 when this frame ran the networks and the measurement update.
     pub keyframe: u8,
+    /// 1 when this keyframe's depth came from the fused mono + multi-view
+    /// observation; 0 for the mono model alone, or when not a keyframe. (It
+    /// sits in what was the struct's tail padding: the size is unchanged.)
+    pub fused: u8,
 }
 
 /// How the likelihood treats a floorplan's doors (its door layer; no effect on
@@ -375,6 +379,7 @@ fn to_c(l: &Location) -> F3locEstimate {
         modes,
         reason,
         keyframe: l.keyframe as u8,
+        fused: l.fused as u8,
     }
 }
 

@@ -11,10 +11,11 @@
 //! `IllegalArgumentException` for bad input (the localizer is unchanged),
 //! `IllegalStateException` for the rest.
 //!
-//! Estimates come back as a `double[11]`: frame, timestamp (s), x, y (m), yaw
+//! Estimates come back as a `double[12]`: frame, timestamp (s), x, y (m), yaw
 //! (rad), horizontal accuracy (m), heading accuracy (rad), state (0
 //! initializing, 1 localizing, 2 tracking, 3 lost), modes, reason (the
-//! `LocalizationReason` ordinal), keyframe (0/1).
+//! `LocalizationReason` ordinal), keyframe (0/1), fused (0/1: the keyframe's
+//! depth came from the fused mono + multi-view observation).
 
 use std::sync::Arc;
 
@@ -148,7 +149,7 @@ fn estimate_array<'l>(
         LocalizationReason::TooTilted => 5.0,
         LocalizationReason::Restarted => 6.0,
     };
-    let v: [jdouble; 11] = [
+    let v: [jdouble; 12] = [
         e.frame as f64,
         e.timestamp_s,
         e.x,
@@ -160,6 +161,7 @@ fn estimate_array<'l>(
         e.modes as f64,
         reason,
         e.keyframe as u8 as f64,
+        e.fused as u8 as f64,
     ];
     let a = JDoubleArray::new(env, v.len())?;
     a.set_region(env, 0, &v)?;

@@ -269,6 +269,9 @@ pub struct LocationEstimate {
     pub hint: String,
     /// Whether the networks ran on this frame.
     pub keyframe: bool,
+    /// Whether this keyframe's depth came from the fused mono + multi-view
+    /// observation (false: the mono model alone, or not a keyframe).
+    pub fused: bool,
     /// The most likely poses, best first.
     pub candidates: Vec<Candidate>,
 }
@@ -304,6 +307,7 @@ impl From<&Location> for LocationEstimate {
             reason,
             hint: l.hint.clone(),
             keyframe: l.keyframe,
+            fused: l.fused,
             candidates: l
                 .modes
                 .iter()

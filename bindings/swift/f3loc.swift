@@ -1587,6 +1587,11 @@ public struct LocationEstimate: Equatable, Hashable {
      */
     public var keyframe: Bool
     /**
+     * Whether this keyframe's depth came from the fused mono + multi-view
+     * observation (false: the mono model alone, or not a keyframe).
+     */
+    public var fused: Bool
+    /**
      * The most likely poses, best first.
      */
     public var candidates: [Candidate]
@@ -1631,6 +1636,10 @@ public struct LocationEstimate: Equatable, Hashable {
          * Whether the networks ran on this frame.
          */keyframe: Bool, 
         /**
+         * Whether this keyframe's depth came from the fused mono + multi-view
+         * observation (false: the mono model alone, or not a keyframe).
+         */fused: Bool, 
+        /**
          * The most likely poses, best first.
          */candidates: [Candidate]) {
         self.frame = frame
@@ -1645,6 +1654,7 @@ public struct LocationEstimate: Equatable, Hashable {
         self.reason = reason
         self.hint = hint
         self.keyframe = keyframe
+        self.fused = fused
         self.candidates = candidates
     }
 
@@ -1676,6 +1686,7 @@ public struct FfiConverterTypeLocationEstimate: FfiConverterRustBuffer {
                 reason: FfiConverterTypeLocalizationReason.read(from: &buf), 
                 hint: FfiConverterString.read(from: &buf), 
                 keyframe: FfiConverterBool.read(from: &buf), 
+                fused: FfiConverterBool.read(from: &buf), 
                 candidates: FfiConverterSequenceTypeCandidate.read(from: &buf)
         )
     }
@@ -1693,6 +1704,7 @@ public struct FfiConverterTypeLocationEstimate: FfiConverterRustBuffer {
         FfiConverterTypeLocalizationReason.write(value.reason, into: &buf)
         FfiConverterString.write(value.hint, into: &buf)
         FfiConverterBool.write(value.keyframe, into: &buf)
+        FfiConverterBool.write(value.fused, into: &buf)
         FfiConverterSequenceTypeCandidate.write(value.candidates, into: &buf)
     }
 }

@@ -23,7 +23,7 @@ int main(int argc, char **argv) {
   F3locConfig config;
   F3locEstimate est;
   F3locStatus s;
-  uint32_t i, within = 0;
+  uint32_t i, within = 0, fused = 0;
   int loops = argc > 3 ? atoi(argv[3]) : 0;
   CHECK(argc >= 3, "usage: localize MAP_YAML FRAMES_FILE [LOOPS]");
   CHECK(read_frames(argv[2], &frames) == 0, "cannot read %s", argv[2]);
@@ -80,12 +80,16 @@ int main(int argc, char **argv) {
       double e = hypot(est.x - fr->truth[0], est.y - fr->truth[1]);
       within += e <= 1.0;
     }
+    CHECK(!est.fused || est.keyframe, "frame %u: fused but not a keyframe", i);
+    fused += est.fused;
     if (est.keyframe && i % 20 == 0)
       printf("frame %3u: x %.2f y %.2f yaw %.2f +-%.2f m state %d %s\n", i, est.x, est.y, est.yaw,
              est.horizontal_accuracy_m, (int)est.state, f3loc_reason_hint(est.reason));
   }
   CHECK(f3loc_localizer_estimate(loc, &est) == F3LOC_STATUS_OK, "estimate");
-  printf("final: x %.2f y %.2f, state %d; %u of the last 10 frames within 1 m\n", est.x, est.y, (int)est.state, within);
+  printf("final: x %.2f y %.2f, state %d; %u of the last 10 frames within 1 m; %u fused keyframes\n", est.x, est.y,
+         (int)est.state, within, fused);
+  CHECK(fused > 0, "the bundled models never fused mono and multi-view");
   CHECK(f3loc_localizer_reset(loc) == F3LOC_STATUS_OK, "reset");
   f3loc_localizer_destroy(loc);
   f3loc_localizer_destroy(NULL);

@@ -29,7 +29,7 @@ public class LocalizeJni {
     int count = readI(in), w = readI(in), h = readI(in);
     double[] k = {readD(in), readD(in), readD(in), readD(in)};
     long loc = CameraPath.create(args[1], null, 1);
-    int within = 0;
+    int within = 0, fused = 0;
     boolean refused = false;
     for (int i = 0; i < count; i++) {
       double t = readD(in);
@@ -70,11 +70,16 @@ public class LocalizeJni {
         double d = Math.hypot(e[CameraPath.X] - truth[0], e[CameraPath.Y] - truth[1]);
         if (d <= 1.0) within++;
       }
+      if (e.length != 12 || (e[CameraPath.FUSED] == 1 && e[CameraPath.KEYFRAME] != 1)) {
+        System.out.println("frame " + i + ": a malformed estimate");
+        System.exit(3);
+      }
+      if (e[CameraPath.FUSED] == 1) fused++;
       if (e[CameraPath.KEYFRAME] == 1 && i % 20 == 0)
         System.out.printf("frame %d: x %.2f y %.2f state %.0f%n", i, e[CameraPath.X], e[CameraPath.Y], e[CameraPath.STATE]);
     }
     CameraPath.release(loc);
-    System.out.println("JNI: " + within + " of the last 10 frames within 1 m");
-    System.exit(within == 10 && refused ? 0 : 2);
+    System.out.println("JNI: " + within + " of the last 10 frames within 1 m, " + fused + " fused keyframes");
+    System.exit(within == 10 && refused && fused > 0 ? 0 : 2);
   }
 }

@@ -51,6 +51,7 @@ fun main(args: Array<String>) {
     check(loc.estimate() == null)
     var within = 0
     var refused = false
+    var fused = 0
     for (i in 0 until count) {
         val t = input.d()
         val g = DoubleArray(3) { input.d() }
@@ -70,6 +71,8 @@ fun main(args: Array<String>) {
         }
         val e = loc.pushFrame(t, img, g[0], g[1], g[2], motion)
         if (i + 10 >= count && Math.hypot(e.x - truth[0], e.y - truth[1]) <= 1.0) within++
+        check(!e.fused || e.keyframe) { "frame $i: fused but not a keyframe" }
+        if (e.fused) fused++
         if (e.keyframe && i % 40 == 0) println("frame $i: x ${"%.2f".format(e.x)} y ${"%.2f".format(e.y)} ${e.state} ${e.hint}")
     }
     check(rec.firstTracking.await(10, TimeUnit.SECONDS)) { "the listener never heard of tracking" }
@@ -80,5 +83,6 @@ fun main(args: Array<String>) {
     check(refused) { "NaN gravity was not refused" }
     check(rec.offCallerThread) { "the listener ran on the caller's thread" }
     check(rec.estimates.get() > 0 && rec.changes.get() > 0)
+    check(fused > 0) { "the bundled models never fused mono and multi-view" }
     check(within == 10) { "not localized" }
 }

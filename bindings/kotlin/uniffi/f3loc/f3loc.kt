@@ -2499,6 +2499,12 @@ data class LocationEstimate (
     var `keyframe`: kotlin.Boolean
     , 
     /**
+     * Whether this keyframe's depth came from the fused mono + multi-view
+     * observation (false: the mono model alone, or not a keyframe).
+     */
+    var `fused`: kotlin.Boolean
+    , 
+    /**
      * The most likely poses, best first.
      */
     var `candidates`: List<Candidate>
@@ -2530,6 +2536,7 @@ public object FfiConverterTypeLocationEstimate: FfiConverterRustBuffer<LocationE
             FfiConverterTypeLocalizationReason.read(buf),
             FfiConverterString.read(buf),
             FfiConverterBoolean.read(buf),
+            FfiConverterBoolean.read(buf),
             FfiConverterSequenceTypeCandidate.read(buf),
         )
     }
@@ -2547,6 +2554,7 @@ public object FfiConverterTypeLocationEstimate: FfiConverterRustBuffer<LocationE
             FfiConverterTypeLocalizationReason.allocationSize(value.`reason`) +
             FfiConverterString.allocationSize(value.`hint`) +
             FfiConverterBoolean.allocationSize(value.`keyframe`) +
+            FfiConverterBoolean.allocationSize(value.`fused`) +
             FfiConverterSequenceTypeCandidate.allocationSize(value.`candidates`)
     )
 
@@ -2563,6 +2571,7 @@ public object FfiConverterTypeLocationEstimate: FfiConverterRustBuffer<LocationE
             FfiConverterTypeLocalizationReason.write(value.`reason`, buf)
             FfiConverterString.write(value.`hint`, buf)
             FfiConverterBoolean.write(value.`keyframe`, buf)
+            FfiConverterBoolean.write(value.`fused`, buf)
             FfiConverterSequenceTypeCandidate.write(value.`candidates`, buf)
     }
 }

@@ -18,10 +18,10 @@ import java.nio.ByteBuffer;
  * previous frame's camera (ARCore's {@code Camera.getPose()} of the previous frame,
  * inverted, composed with this one's), metres.
  *
- * <p>Each push returns {@code double[11]}: frame, timestamp, x, y (metres, floorplan
+ * <p>Each push returns {@code double[12]}: frame, timestamp, x, y (metres, floorplan
  * frame), yaw (radians, counter-clockwise from +x), horizontal accuracy (m), heading
  * accuracy (rad), state (0 initializing, 1 localizing, 2 tracking, 3 lost), modes,
- * reason, keyframe (0/1). Bad input throws {@link IllegalArgumentException} and leaves
+ * reason, keyframe (0/1), fused (0/1: the keyframe's depth fused mono and multi-view). Bad input throws {@link IllegalArgumentException} and leaves
  * the localizer unchanged; other failures throw {@link IllegalStateException}.
  */
 public final class CameraPath {
@@ -29,7 +29,8 @@ public final class CameraPath {
 
   /** Index of each value in the returned estimate array. */
   public static final int FRAME = 0, TIMESTAMP = 1, X = 2, Y = 3, YAW = 4, ACCURACY = 5,
-      HEADING_ACCURACY = 6, STATE = 7, MODES = 8, REASON = 9, KEYFRAME = 10;
+      HEADING_ACCURACY = 6, STATE = 7, MODES = 8, REASON = 9, KEYFRAME = 10,
+      FUSED = 11;
 
   /** A standalone localizer for a map_server YAML; {@code modelPath} may be null. */
   public static native long create(String mapYaml, String modelPath, int threads);
