@@ -33,11 +33,10 @@ render() { # split seed [doors-closed fraction]
 }
 shares=(0.25 0.5 0.75 1)
 for i in $(seq 0 $((ntrain - 1))); do
-  if [ "$i" -ge "$closed_from" ]; then
-    render train $((10000 + i)) "${shares[$(( i % 4 ))]}"
-  else
-    render train $((10000 + i))
-  fi
+  closed=0
+  [ "$i" -lt "$closed_from" ] || closed=${shares[$(( i % 4 ))]}
+  render train $((10000 + i)) "$closed"
 done
 for i in $(seq 0 $((nval - 1))); do render val $((20000 + i)); done
-echo "dataset in $out: $ntrain training and $nval validation layouts, $frames frames each; doors partly closed in training layouts $closed_from and on"
+echo "dataset in $out: $ntrain training and $nval validation layouts, $frames frames each"
+[ "$closed_from" -ge "$ntrain" ] || echo "doors partly closed in training layouts $closed_from to $((ntrain - 1))"
