@@ -81,6 +81,11 @@ enum Command {
         /// Doors opening or closing per minute during the walk.
         #[arg(long = "door-changes-per-min", default_value_t = 0.0)]
         door_changes_per_min: f64,
+        /// Walk as if every door were open and keep the doors the walk passes
+        /// open: --doors-closed is then the share of the other doors, and the
+        /// walk is the same as with every door open.
+        #[arg(long = "keep-path-doors-open")]
+        keep_path_doors_open: bool,
         /// `random`: a phone-like camera (field of view and aspect ratio) chosen
         /// by the seed, overriding --fov and --image-size.
         #[arg(long)]
@@ -140,6 +145,11 @@ enum Command {
         /// With --single-frame: evaluate every N-th frame.
         #[arg(long, default_value_t = 1)]
         every: usize,
+        /// The door oracle: the doors each simulated recording's ground truth
+        /// lists as closed (at its first frame) drawn into its floorplan as
+        /// walls, with the reference likelihood (overrides --doors).
+        #[arg(long = "oracle-doors")]
+        oracle_doors: bool,
     },
     /// Localize the bundled recording on its bundled floorplan with the default
     /// models, printing the estimates as they converge and writing pictures.
@@ -310,6 +320,7 @@ fn run(cli: Cli) -> Result<(), String> {
                 out,
                 posterior_frames: posterior,
                 floorplan: map,
+                ..Default::default()
             };
             let (summary, _) = f3loc::replay::replay(&recording, &opts, |r| {
                 if json {
@@ -347,6 +358,7 @@ fn run(cli: Cli) -> Result<(), String> {
             json,
             single_frame,
             every,
+            oracle_doors,
         } => {
             let recs = f3loc::replay::find_recordings(&dirs).map_err(|e| e.to_string())?;
             if recs.is_empty() {
@@ -354,6 +366,7 @@ fn run(cli: Cli) -> Result<(), String> {
             }
             let opts = f3loc::replay::ReplayOptions {
                 config: localizer.config()?,
+                oracle_doors,
                 ..Default::default()
             };
             if single_frame {
@@ -414,7 +427,7 @@ fn run(cli: Cli) -> Result<(), String> {
                 .config()?,
                 out: Some(out.clone()),
                 posterior_frames: vec![0, 10, 30, 60, 120],
-                floorplan: None,
+                ..Default::default()
             };
             println!(
                 "localizing {} with {}{}",
@@ -527,6 +540,7 @@ fn run(cli: Cli) -> Result<(), String> {
             image_size,
             doors_closed,
             door_changes_per_min,
+            keep_path_doors_open,
             camera,
         } => {
             let (mut w, mut h): (u32, u32) = parse_size("--image-size", &image_size, "pixels")?;
@@ -552,6 +566,7 @@ fn run(cli: Cli) -> Result<(), String> {
                 roll_pitch_deg: roll_pitch,
                 doors_closed,
                 door_changes_per_min,
+                keep_path_doors_open,
                 ..Default::default()
             };
             let s = f3loc::sim::record(&fp, &cfg, &out).map_err(|e| e.to_string())?;

@@ -24,6 +24,12 @@ pub struct ReplayOptions {
     pub posterior_frames: Vec<u64>,
     /// The floorplan, when not the recording's own.
     pub floorplan: Option<PathBuf>,
+    /// The oracle of door experiments: draw the doors that the recording's
+    /// ground truth lists as closed (its first frame's `doors_closed` label)
+    /// into the floorplan as walls and use the reference likelihood
+    /// (`DoorModel::Open`) on it, as a localizer that knew which doors are
+    /// shut would. Needs recordings from `f3loc sim` on a plan with a door layer.
+    pub oracle_doors: bool,
 }
 
 /// One frame's result.
@@ -83,6 +89,58 @@ fn floorplan_of(dir: &Path, rec: &Recording, options: &ReplayOptions) -> Result<
     }
 }
 
+/// `map` as it was when `rec` was recorded: the doors its ground truth lists
+/// as closed at its first frame (the `doors_closed` label of `f3loc sim`;
+/// none when the label is absent) drawn in as walls. Errors name the
+/// recording: a plan without a door layer, a recording without frames or
+/// labels, a listed door the plan does not have.
+pub fn floorplan_as_recorded(map: &crate::Floorplan, rec: &Recording) -> Result<crate::Floorplan> {
+    let bad = |message: String| Error::Recording {
+        path: rec.dir().to_path_buf(),
+        frame: Some(0),
+        message,
+    };
+    if map.door_count() == 0 {
+        return Err(bad("the floorplan has no door layer".into()));
+    }
+    let first = rec
+        .frames()?
+        .next()
+        .ok_or_else(|| bad("has no frames".into()))??;
+    let closed: Vec<usize> = match first.labels.as_ref().map(|l| l.get("doors_closed")) {
+        // Recordings without closed doors carry no list.
+        Some(None) => Vec::new(),
+        Some(Some(serde_json::Value::Array(ids))) => ids
+            .iter()
+            .map(|d| {
+                d.as_u64()
+                    .map(|d| d as usize)
+                    .filter(|d| *d < map.door_count())
+                    .ok_or_else(|| bad(format!("doors_closed: {d} is not a door of the plan")))
+            })
+            .collect::<Result<_>>()?,
+        _ => return Err(bad("no doors_closed ground truth in its labels".into())),
+    };
+    Ok(map.with_doors_closed(|d| closed.contains(&d)))
+}
+
+/// The localizer a replay of `rec` (at `dir`) runs: on its floorplan, or with
+/// `options.oracle_doors` on [`floorplan_as_recorded`] with the reference
+/// likelihood.
+fn localizer_for(dir: &Path, rec: &Recording, options: &ReplayOptions) -> Result<Localizer> {
+    let map_path = floorplan_of(dir, rec, options)?;
+    if !options.oracle_doors {
+        return Localizer::from_map_file(&map_path, options.config.clone());
+    }
+    let map = crate::Floorplan::from_yaml(&map_path, &crate::MemoryBudget::default())?;
+    let mut config = options.config.clone();
+    config.filter.doors = crate::DoorModel::Open;
+    Localizer::new(
+        std::sync::Arc::new(floorplan_as_recorded(&map, rec)?),
+        config,
+    )
+}
+
 /// Replays `recording` through a new localizer, calling `each` per frame.
 pub fn replay(
     recording: impl AsRef<Path>,
@@ -91,8 +149,7 @@ pub fn replay(
 ) -> Result<(ReplaySummary, Vec<FrameResult>)> {
     let dir = recording.as_ref();
     let rec = Recording::open(dir)?;
-    let map_path = floorplan_of(dir, &rec, options)?;
-    let loc = Localizer::from_map_file(&map_path, options.config.clone())?;
+    let loc = localizer_for(dir, &rec, options)?;
     let map = loc.floorplan();
     let camera = rec.header().camera;
     let mut results: Vec<FrameResult> = Vec::new();
@@ -395,8 +452,7 @@ pub fn single_frame(
     let mut ms = 0.0;
     for dir in recordings {
         let rec = Recording::open(dir)?;
-        let map_path = floorplan_of(dir, &rec, options)?;
-        let loc = Localizer::from_map_file(&map_path, options.config.clone())?;
+        let loc = localizer_for(dir, &rec, options)?;
         let camera = rec.header().camera;
         let mut prev = None;
         for f in rec.frames()? {

@@ -230,6 +230,21 @@ impl Scene {
         &self.closed
     }
 
+    /// The smallest of 12 wall distances (every 30°, up to 3 m) from world
+    /// (x, y), metres: how far a walker standing there is from a wall.
+    fn clearance(&self, x: f64, y: f64) -> f64 {
+        (0..12)
+            .map(|i| self.wall_distance(x, y, i as f64 * 0.5236, 3.0))
+            .fold(f64::INFINITY, f64::min)
+    }
+
+    /// Whether world (x, y) is more than 0.3 m outside every furniture box.
+    fn clear_of_furniture(&self, x: f64, y: f64) -> bool {
+        self.furniture
+            .iter()
+            .all(|f| x < f.x0 - 0.3 || x > f.x1 + 0.3 || y < f.y0 - 0.3 || y > f.y1 + 0.3)
+    }
+
     /// Distance in metres along the horizontal direction `heading` (CCW from
     /// +x) from world (x, y) to the first floorplan wall, up to `max_m`.
     pub fn wall_distance(&self, x: f64, y: f64, heading: f64, max_m: f64) -> f64 {
@@ -865,6 +880,13 @@ pub struct SimConfig {
     /// 1.5 m from the camera opens or closes), for long walks (default 0).
     #[serde(default)]
     pub door_changes_per_min: f64,
+    /// Plan the walk on the open plan and keep the doors it passes (a door
+    /// cell within 0.6 m of the camera) open: `doors_closed` is then the share
+    /// of the other doors, and the walk is the one with every door open, so
+    /// that walks with and without closed doors compare like for like
+    /// (default false: the doors close first and the walk steers around them).
+    #[serde(default)]
+    pub keep_path_doors_open: bool,
 }
 
 impl Default for SimConfig {
@@ -884,6 +906,7 @@ impl Default for SimConfig {
             vio_noise: 0.005,
             doors_closed: 0.0,
             door_changes_per_min: 0.0,
+            keep_path_doors_open: false,
         }
     }
 }
@@ -938,6 +961,90 @@ pub fn vio_pose_of(pose: &CameraPose) -> crate::recording::VioPose {
     }
 }
 
+/// The simulated walker's pose and behaviour (walk, turn in place, pause,
+/// look around), in world metres and radians (yaw CCW from +x).
+#[derive(Clone)]
+struct Walker {
+    x: f64,
+    y: f64,
+    yaw: f64,
+    /// 0 walk, 1 turn in place, 2 pause, 3 look around.
+    mode: u8,
+    /// Seconds left in the current mode.
+    mode_left: f64,
+    /// Walking speed, m/s.
+    speed: f64,
+    /// Turning rate in place, rad/s.
+    turn_rate: f64,
+}
+
+impl Walker {
+    fn new(x: f64, y: f64, yaw: f64) -> Walker {
+        Walker {
+            x,
+            y,
+            yaw,
+            mode: 0,
+            mode_left: 0.0,
+            speed: 1.0,
+            turn_rate: 0.0,
+        }
+    }
+
+    /// Moves one frame of `dt` seconds at time `t` (seconds), steering by
+    /// `scene`'s walls, closed doors and furniture; returns the distance
+    /// walked forward (metres) and the turn (radians).
+    fn advance(&mut self, rng: &mut rand_pcg::Pcg64, scene: &Scene, t: f64, dt: f64) -> (f64, f64) {
+        if self.mode_left <= 0.0 {
+            let pick: f64 = rng.random_range(0.0..1.0);
+            (self.mode, self.mode_left) = if pick < 0.6 {
+                (0, rng.random_range(2.0..6.0))
+            } else if pick < 0.75 {
+                (1, rng.random_range(1.0..2.5))
+            } else if pick < 0.87 {
+                (2, rng.random_range(0.5..2.0))
+            } else {
+                (3, rng.random_range(2.0..4.0))
+            };
+            self.speed = rng.random_range(0.7..1.4);
+            self.turn_rate = rng.random_range(-1.2..1.2);
+        }
+        self.mode_left -= dt;
+        let (x, y, yaw) = (self.x, self.y, self.yaw);
+        let (mut fwd, mut dyaw) = match self.mode {
+            0 => (self.speed * dt, rng.random_range(-0.3..0.3) * dt),
+            1 => (0.0, self.turn_rate * 1.5 * dt),
+            2 => (0.0, 0.0),
+            _ => (0.0, 0.8 * (t * 2.0).cos() * dt),
+        };
+        // Steer away from walls and furniture ahead.
+        let ahead = scene.wall_distance(x, y, yaw, 3.0);
+        if self.mode == 0 && ahead < 1.2 {
+            let left = scene.wall_distance(x, y, yaw + 0.8, 3.0);
+            let right = scene.wall_distance(x, y, yaw - 0.8, 3.0);
+            dyaw += if left > right { 1.5 } else { -1.5 } * dt;
+            if ahead < 0.6 {
+                fwd = 0.0;
+            }
+        }
+        let (nx, ny) = (x + fwd * yaw.cos(), y + fwd * yaw.sin());
+        if fwd > 0.0 {
+            if scene.clearance(nx, ny) > 0.3 && scene.clear_of_furniture(nx, ny) {
+                self.x = nx;
+                self.y = ny;
+            } else {
+                // Blocked (a wall beside or furniture ahead): turn towards open space.
+                let left = scene.wall_distance(x, y, yaw + 1.2, 3.0);
+                let right = scene.wall_distance(x, y, yaw - 1.2, 3.0);
+                dyaw += if left > right { 2.5 } else { -2.5 } * dt;
+                fwd = 0.0;
+            }
+        }
+        self.yaw = crate::geometry::wrap_angle(yaw + dyaw);
+        (fwd, dyaw)
+    }
+}
+
 /// Renders a walk through `map` as a phone would record it into `out` (see
 /// `docs/recording-format.md`): human-like motion through free space (walking,
 /// turning in place, pausing, looking around), camera height 1.2–1.7 m with roll
@@ -950,7 +1057,7 @@ pub fn record(
     cfg: &SimConfig,
     out: &std::path::Path,
 ) -> crate::Result<SimSummary> {
-    use crate::geometry::{wrap_angle, Motion2, Pose2};
+    use crate::geometry::{Motion2, Pose2};
     use crate::recording::{Frame, Header, ImageFormat, RecordingWriter};
     if !(cfg.fps > 0.0 && cfg.fps <= 120.0)
         || cfg.frames == 0
@@ -980,8 +1087,8 @@ pub fn record(
     // Doors draw from their own generator, so that recordings without closed
     // doors are the same as before doors could close.
     let mut door_rng = rand_pcg::Pcg64::seed_from_u64(cfg.seed ^ 0xd00c);
-    let door_centres: Vec<(f64, f64)> = map
-        .door_cells()
+    let door_cells = map.door_cells();
+    let door_centres: Vec<(f64, f64)> = door_cells
         .iter()
         .map(|cells| {
             let n = cells.len() as f64;
@@ -992,19 +1099,32 @@ pub fn record(
             (sx / n, sy / n)
         })
         .collect();
-    if cfg.doors_closed > 0.0 && !door_centres.is_empty() {
+    // With `keep_path_doors_open` the walk is planned on the open plan and the
+    // doors are closed after it (below); otherwise they close before the walk
+    // starts and it steers around them.
+    let keep_path = cfg.keep_path_doors_open && cfg.doors_closed > 0.0;
+    // Closes the share `cfg.doors_closed` of the doors in `pool`, drawn in a
+    // shuffled order of every door (the same order with or without a path).
+    let close_share = |scene: &mut Scene, door_rng: &mut rand_pcg::Pcg64, pool: &[bool]| {
         let n = door_centres.len();
-        let k = (cfg.doors_closed * n as f64).round() as usize;
         let mut order: Vec<usize> = (0..n).collect();
         for i in (1..n).rev() {
             order.swap(i, door_rng.random_range(0..=i));
         }
+        let eligible = pool.iter().filter(|p| **p).count();
+        let k = (cfg.doors_closed * eligible as f64).round() as usize;
         let mut closed = vec![false; n];
-        for d in &order[..k] {
-            closed[*d] = true;
+        for d in order.into_iter().filter(|d| pool[*d]).take(k) {
+            closed[d] = true;
         }
         scene.set_doors_closed(&closed);
+    };
+    if cfg.doors_closed > 0.0 && !door_centres.is_empty() && !keep_path {
+        close_share(&mut scene, &mut door_rng, &vec![true; door_centres.len()]);
     }
+    // The scene the walker steers by: the open plan when the walk keeps to
+    // the doors it passes, else the scene it is filmed in.
+    let open_scene = keep_path.then(|| Scene::new(map, cfg.seed, cfg.furniture_per_100m2));
     let mut rng = rand_pcg::Pcg64::seed_from_u64(cfg.seed ^ 0x7a1c);
     let fx = cfg.width as f64 / 2.0 / (cfg.hfov_deg.to_radians() / 2.0).tan();
     let k = Intrinsics {
@@ -1016,31 +1136,25 @@ pub fn record(
         height: cfg.height,
     };
     // Start: a free spot with clearance.
-    let clearance = |scene: &Scene, x: f64, y: f64| {
-        (0..12)
-            .map(|i| scene.wall_distance(x, y, i as f64 * 0.5236, 3.0))
-            .fold(f64::INFINITY, f64::min)
-    };
-    let free_boxes = |scene: &Scene, x: f64, y: f64| {
-        scene
-            .furniture
-            .iter()
-            .all(|f| x < f.x0 - 0.3 || x > f.x1 + 0.3 || y < f.y0 - 0.3 || y > f.y1 + 0.3)
-    };
     let mut start = None;
-    for _ in 0..10_000 {
-        let r = rng.random_range(0..map.height());
-        let c = rng.random_range(0..map.width());
-        let (x, y) = map.cell_center(r, c);
-        if map.cell(r, c) == Cell::Free && clearance(&scene, x, y) > 0.6 && free_boxes(&scene, x, y)
-        {
-            start = Some((x, y));
-            break;
+    {
+        let steer = open_scene.as_ref().unwrap_or(&scene);
+        for _ in 0..10_000 {
+            let r = rng.random_range(0..map.height());
+            let c = rng.random_range(0..map.width());
+            let (x, y) = map.cell_center(r, c);
+            if map.cell(r, c) == Cell::Free
+                && steer.clearance(x, y) > 0.6
+                && steer.clear_of_furniture(x, y)
+            {
+                start = Some((x, y));
+                break;
+            }
         }
     }
-    let (mut x, mut y) =
+    let (x0, y0) =
         start.ok_or_else(|| crate::Error::invalid("map", "no free spot with 0.6 m clearance"))?;
-    let mut yaw: f64 = rng.random_range(-3.14..3.14);
+    let mut walker = Walker::new(x0, y0, rng.random_range(-3.14..3.14));
     let height = rng.random_range(1.2..1.7);
     let dt = 1.0 / cfg.fps;
     let rp = cfg.roll_pitch_deg.to_radians();
@@ -1052,11 +1166,6 @@ pub fn record(
     header.source = Some(format!("f3loc sim, seed {}", cfg.seed));
     header.extra = Some(serde_json::to_value(cfg).expect("config serialises"));
     let mut w = RecordingWriter::create(out, &header, ImageFormat::Jpeg(90))?;
-    // Behaviour: walk, turn in place, pause, look around.
-    let mut mode = 0u8;
-    let mut mode_left = 0.0f64;
-    let mut speed = 1.0;
-    let mut turn_rate = 0.0;
     let t0 = std::time::Instant::now();
     let mut path_m = 0.0;
     // VIO state: a planar pose in the tracker frame, started at a random offset.
@@ -1065,14 +1174,42 @@ pub fn record(
         rng.random_range(-5.0..5.0),
         rng.random_range(-3.14..3.14),
     );
-    let truth0 = Pose2::new(x, y, yaw);
-    let mut vio = offset;
-    let mut last_truth = truth0;
     let gauss = |rng: &mut rand_pcg::Pcg64| -> f64 {
         // Box–Muller.
         let (u1, u2): (f64, f64) = (rng.random_range(1e-12..1.0), rng.random_range(0.0..1.0));
         (-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos()
     };
+    // Per frame, the sensors draw 5 normal deviates (gravity 3, VIO 2) and
+    // one exposure after the motion: a dry run draws the same to stay in step.
+    let sensor_draws = |rng: &mut rand_pcg::Pcg64| {
+        for _ in 0..5 {
+            gauss(rng);
+        }
+        rng.random_range(0.7..1.3)
+    };
+    // Doors the walk passes (a door cell within 0.6 m of the camera at some
+    // frame) stay open; the share of the others closes.
+    let mut on_path = vec![false; door_centres.len()];
+    if let (true, Some(open)) = (!door_centres.is_empty(), open_scene.as_ref()) {
+        let (mut dry, mut dry_rng) = (walker.clone(), rng.clone());
+        let res = map.resolution();
+        for i in 0..cfg.frames {
+            dry.advance(&mut dry_rng, open, i as f64 * dt, dt);
+            sensor_draws(&mut dry_rng);
+            for (d, cells) in door_cells.iter().enumerate() {
+                on_path[d] = on_path[d]
+                    || cells.iter().any(|k| {
+                        let (cx, cy) = map.cell_center(k / map.width(), k % map.width());
+                        (cx - dry.x).hypot(cy - dry.y) < 0.6 + 0.5 * res
+                    });
+            }
+        }
+        let off_path: Vec<bool> = on_path.iter().map(|p| !p).collect();
+        close_share(&mut scene, &mut door_rng, &off_path);
+    }
+    let truth0 = Pose2::new(walker.x, walker.y, walker.yaw);
+    let mut vio = offset;
+    let mut last_truth = truth0;
     for i in 0..cfg.frames {
         let t = i as f64 * dt;
         if cfg.door_changes_per_min > 0.0
@@ -1081,59 +1218,15 @@ pub fn record(
         {
             let d = door_rng.random_range(0..door_centres.len());
             let (dx, dy) = door_centres[d];
-            if (dx - x).hypot(dy - y) > 1.5 {
+            if (dx - walker.x).hypot(dy - walker.y) > 1.5 && !on_path[d] {
                 let mut closed = scene.doors_closed().to_vec();
                 closed[d] = !closed[d];
                 scene.set_doors_closed(&closed);
             }
         }
-        if mode_left <= 0.0 {
-            let pick: f64 = rng.random_range(0.0..1.0);
-            (mode, mode_left) = if pick < 0.6 {
-                (0, rng.random_range(2.0..6.0))
-            } else if pick < 0.75 {
-                (1, rng.random_range(1.0..2.5))
-            } else if pick < 0.87 {
-                (2, rng.random_range(0.5..2.0))
-            } else {
-                (3, rng.random_range(2.0..4.0))
-            };
-            speed = rng.random_range(0.7..1.4);
-            turn_rate = rng.random_range(-1.2..1.2);
-        }
-        mode_left -= dt;
-        // Motion of this frame.
-        let (mut fwd, mut dyaw) = match mode {
-            0 => (speed * dt, rng.random_range(-0.3..0.3) * dt),
-            1 => (0.0, turn_rate * 1.5 * dt),
-            2 => (0.0, 0.0),
-            _ => (0.0, 0.8 * (t * 2.0).cos() * dt),
-        };
-        // Steer away from walls and furniture ahead.
-        let ahead = scene.wall_distance(x, y, yaw, 3.0);
-        if mode == 0 && ahead < 1.2 {
-            let left = scene.wall_distance(x, y, yaw + 0.8, 3.0);
-            let right = scene.wall_distance(x, y, yaw - 0.8, 3.0);
-            dyaw += if left > right { 1.5 } else { -1.5 } * dt;
-            if ahead < 0.6 {
-                fwd = 0.0;
-            }
-        }
-        let (nx, ny) = (x + fwd * yaw.cos(), y + fwd * yaw.sin());
-        if fwd > 0.0 {
-            if clearance(&scene, nx, ny) > 0.3 && free_boxes(&scene, nx, ny) {
-                path_m += fwd;
-                x = nx;
-                y = ny;
-            } else {
-                // Blocked (a wall beside or furniture ahead): turn towards open space.
-                let left = scene.wall_distance(x, y, yaw + 1.2, 3.0);
-                let right = scene.wall_distance(x, y, yaw - 1.2, 3.0);
-                dyaw += if left > right { 2.5 } else { -2.5 } * dt;
-            }
-        }
-
-        yaw = wrap_angle(yaw + dyaw);
+        let (fwd, dyaw) = walker.advance(&mut rng, open_scene.as_ref().unwrap_or(&scene), t, dt);
+        path_m += fwd;
+        let (x, y, yaw) = (walker.x, walker.y, walker.yaw);
         let pose = CameraPose {
             x,
             y,

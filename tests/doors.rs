@@ -378,3 +378,152 @@ fn the_simulator_closes_doors_and_its_ground_truth_says_which() {
     }
     assert!(differ > 0);
 }
+
+#[test]
+fn a_walk_that_keeps_its_doors_open_is_the_open_walk_with_other_doors_closed() {
+    let layout = f3loc::layout::generate(
+        &f3loc::layout::LayoutParams {
+            width_m: 16.0,
+            height_m: 12.0,
+            ..Default::default()
+        },
+        40_000,
+    )
+    .unwrap();
+    let map = layout.floorplan;
+    let record = |closed: f64, keep: bool| {
+        let dir = tempfile::tempdir().unwrap();
+        let cfg = f3loc::sim::SimConfig {
+            seed: 1,
+            frames: 100,
+            fps: 10.0,
+            width: 32,
+            height: 24,
+            doors_closed: closed,
+            keep_path_doors_open: keep,
+            ..Default::default()
+        };
+        f3loc::sim::record(&map, &cfg, dir.path()).unwrap();
+        let rec = f3loc::recording::Recording::open(dir.path()).unwrap();
+        let frames: Vec<_> = rec.frames().unwrap().map(|f| f.unwrap()).collect();
+        frames
+    };
+    let open = record(0.0, false);
+    let kept = record(1.0, true);
+    let confined = record(1.0, false);
+    let walked = |frames: &[f3loc::recording::Frame]| -> f64 {
+        frames
+            .windows(2)
+            .map(|w| {
+                let (a, b) = (w[0].truth.unwrap(), w[1].truth.unwrap());
+                (b.x - a.x).hypot(b.y - a.y)
+            })
+            .sum()
+    };
+    assert!(walked(&open) > 2.0, "the walk moves {}", walked(&open));
+    // The same walk and sensors as with every door open…
+    for (a, b) in open.iter().zip(&kept) {
+        assert_eq!(a.truth, b.truth);
+        assert_eq!(a.gravity, b.gravity);
+        assert_eq!(a.vio, b.vio);
+    }
+    // …with every door it does not pass closed, and none it passes.
+    let closed: Vec<usize> = kept[0].labels.as_ref().unwrap()["doors_closed"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|d| d.as_u64().unwrap() as usize)
+        .collect();
+    let cells = map.door_cells();
+    // (A door cell within 0.6 m of the camera, the centre of a cell of
+    // 0.1 m within 0.65 m.)
+    let near = |d: usize, m: f64| {
+        cells[d].iter().any(|k| {
+            let (cx, cy) = map.cell_center(k / map.width(), k % map.width());
+            open.iter().any(|f| {
+                let t = f.truth.unwrap();
+                (cx - t.x).hypot(cy - t.y) < m
+            })
+        })
+    };
+    for d in 0..map.door_count() {
+        if closed.contains(&d) {
+            assert!(!near(d, 0.6), "closed door {d} on the path");
+        } else {
+            assert!(near(d, 0.65), "open door {d} off the path");
+        }
+    }
+    assert!(!closed.is_empty() && closed.len() < map.door_count());
+    // Without the option every door closes and the walk steers around them.
+    let all = confined[0].labels.as_ref().unwrap()["doors_closed"]
+        .as_array()
+        .unwrap()
+        .len();
+    assert_eq!(all, map.door_count());
+}
+
+#[test]
+fn the_door_oracle_draws_the_recorded_closed_doors_into_the_plan() {
+    let layout = f3loc::layout::generate(
+        &f3loc::layout::LayoutParams {
+            width_m: 16.0,
+            height_m: 12.0,
+            ..Default::default()
+        },
+        40_000,
+    )
+    .unwrap();
+    let map = layout.floorplan;
+    let dir = tempfile::tempdir().unwrap();
+    let cfg = f3loc::sim::SimConfig {
+        seed: 5,
+        frames: 3,
+        width: 64,
+        height: 48,
+        doors_closed: 0.5,
+        ..Default::default()
+    };
+    f3loc::sim::record(&map, &cfg, dir.path()).unwrap();
+    let rec = f3loc::recording::Recording::open(dir.path()).unwrap();
+    let first = rec.frames().unwrap().next().unwrap().unwrap();
+    let closed: Vec<usize> = first.labels.as_ref().unwrap()["doors_closed"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|d| d.as_u64().unwrap() as usize)
+        .collect();
+    assert!(!closed.is_empty());
+    let plan = f3loc::replay::floorplan_as_recorded(&map, &rec).unwrap();
+    let mut walled = 0;
+    for r in 0..map.height() {
+        for c in 0..map.width() {
+            match map.door_at(r, c) {
+                Some(d) if closed.contains(&d) => {
+                    assert_eq!(plan.cell(r, c), Cell::Occupied);
+                    walled += 1;
+                }
+                _ => assert_eq!(plan.cell(r, c), map.cell(r, c)),
+            }
+        }
+    }
+    assert!(walled > 0);
+    // A plan without a door layer has no doors to close: a clear error.
+    let bare = Floorplan::from_cells(
+        "bare",
+        map.width(),
+        map.height(),
+        map.resolution(),
+        map.origin(),
+        map.cells().to_vec(),
+    )
+    .unwrap();
+    let e = f3loc::replay::floorplan_as_recorded(&bare, &rec).unwrap_err();
+    assert!(e.to_string().contains("door layer"), "{e}");
+    // The oracle replays the recording on that plan.
+    let opts = f3loc::replay::ReplayOptions {
+        oracle_doors: true,
+        ..Default::default()
+    };
+    let (s, _) = f3loc::replay::replay(dir.path(), &opts, |_| {}).unwrap();
+    assert_eq!(s.frames, 3);
+}

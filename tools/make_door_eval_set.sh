@@ -5,21 +5,29 @@
 # each walked three times with the same seed: with 0 %, 50 % and 100 % of the
 # layout's doors closed. The floorplan each recording carries has every door
 # open and the doors as its door layer, as a building's plan would.
+# Closed doors confine those walks (the walker turns back at them), so the
+# sets keptN hold, besides, the very walks of closed0 with N % of the doors
+# the walk does not pass closed (`f3loc sim --keep-path-doors-open`): the same
+# trajectory, sensors and exposure, only the doors differ.
 #
-#   tools/make_door_eval_set.sh OUT_DIR [LAYOUTS]
+#   tools/make_door_eval_set.sh OUT_DIR [LAYOUTS] [FIRST_SEED]
+#
+# (FIRST_SEED 40000 by default; the door tuning set, on which the default door
+# model was chosen, is `tools/make_door_eval_set.sh /data/doors-tune 40 45000`.)
 #
 # then, for example:
 #   f3loc eval OUT_DIR/closed50 --doors best-of
 #   f3loc eval OUT_DIR/closed50 --doors open
 set -euo pipefail
-out=${1:?usage: make_door_eval_set.sh OUT_DIR [LAYOUTS]}
+out=${1:?usage: make_door_eval_set.sh OUT_DIR [LAYOUTS] [FIRST_SEED]}
 n=${2:-40}
+first=${3:-40000}
 root=$(cd "$(dirname "$0")/.." && pwd)
 bin="$root/target/release/f3loc"
 [ -x "$bin" ] || (cd "$root" && cargo build --release --locked)
 sizes=(16x12 20x15 24x18 30x20 18x18 26x14)
 for i in $(seq 0 $((n - 1))); do
-  seed=$((40000 + i))
+  seed=$((first + i))
   size=${sizes[$((i % ${#sizes[@]}))]}
   map="$out/maps/$seed"
   [ -f "$map/map.yaml" ] || "$bin" sim-map --seed "$seed" --size "$size" --out "$map" > /dev/null
@@ -28,6 +36,10 @@ for i in $(seq 0 $((n - 1))); do
     frac=$(awk "BEGIN { print $pct / 100 }")
     [ -f "$rec/frames.jsonl" ] || "$bin" sim --map "$map/map.yaml" --seed "$seed" --frames 100 --fps 10 \
       --roll-pitch 2 --image-size 320x240 --doors-closed "$frac" --out "$rec" > /dev/null 2>&1
+    [ "$pct" = 0 ] && continue
+    rec="$out/kept$pct/$seed"
+    [ -f "$rec/frames.jsonl" ] || "$bin" sim --map "$map/map.yaml" --seed "$seed" --frames 100 --fps 10 \
+      --roll-pitch 2 --image-size 320x240 --doors-closed "$frac" --keep-path-doors-open --out "$rec" > /dev/null 2>&1
   done
 done
-echo "door evaluation set in $out: $n layouts, 0 / 50 / 100 % of doors closed"
+echo "door evaluation set in $out: $n layouts, 0 / 50 / 100 % of doors closed (closedN), and the walks of closed0 with 50 / 100 % of the doors off their path closed (keptN)"
