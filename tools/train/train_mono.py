@@ -68,7 +68,8 @@ def tilt_mask(roll, pitch):
 
 
 def load_split(root):
-    images, depths, names = [], [], []
+    """Images, depth labels, layout names, and the layouts with closed doors."""
+    images, depths, names, closed = [], [], [], set()
     for seed in sorted(os.listdir(root)):
         rec = os.path.join(root, seed, "rec")
         with open(os.path.join(rec, "frames.jsonl")) as f:
@@ -79,7 +80,14 @@ def load_split(root):
                 images.append(img)
                 depths.append(np.clip(np.asarray(fr["labels"]["depth40"], np.float32), D_MIN, D_MAX))
                 names.append(seed)
-    return np.stack(images), np.stack(depths), names
+                if fr["labels"].get("doors_closed"):
+                    closed.add(seed)
+    return np.stack(images), np.stack(depths), names, closed
+
+
+def describe_layouts(n, closed):
+    """`n layouts`, and how many of them close doors."""
+    return f"{n} f3loc sim layouts" + (f", {len(closed)} of them with doors closed" if closed else "")
 
 
 class Backbone(nn.Module):
@@ -252,8 +260,8 @@ def main():
     torch.set_num_threads(args.threads)
 
     t0 = time.time()
-    tr_x, tr_d, tr_names = load_split(os.path.join(args.data, "train"))
-    va_x, va_d, va_names = load_split(os.path.join(args.data, "val"))
+    tr_x, tr_d, tr_names, tr_closed = load_split(os.path.join(args.data, "train"))
+    va_x, va_d, va_names, va_closed = load_split(os.path.join(args.data, "val"))
     print(f"data: {len(tr_x)} training frames from {len(set(tr_names))} layouts, {len(va_x)} validation frames "
           f"from {len(set(va_names))} layouts, loaded in {time.time() - t0:.0f} s", flush=True)
     mrng = np.random.default_rng(args.seed)
@@ -308,8 +316,8 @@ def main():
         net.load_state_dict(best[1])
         mean, med = evaluate(net, va_x, va_d)
     meta = {
-        "data": f"{len(tr_x)} frames of {len(set(tr_names))} f3loc sim layouts (train), "
-                f"{len(va_x)} frames of {len(set(va_names))} held-out layouts (validation)",
+        "data": f"{len(tr_x)} frames of {describe_layouts(len(set(tr_names)), tr_closed)} (train), "
+                f"{len(va_x)} frames of {describe_layouts(len(set(va_names)), va_closed)} held out (validation)",
         "seed": args.seed,
         "steps": step,
         "batch": args.batch,
