@@ -101,7 +101,42 @@ typedef enum F3locPixelFormat {
 // An opaque localizer handle.
 typedef struct F3locLocalizer F3locLocalizer;
 
+// Motion noise of the transition between keyframes (AMCL's odometry model):
+// standard deviations that grow with the distance travelled and the angle
+// turned, added in quadrature to a floor. See `f3loc::MotionNoise`.
+typedef struct F3locMotionNoise {
+  // Translation σ added at every motion update, metres.
+  double trans_floor_m;
+  // Rotation σ added at every motion update, radians.
+  double rot_floor_rad;
+  // Rotation σ per radian turned (AMCL's `alpha1`), rad / rad.
+  double alpha1;
+  // Rotation σ per metre travelled (AMCL's `alpha2`), rad / m.
+  double alpha2;
+  // Translation σ per metre travelled (AMCL's `alpha3`), m / m.
+  double alpha3;
+  // Translation σ per radian turned (AMCL's `alpha4`), m / rad.
+  double alpha4;
+} F3locMotionNoise;
+
+// When the multi-view model runs (with the full observation model). See
+// `f3loc::MultiViewPolicy`.
+typedef struct F3locMultiViewPolicy {
+  // The farthest source keyframe must be at least this far from the
+  // keyframe, metres.
+  double min_baseline_m;
+  // No source keyframe may be farther than this, metres.
+  double max_baseline_m;
+  // No source keyframe may be older than this, seconds.
+  double max_age_s;
+  // Non-zero: fuse the multi-view depth with the mono depth (the fusion
+  // model); 0: the multi-view depth alone where it runs.
+  uint8_t fuse;
+} F3locMultiViewPolicy;
+
 // Settings of a localizer; `f3loc_config_default` fills the defaults.
+// Later versions append fields: always fill the struct with
+// `f3loc_config_default` of the library it is passed to, then change fields.
 typedef struct F3locConfig {
   // The models (UTF-8 path): a directory with `mono.json` (and `mv.json`
   // + `fusion.json` for the full observation model), or one mono manifest
@@ -126,6 +161,11 @@ typedef struct F3locConfig {
   // With `F3LOC_DOOR_MODEL_PRIOR`: the prior probability, in [0, 1], that a
   // door is closed.
   double door_prior_closed;
+  // The transition's motion noise (negative or non-finite values are
+  // refused with `F3LOC_STATUS_INVALID_ARGUMENT`).
+  struct F3locMotionNoise motion_noise;
+  // When the multi-view model runs.
+  struct F3locMultiViewPolicy multi_view;
 } F3locConfig;
 
 // A camera image, borrowed for the duration of the call.
@@ -202,9 +242,10 @@ typedef struct F3locEstimate {
   enum F3locReason reason;
   // 1 when this frame ran the networks and the measurement update.
   uint8_t keyframe;
-  // 1 when this keyframe's depth came from the fused mono + multi-view
-  // observation; 0 for the mono model alone, or when not a keyframe. (It
-  // sits in what was the struct's tail padding: the size is unchanged.)
+  // 1 when this keyframe's depth came from the multi-view model: fused with
+  // the mono depth, or alone when `multi_view.fuse` is 0; 0 for the mono
+  // model alone, or when not a keyframe. (It sits in what was the struct's
+  // tail padding: the size is unchanged.)
   uint8_t fused;
 } F3locEstimate;
 

@@ -198,9 +198,10 @@ pub struct F3locEstimate {
     pub reason: F3locReason,
     /// 1 when this frame ran the networks and the measurement update.
     pub keyframe: u8,
-    /// 1 when this keyframe's depth came from the fused mono + multi-view
-    /// observation; 0 for the mono model alone, or when not a keyframe. (It
-    /// sits in what was the struct's tail padding: the size is unchanged.)
+    /// 1 when this keyframe's depth came from the multi-view model: fused with
+    /// the mono depth, or alone when `multi_view.fuse` is 0; 0 for the mono
+    /// model alone, or when not a keyframe. (It sits in what was the struct's
+    /// tail padding: the size is unchanged.)
     pub fused: u8,
 }
 
@@ -217,7 +218,46 @@ pub enum F3locDoorModel {
     F3locDoorModelPrior = 2,
 }
 
+/// Motion noise of the transition between keyframes (AMCL's odometry model):
+/// standard deviations that grow with the distance travelled and the angle
+/// turned, added in quadrature to a floor. See `f3loc::MotionNoise`.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct F3locMotionNoise {
+    /// Translation σ added at every motion update, metres.
+    pub trans_floor_m: f64,
+    /// Rotation σ added at every motion update, radians.
+    pub rot_floor_rad: f64,
+    /// Rotation σ per radian turned (AMCL's `alpha1`), rad / rad.
+    pub alpha1: f64,
+    /// Rotation σ per metre travelled (AMCL's `alpha2`), rad / m.
+    pub alpha2: f64,
+    /// Translation σ per metre travelled (AMCL's `alpha3`), m / m.
+    pub alpha3: f64,
+    /// Translation σ per radian turned (AMCL's `alpha4`), m / rad.
+    pub alpha4: f64,
+}
+
+/// When the multi-view model runs (with the full observation model). See
+/// `f3loc::MultiViewPolicy`.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct F3locMultiViewPolicy {
+    /// The farthest source keyframe must be at least this far from the
+    /// keyframe, metres.
+    pub min_baseline_m: f64,
+    /// No source keyframe may be farther than this, metres.
+    pub max_baseline_m: f64,
+    /// No source keyframe may be older than this, seconds.
+    pub max_age_s: f64,
+    /// Non-zero: fuse the multi-view depth with the mono depth (the fusion
+    /// model); 0: the multi-view depth alone where it runs.
+    pub fuse: u8,
+}
+
 /// Settings of a localizer; `f3loc_config_default` fills the defaults.
+/// Later versions append fields: always fill the struct with
+/// `f3loc_config_default` of the library it is passed to, then change fields.
 #[repr(C)]
 #[derive(Debug, Clone, Copy)]
 pub struct F3locConfig {
@@ -244,6 +284,11 @@ pub struct F3locConfig {
     /// With `F3LOC_DOOR_MODEL_PRIOR`: the prior probability, in [0, 1], that a
     /// door is closed.
     pub door_prior_closed: f64,
+    /// The transition's motion noise (negative or non-finite values are
+    /// refused with `F3LOC_STATUS_INVALID_ARGUMENT`).
+    pub motion_noise: F3locMotionNoise,
+    /// When the multi-view model runs.
+    pub multi_view: F3locMultiViewPolicy,
 }
 
 const MAGIC: u64 = 0x6633_6c6f_635f_6c7a; // "f3loc_lz"
@@ -422,6 +467,10 @@ pub unsafe extern "C" fn f3loc_config_default(config: *mut F3locConfig) -> F3loc
         return F3locStatus::F3locStatusNullPointer;
     }
     let d = LocalizerConfig::default();
+    let n = d
+        .motion_noise()
+        .unwrap_or(crate::localizer::DEFAULT_MOTION_NOISE);
+    let mv = d.multi_view_policy;
     unsafe {
         *config = F3locConfig {
             model_path: std::ptr::null(),
@@ -433,6 +482,20 @@ pub unsafe extern "C" fn f3loc_config_default(config: *mut F3locConfig) -> F3loc
             keyframe_interval_s: d.keyframes.max_interval_s,
             door_model: F3locDoorModel::F3locDoorModelBestOf as u32,
             door_prior_closed: 0.5,
+            motion_noise: F3locMotionNoise {
+                trans_floor_m: n.trans_floor_m,
+                rot_floor_rad: n.rot_floor_rad,
+                alpha1: n.alpha1,
+                alpha2: n.alpha2,
+                alpha3: n.alpha3,
+                alpha4: n.alpha4,
+            },
+            multi_view: F3locMultiViewPolicy {
+                min_baseline_m: mv.min_baseline_m,
+                max_baseline_m: mv.max_baseline_m,
+                max_age_s: mv.max_age_s,
+                fuse: mv.fuse as u8,
+            },
         }
     };
     F3locStatus::F3locStatusOk
@@ -479,6 +542,22 @@ pub unsafe extern "C" fn f3loc_localizer_create(
         cfg.keyframes.min_distance_m = c.keyframe_distance_m;
         cfg.keyframes.min_rotation_rad = c.keyframe_rotation_rad;
         cfg.keyframes.max_interval_s = c.keyframe_interval_s;
+        let n = c.motion_noise;
+        cfg.set_motion_noise(crate::MotionNoise {
+            trans_floor_m: n.trans_floor_m,
+            rot_floor_rad: n.rot_floor_rad,
+            alpha1: n.alpha1,
+            alpha2: n.alpha2,
+            alpha3: n.alpha3,
+            alpha4: n.alpha4,
+        });
+        let mv = c.multi_view;
+        cfg.multi_view_policy = crate::MultiViewPolicy {
+            min_baseline_m: mv.min_baseline_m,
+            max_baseline_m: mv.max_baseline_m,
+            max_age_s: mv.max_age_s,
+            fuse: mv.fuse != 0,
+        };
     }
     create(map_yaml, cfg, out)
 }

@@ -15,7 +15,7 @@
 //! (rad), horizontal accuracy (m), heading accuracy (rad), state (0
 //! initializing, 1 localizing, 2 tracking, 3 lost), modes, reason (the
 //! `LocalizationReason` ordinal), keyframe (0/1), fused (0/1: the keyframe's
-//! depth came from the fused mono + multi-view observation).
+//! depth came from the multi-view model, fused with the mono depth).
 
 use std::sync::Arc;
 

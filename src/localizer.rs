@@ -194,6 +194,21 @@ pub fn default_models_dir() -> PathBuf {
 }
 
 impl LocalizerConfig {
+    /// The transition's motion noise (standard deviations in metres and
+    /// radians, see [`MotionNoise`]): that of [`TransitionModel::Exact`], or
+    /// `None` with the reference's fixed kernel.
+    pub fn motion_noise(&self) -> Option<MotionNoise> {
+        match self.filter.transition {
+            TransitionModel::Exact(n) => Some(n),
+            _ => None,
+        }
+    }
+
+    /// Uses the exact transition with `noise`.
+    pub fn set_motion_noise(&mut self, noise: MotionNoise) {
+        self.filter.transition = TransitionModel::Exact(noise);
+    }
+
     /// Uses the models at `path`: a directory holding `mono.json` and, when
     /// present, `mv.json` and `fusion.json` (the full observation model); or
     /// one mono manifest (the mono model alone).
@@ -456,8 +471,9 @@ pub struct Location {
     pub hint: String,
     /// Whether this frame was a keyframe (networks and measurement update ran).
     pub keyframe: bool,
-    /// Whether this keyframe's depth came from the fused mono + multi-view
-    /// observation (false: the mono model alone, or not a keyframe).
+    /// Whether this keyframe's depth came from the multi-view model: fused
+    /// with the mono depth, or alone without `MultiViewPolicy::fuse` (false:
+    /// the mono model alone, or not a keyframe).
     #[serde(default)]
     pub fused: bool,
     /// Mean absolute difference between the observed rays and the floorplan's

@@ -102,6 +102,45 @@ pub struct LocalizerSettings {
     pub door_model: DoorHandling,
     /// With [`DoorHandling::Prior`]: the prior probability, in [0, 1], that a door is closed.
     pub door_prior_closed: f64,
+    /// The transition's motion noise.
+    pub motion_noise: MotionNoiseSettings,
+    /// When the multi-view model runs.
+    pub multi_view: MultiViewSettings,
+}
+
+/// Motion noise of the transition between keyframes (AMCL's odometry model):
+/// standard deviations that grow with the distance travelled and the angle
+/// turned, added in quadrature to a floor; see `f3loc::MotionNoise`. Negative
+/// or non-finite values are refused.
+#[derive(Debug, Clone, Copy, PartialEq, uniffi::Record)]
+pub struct MotionNoiseSettings {
+    /// Translation σ added at every motion update, metres.
+    pub trans_floor_m: f64,
+    /// Rotation σ added at every motion update, radians.
+    pub rot_floor_rad: f64,
+    /// Rotation σ per radian turned (AMCL's `alpha1`), rad / rad.
+    pub alpha1: f64,
+    /// Rotation σ per metre travelled (AMCL's `alpha2`), rad / m.
+    pub alpha2: f64,
+    /// Translation σ per metre travelled (AMCL's `alpha3`), m / m.
+    pub alpha3: f64,
+    /// Translation σ per radian turned (AMCL's `alpha4`), m / rad.
+    pub alpha4: f64,
+}
+
+/// When the multi-view model runs (with the full observation model); see
+/// `f3loc::MultiViewPolicy`.
+#[derive(Debug, Clone, Copy, PartialEq, uniffi::Record)]
+pub struct MultiViewSettings {
+    /// The farthest source keyframe must be at least this far from the keyframe, metres.
+    pub min_baseline_m: f64,
+    /// No source keyframe may be farther than this, metres.
+    pub max_baseline_m: f64,
+    /// No source keyframe may be older than this, seconds.
+    pub max_age_s: f64,
+    /// Fuse the multi-view depth with the mono depth (the fusion model); false:
+    /// the multi-view depth alone where it runs.
+    pub fuse: bool,
 }
 
 /// How the likelihood treats a floorplan's doors (no effect on a map without a
@@ -130,6 +169,25 @@ pub fn default_settings() -> LocalizerSettings {
         keyframe_interval_s: d.keyframes.max_interval_s,
         door_model: DoorHandling::BestOf,
         door_prior_closed: 0.5,
+        motion_noise: {
+            let n = d
+                .motion_noise()
+                .unwrap_or(crate::localizer::DEFAULT_MOTION_NOISE);
+            MotionNoiseSettings {
+                trans_floor_m: n.trans_floor_m,
+                rot_floor_rad: n.rot_floor_rad,
+                alpha1: n.alpha1,
+                alpha2: n.alpha2,
+                alpha3: n.alpha3,
+                alpha4: n.alpha4,
+            }
+        },
+        multi_view: MultiViewSettings {
+            min_baseline_m: d.multi_view_policy.min_baseline_m,
+            max_baseline_m: d.multi_view_policy.max_baseline_m,
+            max_age_s: d.multi_view_policy.max_age_s,
+            fuse: d.multi_view_policy.fuse,
+        },
     }
 }
 
@@ -269,8 +327,9 @@ pub struct LocationEstimate {
     pub hint: String,
     /// Whether the networks ran on this frame.
     pub keyframe: bool,
-    /// Whether this keyframe's depth came from the fused mono + multi-view
-    /// observation (false: the mono model alone, or not a keyframe).
+    /// Whether this keyframe's depth came from the multi-view model: fused
+    /// with the mono depth, or alone when `MultiViewSettings::fuse` is false
+    /// (false: the mono model alone, or not a keyframe).
     pub fused: bool,
     /// The most likely poses, best first.
     pub candidates: Vec<Candidate>,
@@ -461,6 +520,22 @@ impl FloorplanLocalizer {
                 DoorHandling::Prior => crate::DoorModel::Prior {
                     p_closed: settings.door_prior_closed,
                 },
+            };
+            let n = settings.motion_noise;
+            cfg.set_motion_noise(crate::MotionNoise {
+                trans_floor_m: n.trans_floor_m,
+                rot_floor_rad: n.rot_floor_rad,
+                alpha1: n.alpha1,
+                alpha2: n.alpha2,
+                alpha3: n.alpha3,
+                alpha4: n.alpha4,
+            });
+            let mv = settings.multi_view;
+            cfg.multi_view_policy = crate::MultiViewPolicy {
+                min_baseline_m: mv.min_baseline_m,
+                max_baseline_m: mv.max_baseline_m,
+                max_age_s: mv.max_age_s,
+                fuse: mv.fuse,
             };
             let inner = crate::Localizer::from_map_file(&map_yaml, cfg)?;
             Ok(Arc::new(FloorplanLocalizer {

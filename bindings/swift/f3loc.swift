@@ -1433,6 +1433,14 @@ public struct LocalizerSettings: Equatable, Hashable {
      * With [`DoorHandling::Prior`]: the prior probability, in [0, 1], that a door is closed.
      */
     public var doorPriorClosed: Double
+    /**
+     * The transition's motion noise.
+     */
+    public var motionNoise: MotionNoiseSettings
+    /**
+     * When the multi-view model runs.
+     */
+    public var multiView: MultiViewSettings
 
     // Default memberwise initializers are never public by default, so we
     // declare one manually.
@@ -1465,7 +1473,13 @@ public struct LocalizerSettings: Equatable, Hashable {
          */doorModel: DoorHandling, 
         /**
          * With [`DoorHandling::Prior`]: the prior probability, in [0, 1], that a door is closed.
-         */doorPriorClosed: Double) {
+         */doorPriorClosed: Double, 
+        /**
+         * The transition's motion noise.
+         */motionNoise: MotionNoiseSettings, 
+        /**
+         * When the multi-view model runs.
+         */multiView: MultiViewSettings) {
         self.modelPath = modelPath
         self.onnxruntimePath = onnxruntimePath
         self.desdfCachePath = desdfCachePath
@@ -1475,6 +1489,8 @@ public struct LocalizerSettings: Equatable, Hashable {
         self.keyframeIntervalS = keyframeIntervalS
         self.doorModel = doorModel
         self.doorPriorClosed = doorPriorClosed
+        self.motionNoise = motionNoise
+        self.multiView = multiView
     }
 
     
@@ -1501,7 +1517,9 @@ public struct FfiConverterTypeLocalizerSettings: FfiConverterRustBuffer {
                 keyframeRotationRad: FfiConverterDouble.read(from: &buf), 
                 keyframeIntervalS: FfiConverterDouble.read(from: &buf), 
                 doorModel: FfiConverterTypeDoorHandling.read(from: &buf), 
-                doorPriorClosed: FfiConverterDouble.read(from: &buf)
+                doorPriorClosed: FfiConverterDouble.read(from: &buf), 
+                motionNoise: FfiConverterTypeMotionNoiseSettings.read(from: &buf), 
+                multiView: FfiConverterTypeMultiViewSettings.read(from: &buf)
         )
     }
 
@@ -1515,6 +1533,8 @@ public struct FfiConverterTypeLocalizerSettings: FfiConverterRustBuffer {
         FfiConverterDouble.write(value.keyframeIntervalS, into: &buf)
         FfiConverterTypeDoorHandling.write(value.doorModel, into: &buf)
         FfiConverterDouble.write(value.doorPriorClosed, into: &buf)
+        FfiConverterTypeMotionNoiseSettings.write(value.motionNoise, into: &buf)
+        FfiConverterTypeMultiViewSettings.write(value.multiView, into: &buf)
     }
 }
 
@@ -1587,8 +1607,9 @@ public struct LocationEstimate: Equatable, Hashable {
      */
     public var keyframe: Bool
     /**
-     * Whether this keyframe's depth came from the fused mono + multi-view
-     * observation (false: the mono model alone, or not a keyframe).
+     * Whether this keyframe's depth came from the multi-view model: fused
+     * with the mono depth, or alone when `MultiViewSettings::fuse` is false
+     * (false: the mono model alone, or not a keyframe).
      */
     public var fused: Bool
     /**
@@ -1636,8 +1657,9 @@ public struct LocationEstimate: Equatable, Hashable {
          * Whether the networks ran on this frame.
          */keyframe: Bool, 
         /**
-         * Whether this keyframe's depth came from the fused mono + multi-view
-         * observation (false: the mono model alone, or not a keyframe).
+         * Whether this keyframe's depth came from the multi-view model: fused
+         * with the mono depth, or alone when `MultiViewSettings::fuse` is false
+         * (false: the mono model alone, or not a keyframe).
          */fused: Bool, 
         /**
          * The most likely poses, best first.
@@ -1722,6 +1744,210 @@ public func FfiConverterTypeLocationEstimate_lift(_ buf: RustBuffer) throws -> L
 #endif
 @Sendable public func FfiConverterTypeLocationEstimate_lower(_ value: LocationEstimate) -> RustBuffer {
     return FfiConverterTypeLocationEstimate.lower(value)
+}
+
+
+/**
+ * Motion noise of the transition between keyframes (AMCL's odometry model):
+ * standard deviations that grow with the distance travelled and the angle
+ * turned, added in quadrature to a floor; see `f3loc::MotionNoise`. Negative
+ * or non-finite values are refused.
+ */
+public struct MotionNoiseSettings: Equatable, Hashable {
+    /**
+     * Translation σ added at every motion update, metres.
+     */
+    public var transFloorM: Double
+    /**
+     * Rotation σ added at every motion update, radians.
+     */
+    public var rotFloorRad: Double
+    /**
+     * Rotation σ per radian turned (AMCL's `alpha1`), rad / rad.
+     */
+    public var alpha1: Double
+    /**
+     * Rotation σ per metre travelled (AMCL's `alpha2`), rad / m.
+     */
+    public var alpha2: Double
+    /**
+     * Translation σ per metre travelled (AMCL's `alpha3`), m / m.
+     */
+    public var alpha3: Double
+    /**
+     * Translation σ per radian turned (AMCL's `alpha4`), m / rad.
+     */
+    public var alpha4: Double
+
+    // Default memberwise initializers are never public by default, so we
+    // declare one manually.
+    public init(
+        /**
+         * Translation σ added at every motion update, metres.
+         */transFloorM: Double, 
+        /**
+         * Rotation σ added at every motion update, radians.
+         */rotFloorRad: Double, 
+        /**
+         * Rotation σ per radian turned (AMCL's `alpha1`), rad / rad.
+         */alpha1: Double, 
+        /**
+         * Rotation σ per metre travelled (AMCL's `alpha2`), rad / m.
+         */alpha2: Double, 
+        /**
+         * Translation σ per metre travelled (AMCL's `alpha3`), m / m.
+         */alpha3: Double, 
+        /**
+         * Translation σ per radian turned (AMCL's `alpha4`), m / rad.
+         */alpha4: Double) {
+        self.transFloorM = transFloorM
+        self.rotFloorRad = rotFloorRad
+        self.alpha1 = alpha1
+        self.alpha2 = alpha2
+        self.alpha3 = alpha3
+        self.alpha4 = alpha4
+    }
+
+    
+
+    
+}
+
+#if compiler(>=6)
+extension MotionNoiseSettings: Sendable {}
+#endif
+
+#if swift(>=5.8)
+@_documentation(visibility: private)
+#endif
+public struct FfiConverterTypeMotionNoiseSettings: FfiConverterRustBuffer {
+    public static func read(from buf: inout (data: Data, offset: Data.Index)) throws -> MotionNoiseSettings {
+        return
+            try MotionNoiseSettings(
+                transFloorM: FfiConverterDouble.read(from: &buf), 
+                rotFloorRad: FfiConverterDouble.read(from: &buf), 
+                alpha1: FfiConverterDouble.read(from: &buf), 
+                alpha2: FfiConverterDouble.read(from: &buf), 
+                alpha3: FfiConverterDouble.read(from: &buf), 
+                alpha4: FfiConverterDouble.read(from: &buf)
+        )
+    }
+
+    public static func write(_ value: MotionNoiseSettings, into buf: inout [UInt8]) {
+        FfiConverterDouble.write(value.transFloorM, into: &buf)
+        FfiConverterDouble.write(value.rotFloorRad, into: &buf)
+        FfiConverterDouble.write(value.alpha1, into: &buf)
+        FfiConverterDouble.write(value.alpha2, into: &buf)
+        FfiConverterDouble.write(value.alpha3, into: &buf)
+        FfiConverterDouble.write(value.alpha4, into: &buf)
+    }
+}
+
+
+#if swift(>=5.8)
+@_documentation(visibility: private)
+#endif
+public func FfiConverterTypeMotionNoiseSettings_lift(_ buf: RustBuffer) throws -> MotionNoiseSettings {
+    return try FfiConverterTypeMotionNoiseSettings.lift(buf)
+}
+
+#if swift(>=5.8)
+@_documentation(visibility: private)
+#endif
+@Sendable public func FfiConverterTypeMotionNoiseSettings_lower(_ value: MotionNoiseSettings) -> RustBuffer {
+    return FfiConverterTypeMotionNoiseSettings.lower(value)
+}
+
+
+/**
+ * When the multi-view model runs (with the full observation model); see
+ * `f3loc::MultiViewPolicy`.
+ */
+public struct MultiViewSettings: Equatable, Hashable {
+    /**
+     * The farthest source keyframe must be at least this far from the keyframe, metres.
+     */
+    public var minBaselineM: Double
+    /**
+     * No source keyframe may be farther than this, metres.
+     */
+    public var maxBaselineM: Double
+    /**
+     * No source keyframe may be older than this, seconds.
+     */
+    public var maxAgeS: Double
+    /**
+     * Fuse the multi-view depth with the mono depth (the fusion model); false:
+     * the multi-view depth alone where it runs.
+     */
+    public var fuse: Bool
+
+    // Default memberwise initializers are never public by default, so we
+    // declare one manually.
+    public init(
+        /**
+         * The farthest source keyframe must be at least this far from the keyframe, metres.
+         */minBaselineM: Double, 
+        /**
+         * No source keyframe may be farther than this, metres.
+         */maxBaselineM: Double, 
+        /**
+         * No source keyframe may be older than this, seconds.
+         */maxAgeS: Double, 
+        /**
+         * Fuse the multi-view depth with the mono depth (the fusion model); false:
+         * the multi-view depth alone where it runs.
+         */fuse: Bool) {
+        self.minBaselineM = minBaselineM
+        self.maxBaselineM = maxBaselineM
+        self.maxAgeS = maxAgeS
+        self.fuse = fuse
+    }
+
+    
+
+    
+}
+
+#if compiler(>=6)
+extension MultiViewSettings: Sendable {}
+#endif
+
+#if swift(>=5.8)
+@_documentation(visibility: private)
+#endif
+public struct FfiConverterTypeMultiViewSettings: FfiConverterRustBuffer {
+    public static func read(from buf: inout (data: Data, offset: Data.Index)) throws -> MultiViewSettings {
+        return
+            try MultiViewSettings(
+                minBaselineM: FfiConverterDouble.read(from: &buf), 
+                maxBaselineM: FfiConverterDouble.read(from: &buf), 
+                maxAgeS: FfiConverterDouble.read(from: &buf), 
+                fuse: FfiConverterBool.read(from: &buf)
+        )
+    }
+
+    public static func write(_ value: MultiViewSettings, into buf: inout [UInt8]) {
+        FfiConverterDouble.write(value.minBaselineM, into: &buf)
+        FfiConverterDouble.write(value.maxBaselineM, into: &buf)
+        FfiConverterDouble.write(value.maxAgeS, into: &buf)
+        FfiConverterBool.write(value.fuse, into: &buf)
+    }
+}
+
+
+#if swift(>=5.8)
+@_documentation(visibility: private)
+#endif
+public func FfiConverterTypeMultiViewSettings_lift(_ buf: RustBuffer) throws -> MultiViewSettings {
+    return try FfiConverterTypeMultiViewSettings.lift(buf)
+}
+
+#if swift(>=5.8)
+@_documentation(visibility: private)
+#endif
+@Sendable public func FfiConverterTypeMultiViewSettings_lower(_ value: MultiViewSettings) -> RustBuffer {
+    return FfiConverterTypeMultiViewSettings.lower(value)
 }
 
 

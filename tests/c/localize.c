@@ -19,11 +19,11 @@
 
 int main(int argc, char **argv) {
   TestFrames frames;
-  F3locLocalizer *loc = NULL;
-  F3locConfig config;
+  F3locLocalizer *loc = NULL, *alone = NULL;
+  F3locConfig config, bad_config;
   F3locEstimate est;
   F3locStatus s;
-  uint32_t i, within = 0, fused = 0;
+  uint32_t i, within = 0, fused = 0, early_fused = 0, alone_fused = 0, differ = 0;
   int loops = argc > 3 ? atoi(argv[3]) : 0;
   CHECK(argc >= 3, "usage: localize MAP_YAML FRAMES_FILE [LOOPS]");
   CHECK(read_frames(argv[2], &frames) == 0, "cannot read %s", argv[2]);
@@ -44,8 +44,21 @@ int main(int argc, char **argv) {
 
   CHECK(f3loc_config_default(&config) == F3LOC_STATUS_OK, "config");
   config.threads = 1;
+  CHECK(config.motion_noise.trans_floor_m > 0.0 && config.multi_view.fuse == 1, "defaults");
+  /* A negative motion noise is refused. */
+  bad_config = config;
+  bad_config.motion_noise.alpha3 = -0.1;
+  s = f3loc_localizer_create(argv[1], &bad_config, &loc);
+  CHECK(s == F3LOC_STATUS_INVALID_ARGUMENT && loc == NULL, "negative noise gave %d", (int)s);
+  CHECK(strstr(f3loc_last_error(), "noise") != NULL, "message: %s", f3loc_last_error());
   s = f3loc_localizer_create(argv[1], &config, &loc);
   CHECK(s == F3LOC_STATUS_OK && loc != NULL, "create: %s", f3loc_last_error());
+  /* A twin that takes the multi-view depth alone (no fusion), fed the first
+   * frames: the same estimates until the multi-view model first runs. */
+  bad_config = config;
+  bad_config.multi_view.fuse = 0;
+  s = f3loc_localizer_create(argv[1], &bad_config, &alone);
+  CHECK(s == F3LOC_STATUS_OK && alone != NULL, "create: %s", f3loc_last_error());
   CHECK(f3loc_localizer_estimate(loc, &est) == F3LOC_STATUS_INVALID_ARGUMENT, "estimate before any frame");
 
   for (i = 0; i < frames.count; i++) {
@@ -82,6 +95,18 @@ int main(int argc, char **argv) {
     }
     CHECK(!est.fused || est.keyframe, "frame %u: fused but not a keyframe", i);
     fused += est.fused;
+    if (i < 40) {
+      F3locEstimate e2;
+      s = f3loc_localizer_push_frame(alone, fr->t, &img, &k, fr->gravity, &d, &e2);
+      CHECK(s == F3LOC_STATUS_OK, "frame %u: %s", i, f3loc_localizer_last_error(alone));
+      CHECK(e2.fused == est.fused, "frame %u: the multi-view model ran in one twin only", i);
+      early_fused += est.fused;
+      alone_fused += e2.fused;
+      if (early_fused == 0)
+        CHECK(e2.x == est.x && e2.y == est.y && e2.yaw == est.yaw, "frame %u: twins differ before the multi-view model ran", i);
+      else
+        differ += e2.x != est.x || e2.y != est.y || e2.yaw != est.yaw;
+    }
     if (est.keyframe && i % 20 == 0)
       printf("frame %3u: x %.2f y %.2f yaw %.2f +-%.2f m state %d %s\n", i, est.x, est.y, est.yaw,
              est.horizontal_accuracy_m, (int)est.state, f3loc_reason_hint(est.reason));
@@ -90,6 +115,9 @@ int main(int argc, char **argv) {
   printf("final: x %.2f y %.2f, state %d; %u of the last 10 frames within 1 m; %u fused keyframes\n", est.x, est.y,
          (int)est.state, within, fused);
   CHECK(fused > 0, "the bundled models never fused mono and multi-view");
+  CHECK(early_fused > 0 && alone_fused == early_fused && differ > 0,
+        "multi_view.fuse = 0: %u multi-view keyframes, %u with fusion, %u estimates differ", alone_fused, early_fused, differ);
+  f3loc_localizer_destroy(alone);
   CHECK(f3loc_localizer_reset(loc) == F3LOC_STATUS_OK, "reset");
   f3loc_localizer_destroy(loc);
   f3loc_localizer_destroy(NULL);

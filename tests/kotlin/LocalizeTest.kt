@@ -45,7 +45,20 @@ fun main(args: Array<String>) {
     } catch (e: LocalizerException.Io) {
         println("missing map: ${e.message}")
     }
+    // A negative motion noise is refused.
+    try {
+        FloorplanLocalizer(args[0], settings.copy(motionNoise = settings.motionNoise.copy(alpha3 = -0.1)))
+        error("a negative motion noise was accepted")
+    } catch (e: LocalizerException.InvalidArgument) {
+        check(e.message!!.contains("noise")) { "message: ${e.message}" }
+    }
+    check(settings.multiView.fuse && settings.motionNoise.transFloorM > 0.0)
     val loc = FloorplanLocalizer(args[0], settings)
+    // A twin that takes the multi-view depth alone (no fusion), fed the first
+    // frames: the same estimates until the multi-view model first runs.
+    val alone = FloorplanLocalizer(args[0], settings.copy(multiView = settings.multiView.copy(fuse = false)))
+    var earlyFused = 0
+    var differ = 0
     val rec = Recorder()
     loc.setListener(rec)
     check(loc.estimate() == null)
@@ -73,6 +86,16 @@ fun main(args: Array<String>) {
         if (i + 10 >= count && Math.hypot(e.x - truth[0], e.y - truth[1]) <= 1.0) within++
         check(!e.fused || e.keyframe) { "frame $i: fused but not a keyframe" }
         if (e.fused) fused++
+        if (i < 40) {
+            val e2 = alone.pushFrame(t, img, g[0], g[1], g[2], motion)
+            check(e2.fused == e.fused) { "frame $i: the multi-view model ran in one twin only" }
+            if (e.fused) earlyFused++
+            if (earlyFused == 0) {
+                check(e2.x == e.x && e2.y == e.y && e2.yaw == e.yaw) { "frame $i: twins differ before the multi-view model ran" }
+            } else if (e2.x != e.x || e2.y != e.y || e2.yaw != e.yaw) {
+                differ++
+            }
+        }
         if (e.keyframe && i % 40 == 0) println("frame $i: x ${"%.2f".format(e.x)} y ${"%.2f".format(e.y)} ${e.state} ${e.hint}")
     }
     check(rec.firstTracking.await(10, TimeUnit.SECONDS)) { "the listener never heard of tracking" }
@@ -80,6 +103,8 @@ fun main(args: Array<String>) {
     println("Kotlin: $within of the last 10 frames within 1 m; listener: ${rec.estimates.get()} estimates, ${rec.changes.get()} state changes, off the caller's thread: ${rec.offCallerThread}")
     loc.setListener(null)
     loc.close()
+    alone.close()
+    check(earlyFused > 0 && differ > 0) { "multiView.fuse = false: $earlyFused multi-view keyframes, $differ estimates differ" }
     check(refused) { "NaN gravity was not refused" }
     check(rec.offCallerThread) { "the listener ran on the caller's thread" }
     check(rec.estimates.get() > 0 && rec.changes.get() > 0)

@@ -2379,6 +2379,16 @@ data class LocalizerSettings (
      * With [`DoorHandling::Prior`]: the prior probability, in [0, 1], that a door is closed.
      */
     var `doorPriorClosed`: kotlin.Double
+    , 
+    /**
+     * The transition's motion noise.
+     */
+    var `motionNoise`: MotionNoiseSettings
+    , 
+    /**
+     * When the multi-view model runs.
+     */
+    var `multiView`: MultiViewSettings
     
 ){
     
@@ -2404,6 +2414,8 @@ public object FfiConverterTypeLocalizerSettings: FfiConverterRustBuffer<Localize
             FfiConverterDouble.read(buf),
             FfiConverterTypeDoorHandling.read(buf),
             FfiConverterDouble.read(buf),
+            FfiConverterTypeMotionNoiseSettings.read(buf),
+            FfiConverterTypeMultiViewSettings.read(buf),
         )
     }
 
@@ -2416,7 +2428,9 @@ public object FfiConverterTypeLocalizerSettings: FfiConverterRustBuffer<Localize
             FfiConverterDouble.allocationSize(value.`keyframeRotationRad`) +
             FfiConverterDouble.allocationSize(value.`keyframeIntervalS`) +
             FfiConverterTypeDoorHandling.allocationSize(value.`doorModel`) +
-            FfiConverterDouble.allocationSize(value.`doorPriorClosed`)
+            FfiConverterDouble.allocationSize(value.`doorPriorClosed`) +
+            FfiConverterTypeMotionNoiseSettings.allocationSize(value.`motionNoise`) +
+            FfiConverterTypeMultiViewSettings.allocationSize(value.`multiView`)
     )
 
     override fun write(value: LocalizerSettings, buf: ByteBuffer) {
@@ -2429,6 +2443,8 @@ public object FfiConverterTypeLocalizerSettings: FfiConverterRustBuffer<Localize
             FfiConverterDouble.write(value.`keyframeIntervalS`, buf)
             FfiConverterTypeDoorHandling.write(value.`doorModel`, buf)
             FfiConverterDouble.write(value.`doorPriorClosed`, buf)
+            FfiConverterTypeMotionNoiseSettings.write(value.`motionNoise`, buf)
+            FfiConverterTypeMultiViewSettings.write(value.`multiView`, buf)
     }
 }
 
@@ -2499,8 +2515,9 @@ data class LocationEstimate (
     var `keyframe`: kotlin.Boolean
     , 
     /**
-     * Whether this keyframe's depth came from the fused mono + multi-view
-     * observation (false: the mono model alone, or not a keyframe).
+     * Whether this keyframe's depth came from the multi-view model: fused
+     * with the mono depth, or alone when `MultiViewSettings::fuse` is false
+     * (false: the mono model alone, or not a keyframe).
      */
     var `fused`: kotlin.Boolean
     , 
@@ -2573,6 +2590,153 @@ public object FfiConverterTypeLocationEstimate: FfiConverterRustBuffer<LocationE
             FfiConverterBoolean.write(value.`keyframe`, buf)
             FfiConverterBoolean.write(value.`fused`, buf)
             FfiConverterSequenceTypeCandidate.write(value.`candidates`, buf)
+    }
+}
+
+
+
+/**
+ * Motion noise of the transition between keyframes (AMCL's odometry model):
+ * standard deviations that grow with the distance travelled and the angle
+ * turned, added in quadrature to a floor; see `f3loc::MotionNoise`. Negative
+ * or non-finite values are refused.
+ */
+data class MotionNoiseSettings (
+    /**
+     * Translation σ added at every motion update, metres.
+     */
+    var `transFloorM`: kotlin.Double
+    , 
+    /**
+     * Rotation σ added at every motion update, radians.
+     */
+    var `rotFloorRad`: kotlin.Double
+    , 
+    /**
+     * Rotation σ per radian turned (AMCL's `alpha1`), rad / rad.
+     */
+    var `alpha1`: kotlin.Double
+    , 
+    /**
+     * Rotation σ per metre travelled (AMCL's `alpha2`), rad / m.
+     */
+    var `alpha2`: kotlin.Double
+    , 
+    /**
+     * Translation σ per metre travelled (AMCL's `alpha3`), m / m.
+     */
+    var `alpha3`: kotlin.Double
+    , 
+    /**
+     * Translation σ per radian turned (AMCL's `alpha4`), m / rad.
+     */
+    var `alpha4`: kotlin.Double
+    
+){
+    
+
+    
+
+    
+    companion object
+}
+
+/**
+ * @suppress
+ */
+public object FfiConverterTypeMotionNoiseSettings: FfiConverterRustBuffer<MotionNoiseSettings> {
+    override fun read(buf: ByteBuffer): MotionNoiseSettings {
+        return MotionNoiseSettings(
+            FfiConverterDouble.read(buf),
+            FfiConverterDouble.read(buf),
+            FfiConverterDouble.read(buf),
+            FfiConverterDouble.read(buf),
+            FfiConverterDouble.read(buf),
+            FfiConverterDouble.read(buf),
+        )
+    }
+
+    override fun allocationSize(value: MotionNoiseSettings) = (
+            FfiConverterDouble.allocationSize(value.`transFloorM`) +
+            FfiConverterDouble.allocationSize(value.`rotFloorRad`) +
+            FfiConverterDouble.allocationSize(value.`alpha1`) +
+            FfiConverterDouble.allocationSize(value.`alpha2`) +
+            FfiConverterDouble.allocationSize(value.`alpha3`) +
+            FfiConverterDouble.allocationSize(value.`alpha4`)
+    )
+
+    override fun write(value: MotionNoiseSettings, buf: ByteBuffer) {
+            FfiConverterDouble.write(value.`transFloorM`, buf)
+            FfiConverterDouble.write(value.`rotFloorRad`, buf)
+            FfiConverterDouble.write(value.`alpha1`, buf)
+            FfiConverterDouble.write(value.`alpha2`, buf)
+            FfiConverterDouble.write(value.`alpha3`, buf)
+            FfiConverterDouble.write(value.`alpha4`, buf)
+    }
+}
+
+
+
+/**
+ * When the multi-view model runs (with the full observation model); see
+ * `f3loc::MultiViewPolicy`.
+ */
+data class MultiViewSettings (
+    /**
+     * The farthest source keyframe must be at least this far from the keyframe, metres.
+     */
+    var `minBaselineM`: kotlin.Double
+    , 
+    /**
+     * No source keyframe may be farther than this, metres.
+     */
+    var `maxBaselineM`: kotlin.Double
+    , 
+    /**
+     * No source keyframe may be older than this, seconds.
+     */
+    var `maxAgeS`: kotlin.Double
+    , 
+    /**
+     * Fuse the multi-view depth with the mono depth (the fusion model); false:
+     * the multi-view depth alone where it runs.
+     */
+    var `fuse`: kotlin.Boolean
+    
+){
+    
+
+    
+
+    
+    companion object
+}
+
+/**
+ * @suppress
+ */
+public object FfiConverterTypeMultiViewSettings: FfiConverterRustBuffer<MultiViewSettings> {
+    override fun read(buf: ByteBuffer): MultiViewSettings {
+        return MultiViewSettings(
+            FfiConverterDouble.read(buf),
+            FfiConverterDouble.read(buf),
+            FfiConverterDouble.read(buf),
+            FfiConverterBoolean.read(buf),
+        )
+    }
+
+    override fun allocationSize(value: MultiViewSettings) = (
+            FfiConverterDouble.allocationSize(value.`minBaselineM`) +
+            FfiConverterDouble.allocationSize(value.`maxBaselineM`) +
+            FfiConverterDouble.allocationSize(value.`maxAgeS`) +
+            FfiConverterBoolean.allocationSize(value.`fuse`)
+    )
+
+    override fun write(value: MultiViewSettings, buf: ByteBuffer) {
+            FfiConverterDouble.write(value.`minBaselineM`, buf)
+            FfiConverterDouble.write(value.`maxBaselineM`, buf)
+            FfiConverterDouble.write(value.`maxAgeS`, buf)
+            FfiConverterBoolean.write(value.`fuse`, buf)
     }
 }
 
