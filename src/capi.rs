@@ -255,6 +255,37 @@ pub struct F3locMultiViewPolicy {
     pub fuse: u8,
 }
 
+mirror_from!(crate::MotionNoise, F3locMotionNoise, {
+    trans_floor_m,
+    rot_floor_rad,
+    alpha1,
+    alpha2,
+    alpha3,
+    alpha4,
+});
+
+impl From<crate::MultiViewPolicy> for F3locMultiViewPolicy {
+    fn from(p: crate::MultiViewPolicy) -> Self {
+        F3locMultiViewPolicy {
+            min_baseline_m: p.min_baseline_m,
+            max_baseline_m: p.max_baseline_m,
+            max_age_s: p.max_age_s,
+            fuse: p.fuse as u8,
+        }
+    }
+}
+
+impl From<F3locMultiViewPolicy> for crate::MultiViewPolicy {
+    fn from(p: F3locMultiViewPolicy) -> Self {
+        crate::MultiViewPolicy {
+            min_baseline_m: p.min_baseline_m,
+            max_baseline_m: p.max_baseline_m,
+            max_age_s: p.max_age_s,
+            fuse: p.fuse != 0,
+        }
+    }
+}
+
 /// Settings of a localizer; `f3loc_config_default` fills the defaults.
 /// Later versions append fields: always fill the struct with
 /// `f3loc_config_default` of the library it is passed to, then change fields.
@@ -470,7 +501,6 @@ pub unsafe extern "C" fn f3loc_config_default(config: *mut F3locConfig) -> F3loc
     let n = d
         .motion_noise()
         .unwrap_or(crate::localizer::DEFAULT_MOTION_NOISE);
-    let mv = d.multi_view_policy;
     unsafe {
         *config = F3locConfig {
             model_path: std::ptr::null(),
@@ -482,20 +512,8 @@ pub unsafe extern "C" fn f3loc_config_default(config: *mut F3locConfig) -> F3loc
             keyframe_interval_s: d.keyframes.max_interval_s,
             door_model: F3locDoorModel::F3locDoorModelBestOf as u32,
             door_prior_closed: 0.5,
-            motion_noise: F3locMotionNoise {
-                trans_floor_m: n.trans_floor_m,
-                rot_floor_rad: n.rot_floor_rad,
-                alpha1: n.alpha1,
-                alpha2: n.alpha2,
-                alpha3: n.alpha3,
-                alpha4: n.alpha4,
-            },
-            multi_view: F3locMultiViewPolicy {
-                min_baseline_m: mv.min_baseline_m,
-                max_baseline_m: mv.max_baseline_m,
-                max_age_s: mv.max_age_s,
-                fuse: mv.fuse as u8,
-            },
+            motion_noise: n.into(),
+            multi_view: d.multi_view_policy.into(),
         }
     };
     F3locStatus::F3locStatusOk
@@ -542,22 +560,8 @@ pub unsafe extern "C" fn f3loc_localizer_create(
         cfg.keyframes.min_distance_m = c.keyframe_distance_m;
         cfg.keyframes.min_rotation_rad = c.keyframe_rotation_rad;
         cfg.keyframes.max_interval_s = c.keyframe_interval_s;
-        let n = c.motion_noise;
-        cfg.set_motion_noise(crate::MotionNoise {
-            trans_floor_m: n.trans_floor_m,
-            rot_floor_rad: n.rot_floor_rad,
-            alpha1: n.alpha1,
-            alpha2: n.alpha2,
-            alpha3: n.alpha3,
-            alpha4: n.alpha4,
-        });
-        let mv = c.multi_view;
-        cfg.multi_view_policy = crate::MultiViewPolicy {
-            min_baseline_m: mv.min_baseline_m,
-            max_baseline_m: mv.max_baseline_m,
-            max_age_s: mv.max_age_s,
-            fuse: mv.fuse != 0,
-        };
+        cfg.set_motion_noise(c.motion_noise.into());
+        cfg.multi_view_policy = c.multi_view.into();
     }
     create(map_yaml, cfg, out)
 }

@@ -45,6 +45,27 @@
 
 #![warn(missing_docs)]
 
+/// `From` both ways between a core struct and its FFI mirror with the same
+/// field names and types: `mirror_from!(crate::MotionNoise, F3locMotionNoise,
+/// { trans_floor_m, … })`. The conversions destructure, so a field added to
+/// either side without the other fails to compile.
+macro_rules! mirror_from {
+    ($a:path, $b:ident, { $($f:ident),+ $(,)? }) => {
+        impl From<$a> for $b {
+            fn from(v: $a) -> Self {
+                let $a { $($f),+ } = v;
+                $b { $($f),+ }
+            }
+        }
+        impl From<$b> for $a {
+            fn from(v: $b) -> Self {
+                let $b { $($f),+ } = v;
+                $a { $($f),+ }
+            }
+        }
+    };
+}
+
 pub mod bench;
 pub mod camera;
 pub mod capi;

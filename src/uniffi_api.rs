@@ -143,6 +143,22 @@ pub struct MultiViewSettings {
     pub fuse: bool,
 }
 
+mirror_from!(crate::MotionNoise, MotionNoiseSettings, {
+    trans_floor_m,
+    rot_floor_rad,
+    alpha1,
+    alpha2,
+    alpha3,
+    alpha4,
+});
+
+mirror_from!(crate::MultiViewPolicy, MultiViewSettings, {
+    min_baseline_m,
+    max_baseline_m,
+    max_age_s,
+    fuse,
+});
+
 /// How the likelihood treats a floorplan's doors (no effect on a map without a
 /// door layer); see `f3loc::DoorModel`.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, uniffi::Enum)]
@@ -169,25 +185,11 @@ pub fn default_settings() -> LocalizerSettings {
         keyframe_interval_s: d.keyframes.max_interval_s,
         door_model: DoorHandling::BestOf,
         door_prior_closed: 0.5,
-        motion_noise: {
-            let n = d
-                .motion_noise()
-                .unwrap_or(crate::localizer::DEFAULT_MOTION_NOISE);
-            MotionNoiseSettings {
-                trans_floor_m: n.trans_floor_m,
-                rot_floor_rad: n.rot_floor_rad,
-                alpha1: n.alpha1,
-                alpha2: n.alpha2,
-                alpha3: n.alpha3,
-                alpha4: n.alpha4,
-            }
-        },
-        multi_view: MultiViewSettings {
-            min_baseline_m: d.multi_view_policy.min_baseline_m,
-            max_baseline_m: d.multi_view_policy.max_baseline_m,
-            max_age_s: d.multi_view_policy.max_age_s,
-            fuse: d.multi_view_policy.fuse,
-        },
+        motion_noise: d
+            .motion_noise()
+            .unwrap_or(crate::localizer::DEFAULT_MOTION_NOISE)
+            .into(),
+        multi_view: d.multi_view_policy.into(),
     }
 }
 
@@ -521,22 +523,8 @@ impl FloorplanLocalizer {
                     p_closed: settings.door_prior_closed,
                 },
             };
-            let n = settings.motion_noise;
-            cfg.set_motion_noise(crate::MotionNoise {
-                trans_floor_m: n.trans_floor_m,
-                rot_floor_rad: n.rot_floor_rad,
-                alpha1: n.alpha1,
-                alpha2: n.alpha2,
-                alpha3: n.alpha3,
-                alpha4: n.alpha4,
-            });
-            let mv = settings.multi_view;
-            cfg.multi_view_policy = crate::MultiViewPolicy {
-                min_baseline_m: mv.min_baseline_m,
-                max_baseline_m: mv.max_baseline_m,
-                max_age_s: mv.max_age_s,
-                fuse: mv.fuse,
-            };
+            cfg.set_motion_noise(settings.motion_noise.into());
+            cfg.multi_view_policy = settings.multi_view.into();
             let inner = crate::Localizer::from_map_file(&map_yaml, cfg)?;
             Ok(Arc::new(FloorplanLocalizer {
                 inner,

@@ -314,9 +314,10 @@ fn door_distances_survive_the_cache_and_corruption_is_caught() {
     assert!(Desdf::load_cache(&path, &MemoryBudget::default()).is_err());
 }
 
-#[test]
-fn the_simulator_closes_doors_and_its_ground_truth_says_which() {
-    let layout = f3loc::layout::generate(
+/// The generated 16 × 12 m layout of seed 40000 (8 doors), the door
+/// evaluation set's first.
+fn door_layout() -> f3loc::layout::Layout {
+    f3loc::layout::generate(
         &f3loc::layout::LayoutParams {
             width_m: 16.0,
             height_m: 12.0,
@@ -324,7 +325,12 @@ fn the_simulator_closes_doors_and_its_ground_truth_says_which() {
         },
         40_000,
     )
-    .unwrap();
+    .unwrap()
+}
+
+#[test]
+fn the_simulator_closes_doors_and_its_ground_truth_says_which() {
+    let layout = door_layout();
     let map = layout.floorplan;
     assert_eq!(map.door_count(), layout.doors.len());
     let dir = tempfile::tempdir().unwrap();
@@ -381,15 +387,7 @@ fn the_simulator_closes_doors_and_its_ground_truth_says_which() {
 
 #[test]
 fn a_walk_that_keeps_its_doors_open_is_the_open_walk_with_other_doors_closed() {
-    let layout = f3loc::layout::generate(
-        &f3loc::layout::LayoutParams {
-            width_m: 16.0,
-            height_m: 12.0,
-            ..Default::default()
-        },
-        40_000,
-    )
-    .unwrap();
+    let layout = door_layout();
     let map = layout.floorplan;
     let record = |closed: f64, keep: bool| {
         let dir = tempfile::tempdir().unwrap();
@@ -464,15 +462,7 @@ fn a_walk_that_keeps_its_doors_open_is_the_open_walk_with_other_doors_closed() {
 
 #[test]
 fn the_door_oracle_draws_the_recorded_closed_doors_into_the_plan() {
-    let layout = f3loc::layout::generate(
-        &f3loc::layout::LayoutParams {
-            width_m: 16.0,
-            height_m: 12.0,
-            ..Default::default()
-        },
-        40_000,
-    )
-    .unwrap();
+    let layout = door_layout();
     let map = layout.floorplan;
     let dir = tempfile::tempdir().unwrap();
     let cfg = f3loc::sim::SimConfig {
