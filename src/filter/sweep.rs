@@ -339,3 +339,92 @@ impl HistogramFilter {
         (per_band.into_iter().flatten().collect(), wout)
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// `XPass::run` against the convolution written out: every kernel
+    /// placement (shifts left and right of zero, all on one side, one tap),
+    /// windows at the row's ends and inside it, narrower than the kernel and
+    /// wider, with the stale scratch of earlier calls left in place.
+    #[test]
+    fn x_pass_equals_the_convolution_written_out() {
+        let cols = 90;
+        let row: Vec<f32> = (0..cols).map(|c| 1.0 + ((c * 37) % 11) as f32).collect();
+        let kernels = [
+            Kernel {
+                start: -3,
+                taps: vec![0.1, 0.2, 0.4, 0.2, 0.1, 0.05, 0.02],
+            },
+            Kernel {
+                start: 2,
+                taps: vec![0.3, 0.5, 0.2],
+            },
+            Kernel {
+                start: -4,
+                taps: vec![0.6, 0.4],
+            },
+            Kernel {
+                start: 0,
+                taps: vec![1.0],
+            },
+            Kernel {
+                start: -1,
+                taps: (0..19).map(|t| 0.01 * (t + 1) as f32).collect(),
+            },
+        ];
+        let rx = kernels.iter().map(|k| k.reach()).max().unwrap() as usize;
+        for (c0, c1) in [
+            (0, cols),
+            (0, 5),
+            (85, 90),
+            (30, 33),
+            (20, 70),
+            (10, 11),
+            (3, 80),
+        ] {
+            let win = Window {
+                r0: 0,
+                r1: 1,
+                c0,
+                c1,
+            };
+            let wout = win.grow(0, rx, 1, cols);
+            let xp = XPass {
+                kx: &kernels,
+                win,
+                wout,
+                pad: 2 * rx + 1,
+                scale: 0.5,
+            };
+            let mut padded = vec![0f32; xp.padded_len()];
+            for round in 0..2 {
+                for (o, k) in kernels.iter().enumerate() {
+                    let mut dst = vec![f32::NAN; wout.c1 - wout.c0];
+                    xp.run(o, &row, &mut padded, &mut dst);
+                    for (j, got) in dst.iter().enumerate() {
+                        let c = (wout.c0 + j) as i64;
+                        let want: f32 = k
+                            .taps
+                            .iter()
+                            .enumerate()
+                            .map(|(t, w)| {
+                                let src = c - (k.start + t as i64);
+                                if src >= c0 as i64 && src < c1 as i64 {
+                                    w * 0.5 * row[src as usize]
+                                } else {
+                                    0.0
+                                }
+                            })
+                            .sum();
+                        assert!(
+                            (got - want).abs() <= 1e-5 * want.abs().max(1.0),
+                            "window {c0}..{c1}, kernel {o}, round {round}, column {c}: {got} against {want}"
+                        );
+                    }
+                }
+            }
+        }
+    }
+}
