@@ -1190,7 +1190,7 @@ pub fn record(
     // Doors the walk passes (a door cell within 0.6 m of the camera at some
     // frame) stay open; the share of the others closes.
     let mut on_path = vec![false; door_centres.len()];
-    if let (true, Some(open)) = (!door_centres.is_empty(), open_scene.as_ref()) {
+    if let Some(open) = open_scene.as_ref().filter(|_| !door_centres.is_empty()) {
         let (mut dry, mut dry_rng) = (walker.clone(), rng.clone());
         let res = map.resolution();
         for i in 0..cfg.frames {
