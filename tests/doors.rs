@@ -328,22 +328,42 @@ fn door_layout() -> f3loc::layout::Layout {
     .unwrap()
 }
 
-#[test]
-fn the_simulator_closes_doors_and_its_ground_truth_says_which() {
-    let layout = door_layout();
-    let map = layout.floorplan;
-    assert_eq!(map.door_count(), layout.doors.len());
+/// The doors a simulated frame's ground truth lists as closed.
+fn closed_doors(f: &f3loc::recording::Frame) -> Vec<usize> {
+    f.labels.as_ref().unwrap()["doors_closed"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|d| d.as_u64().unwrap() as usize)
+        .collect()
+}
+
+/// A walk of `frames` 64 × 48 frames (seed 5) through `map` with half its
+/// doors closed, in a temporary directory.
+fn half_closed_walk(
+    map: &Floorplan,
+    frames: usize,
+) -> (tempfile::TempDir, f3loc::recording::Recording) {
     let dir = tempfile::tempdir().unwrap();
     let cfg = f3loc::sim::SimConfig {
         seed: 5,
-        frames: 6,
+        frames,
         width: 64,
         height: 48,
         doors_closed: 0.5,
         ..Default::default()
     };
-    f3loc::sim::record(&map, &cfg, dir.path()).unwrap();
+    f3loc::sim::record(map, &cfg, dir.path()).unwrap();
     let rec = f3loc::recording::Recording::open(dir.path()).unwrap();
+    (dir, rec)
+}
+
+#[test]
+fn the_simulator_closes_doors_and_its_ground_truth_says_which() {
+    let layout = door_layout();
+    let map = layout.floorplan;
+    assert_eq!(map.door_count(), layout.doors.len());
+    let (dir, rec) = half_closed_walk(&map, 6);
     // The floorplan the recording carries has its doors open, as drawn.
     let carried =
         Floorplan::from_yaml(dir.path().join("map/map.yaml"), &MemoryBudget::default()).unwrap();
@@ -351,11 +371,10 @@ fn the_simulator_closes_doors_and_its_ground_truth_says_which() {
     let mut n = 0;
     for f in rec.frames().unwrap() {
         let f = f.unwrap();
-        let closed = f.labels.as_ref().unwrap()["doors_closed"]
-            .as_array()
-            .unwrap()
-            .len();
-        assert_eq!(closed, (map.door_count() as f64 * 0.5).round() as usize);
+        assert_eq!(
+            closed_doors(&f).len(),
+            (map.door_count() as f64 * 0.5).round() as usize
+        );
         n += 1;
     }
     assert_eq!(n, 6);
@@ -426,12 +445,7 @@ fn a_walk_that_keeps_its_doors_open_is_the_open_walk_with_other_doors_closed() {
         assert_eq!(a.vio, b.vio);
     }
     // …with every door it does not pass closed, and none it passes.
-    let closed: Vec<usize> = kept[0].labels.as_ref().unwrap()["doors_closed"]
-        .as_array()
-        .unwrap()
-        .iter()
-        .map(|d| d.as_u64().unwrap() as usize)
-        .collect();
+    let closed = closed_doors(&kept[0]);
     let cells = map.door_cells();
     // (A door cell within 0.6 m of the camera, the centre of a cell of
     // 0.1 m within 0.65 m.)
@@ -453,35 +467,15 @@ fn a_walk_that_keeps_its_doors_open_is_the_open_walk_with_other_doors_closed() {
     }
     assert!(!closed.is_empty() && closed.len() < map.door_count());
     // Without the option every door closes and the walk steers around them.
-    let all = confined[0].labels.as_ref().unwrap()["doors_closed"]
-        .as_array()
-        .unwrap()
-        .len();
-    assert_eq!(all, map.door_count());
+    assert_eq!(closed_doors(&confined[0]).len(), map.door_count());
 }
 
 #[test]
 fn the_door_oracle_draws_the_recorded_closed_doors_into_the_plan() {
     let layout = door_layout();
     let map = layout.floorplan;
-    let dir = tempfile::tempdir().unwrap();
-    let cfg = f3loc::sim::SimConfig {
-        seed: 5,
-        frames: 3,
-        width: 64,
-        height: 48,
-        doors_closed: 0.5,
-        ..Default::default()
-    };
-    f3loc::sim::record(&map, &cfg, dir.path()).unwrap();
-    let rec = f3loc::recording::Recording::open(dir.path()).unwrap();
-    let first = rec.frames().unwrap().next().unwrap().unwrap();
-    let closed: Vec<usize> = first.labels.as_ref().unwrap()["doors_closed"]
-        .as_array()
-        .unwrap()
-        .iter()
-        .map(|d| d.as_u64().unwrap() as usize)
-        .collect();
+    let (dir, rec) = half_closed_walk(&map, 3);
+    let closed = closed_doors(&rec.frames().unwrap().next().unwrap().unwrap());
     assert!(!closed.is_empty());
     let plan = f3loc::replay::floorplan_as_recorded(&map, &rec).unwrap();
     let mut walled = 0;
