@@ -1179,13 +1179,13 @@ pub fn record(
         let (u1, u2): (f64, f64) = (rng.random_range(1e-12..1.0), rng.random_range(0.0..1.0));
         (-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos()
     };
-    // Per frame, the sensors draw 5 normal deviates (gravity 3, VIO 2) and
-    // one exposure after the motion: a dry run draws the same to stay in step.
-    let sensor_draws = |rng: &mut rand_pcg::Pcg64| {
-        for _ in 0..5 {
-            gauss(rng);
-        }
-        rng.random_range(0.7..1.3)
+    // A frame's sensor noise, drawn in one go after its motion (so that a dry
+    // run of the walk stays in step): gravity (3 standard normal deviates),
+    // the VIO translation (forward, left) and the exposure.
+    let sensor_noise = |rng: &mut rand_pcg::Pcg64| -> ([f64; 3], [f64; 2], f32) {
+        let g = [gauss(rng), gauss(rng), gauss(rng)];
+        let v = [gauss(rng), gauss(rng)];
+        (g, v, rng.random_range(0.7f32..1.3))
     };
     // Doors the walk passes (a door cell within 0.6 m of the camera at some
     // frame) stay open; the share of the others closes.
@@ -1195,7 +1195,7 @@ pub fn record(
         let res = map.resolution();
         for i in 0..cfg.frames {
             dry.advance(&mut dry_rng, open, i as f64 * dt, dt);
-            sensor_draws(&mut dry_rng);
+            sensor_noise(&mut dry_rng);
             for (d, cells) in door_cells.iter().enumerate() {
                 on_path[d] = on_path[d]
                     || cells.iter().any(|k| {
@@ -1236,18 +1236,19 @@ pub fn record(
             roll: rp * (0.6 * (t * 0.7 + ph_r).sin() + 0.4 * (t * 1.9).cos()),
         };
         // Sensors.
+        let (g_noise, v_noise, exposure) = sensor_noise(&mut rng);
         let g = pose.gravity_in_camera();
         let gravity = [
-            g[0] + cfg.gravity_noise * gauss(&mut rng),
-            g[1] + cfg.gravity_noise * gauss(&mut rng),
-            g[2] + cfg.gravity_noise * gauss(&mut rng),
+            g[0] + cfg.gravity_noise * g_noise[0],
+            g[1] + cfg.gravity_noise * g_noise[1],
+            g[2] + cfg.gravity_noise * g_noise[2],
         ];
         let truth = Pose2::new(x, y, yaw);
         let m = last_truth.motion_to(&truth);
         let ns = cfg.vio_noise * dt.sqrt();
         let mv = Motion2::new(
-            m.forward * cfg.vio_scale + ns * gauss(&mut rng),
-            m.left * cfg.vio_scale + ns * gauss(&mut rng),
+            m.forward * cfg.vio_scale + ns * v_noise[0],
+            m.left * cfg.vio_scale + ns * v_noise[1],
             m.yaw + cfg.vio_yaw_drift * dt,
         );
         vio = if i == 0 { offset } else { vio.compose(&mv) };
@@ -1258,7 +1259,7 @@ pub fn record(
             yaw: vio.yaw,
             ..pose
         });
-        let mut img = scene.render(&pose, &k, rng.random_range(0.7..1.3), 0.015, i as u64);
+        let mut img = scene.render(&pose, &k, exposure, 0.015, i as u64);
         // Motion blur of a 1/60 s exposure: turning smears the image sideways.
         let blur_px = (dyaw.abs() / dt * k.fx / 60.0).round() as usize;
         motion_blur_horizontal(&mut img, blur_px);
