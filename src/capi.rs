@@ -266,11 +266,18 @@ mirror_from!(crate::MotionNoise, F3locMotionNoise, {
 
 impl From<crate::MultiViewPolicy> for F3locMultiViewPolicy {
     fn from(p: crate::MultiViewPolicy) -> Self {
+        // Destructured, as `mirror_from!` does: a new field must be mirrored.
+        let crate::MultiViewPolicy {
+            min_baseline_m,
+            max_baseline_m,
+            max_age_s,
+            fuse,
+        } = p;
         F3locMultiViewPolicy {
-            min_baseline_m: p.min_baseline_m,
-            max_baseline_m: p.max_baseline_m,
-            max_age_s: p.max_age_s,
-            fuse: p.fuse as u8,
+            min_baseline_m,
+            max_baseline_m,
+            max_age_s,
+            fuse: fuse as u8,
         }
     }
 }
