@@ -52,14 +52,14 @@ fn main() {
         );
     }
     // The door-aware row with every ray's plane holding doors.
-    let closed: Vec<f32> = df.iter().map(|v| v * 0.9).collect();
+    let delta: Vec<f32> = df.iter().map(|v| v * -0.1).collect();
     for pen in [[0.0f32, 0.0], [0.0, 0.5]] {
         let t = Instant::now();
         for r in 0..reps {
             let o = r % planes;
             let starts: Vec<usize> = (0..nr).map(|k| ((o + k) % planes) * n).collect();
             f3loc::filter::kernels::likelihood_row_doors(
-                &df, &starts, &closed, &starts, &rays, pen, 0.025, &mut out,
+                &df, &starts, &delta, &starts, &rays, pen, 0.025, &mut out,
             );
             std::hint::black_box(&out);
         }

@@ -113,41 +113,50 @@ fn likelihood_row_impl<T: Sample, const FMA: bool>(
     }
 }
 
-/// The door-aware likelihood row: as `likelihood_row_impl`, except that ray `k`
-/// with `cstarts[k] != usize::MAX` adds `min(|r − d| + pen[0], |r − closed| + pen[1])`
-/// (`closed[cstarts[k] + j]`, the plane's distances with the doors closed,
-/// equal to `d` where no door is in the way). One of the penalties is 0 (as
-/// `DoorModel::penalties` gives) and the other ≥ 0, so where `closed` equals
-/// `d` the term is `|r − d|` exactly: results are bit-identical to
+/// The door-aware likelihood row: as `likelihood_row_impl`, except that ray
+/// `k` with `dstarts[k] != usize::MAX` adds, with `e = r − d` its open
+/// distance's residual and `δ = delta[dstarts[k] + j]` the closed distance
+/// minus the open one (metres; 0 where no door is in the way),
+/// `min(|e| + pen[0], |e − δ| + pen[1])` — or, with `PEN` false (both
+/// penalties 0, the door model `BestOf`), `min(|e|, |e − δ|)`. One of the
+/// penalties is 0 (as `DoorModel::penalties` gives) and the other ≥ 0, so
+/// where `δ = 0` the term is `|e|` exactly: results are bit-identical to
 /// `likelihood_row_impl` away from doors.
 #[inline(always)]
 #[allow(clippy::too_many_arguments)]
-fn likelihood_row_doors_impl<const FMA: bool>(
+fn door_row<const FMA: bool, const PEN: bool>(
     d: &[f32],
     starts: &[usize],
-    closed: &[f32],
-    cstarts: &[usize],
+    delta: &[f32],
+    dstarts: &[usize],
     rays: &[f32],
     pen: [f32; 2],
     inv_lambda: f32,
     out: &mut [f32],
 ) {
     let n = out.len();
-    let v = starts.len().min(rays.len()).min(cstarts.len());
+    let v = starts.len().min(rays.len()).min(dstarts.len());
     for k in 0..v {
         assert!(starts[k] + n <= d.len());
-        assert!(cstarts[k] == usize::MAX || cstarts[k] + n <= closed.len());
+        assert!(dstarts[k] == usize::MAX || dstarts[k] + n <= delta.len());
     }
     let [po, pc] = pen;
+    let term = |e: f32, dl: f32| {
+        if PEN {
+            (e.abs() + po).min((e - dl).abs() + pc)
+        } else {
+            e.abs().min((e - dl).abs())
+        }
+    };
     if n < LANES {
         for j in 0..n {
             let mut a = 0f32;
             for k in 0..v {
-                let e = (rays[k] - d[starts[k] + j]).abs();
-                a += if cstarts[k] != usize::MAX {
-                    (e + po).min((rays[k] - closed[cstarts[k] + j]).abs() + pc)
+                let e = rays[k] - d[starts[k] + j];
+                a += if dstarts[k] != usize::MAX {
+                    term(e, delta[dstarts[k] + j])
                 } else {
-                    e
+                    e.abs()
                 };
             }
             out[j] = fast_exp_impl::<FMA>(-a * inv_lambda);
@@ -161,12 +170,12 @@ fn likelihood_row_doors_impl<const FMA: bool>(
             let r = rays[k];
             // SAFETY: starts[k] + n ≤ d.len() (asserted above) and j0 + LANES ≤ n.
             let p = unsafe { d.get_unchecked(starts[k] + j0..starts[k] + j0 + LANES) };
-            let cs = cstarts[k];
-            if cs != usize::MAX {
-                // SAFETY: cs + n ≤ closed.len() (asserted above).
-                let q = unsafe { closed.get_unchecked(cs + j0..cs + j0 + LANES) };
+            let ds = dstarts[k];
+            if ds != usize::MAX {
+                // SAFETY: ds + n ≤ delta.len() (asserted above).
+                let q = unsafe { delta.get_unchecked(ds + j0..ds + j0 + LANES) };
                 for l in 0..LANES {
-                    acc[l] += ((r - p[l]).abs() + po).min((r - q[l]).abs() + pc);
+                    acc[l] += term(r - p[l], q[l]);
                 }
             } else {
                 for l in 0..LANES {
@@ -185,78 +194,22 @@ fn likelihood_row_doors_impl<const FMA: bool>(
     }
 }
 
-/// The best-of-two likelihood row (the door model `BestOf`): as
-/// `likelihood_row_impl`, except that ray `k` with `mstarts[k] != usize::MAX`
-/// adds the distance from its ray to the nearer of the plane's open and
-/// closed distances `a`, `b`, as `||r − m| − h|` with the midpoint
-/// `m = mh[mstarts[k] + j]` and the half gap `h = mh[mstarts[k] + n + j]`
-/// (`h = 0`, `m = a` exactly where no door is in the way: bit-identical to
-/// `likelihood_row_impl` there). Five operations per ray where the
-/// two-penalty form takes eight.
 #[inline(always)]
-fn likelihood_row_nearest_impl<const FMA: bool>(
+#[allow(clippy::too_many_arguments)]
+fn likelihood_row_doors_impl<const FMA: bool>(
     d: &[f32],
     starts: &[usize],
-    mh: &[f32],
-    mstarts: &[usize],
+    delta: &[f32],
+    dstarts: &[usize],
     rays: &[f32],
+    pen: [f32; 2],
     inv_lambda: f32,
     out: &mut [f32],
 ) {
-    let n = out.len();
-    let v = starts.len().min(rays.len()).min(mstarts.len());
-    for k in 0..v {
-        assert!(starts[k] + n <= d.len());
-        assert!(mstarts[k] == usize::MAX || mstarts[k] + 2 * n <= mh.len());
-    }
-    if n < LANES {
-        for j in 0..n {
-            let mut a = 0f32;
-            for k in 0..v {
-                let ms = mstarts[k];
-                a += if ms != usize::MAX {
-                    ((rays[k] - mh[ms + j]).abs() - mh[ms + n + j]).abs()
-                } else {
-                    (rays[k] - d[starts[k] + j]).abs()
-                };
-            }
-            out[j] = fast_exp_impl::<FMA>(-a * inv_lambda);
-        }
-        return;
-    }
-    let mut j0 = 0;
-    loop {
-        let mut acc = [0f32; LANES];
-        for k in 0..v {
-            let r = rays[k];
-            let ms = mstarts[k];
-            if ms != usize::MAX {
-                // SAFETY: ms + 2n ≤ mh.len() (asserted above) and j0 + LANES ≤ n.
-                let (m, h) = unsafe {
-                    (
-                        mh.get_unchecked(ms + j0..ms + j0 + LANES),
-                        mh.get_unchecked(ms + n + j0..ms + n + j0 + LANES),
-                    )
-                };
-                for l in 0..LANES {
-                    acc[l] += ((r - m[l]).abs() - h[l]).abs();
-                }
-            } else {
-                // SAFETY: starts[k] + n ≤ d.len() (asserted above) and j0 + LANES ≤ n.
-                let p = unsafe { d.get_unchecked(starts[k] + j0..starts[k] + j0 + LANES) };
-                for l in 0..LANES {
-                    acc[l] += (r - p[l]).abs();
-                }
-            }
-        }
-        let o = &mut out[j0..j0 + LANES];
-        for l in 0..LANES {
-            o[l] = fast_exp_impl::<FMA>(-acc[l] * inv_lambda);
-        }
-        if j0 + LANES == n {
-            break;
-        }
-        j0 = (j0 + LANES).min(n - LANES);
+    if pen == [0.0, 0.0] {
+        door_row::<FMA, false>(d, starts, delta, dstarts, rays, pen, inv_lambda, out)
+    } else {
+        door_row::<FMA, true>(d, starts, delta, dstarts, rays, pen, inv_lambda, out)
     }
 }
 
@@ -502,11 +455,11 @@ fn masked_store_impl<const FMA: bool>(
 }
 
 macro_rules! dispatch {
-    ($(#[$m:meta])* pub fn $name:ident $(<$g:ident : $b:ident>)? ($($a:ident : $t:ty),*) $(-> $r:ty)? => $imp:ident;) => {
+    ($(#[$m:meta])* $vis:vis fn $name:ident $(<$g:ident : $b:ident>)? ($($a:ident : $t:ty),*) $(-> $r:ty)? => $imp:ident;) => {
         $(#[$m])*
         #[inline]
         #[allow(clippy::too_many_arguments)]
-        pub fn $name $(<$g: $b>)? ($($a: $t),*) $(-> $r)? {
+        $vis fn $name $(<$g: $b>)? ($($a: $t),*) $(-> $r)? {
             #[cfg(target_arch = "x86_64")]
             {
                 #[target_feature(enable = "avx512f,avx512vl,avx512bw,avx512dq,avx2,fma")]
@@ -542,13 +495,103 @@ dispatch! {
 }
 
 dispatch! {
-    /// The door-aware likelihood row (see the implementation's comment).
-    pub fn likelihood_row_doors(d: &[f32], starts: &[usize], closed: &[f32], cstarts: &[usize], rays: &[f32], pen: [f32; 2], inv_lambda: f32, out: &mut [f32]) => likelihood_row_doors_impl;
+    /// The door-aware likelihood row, portable (see `door_row`'s comment).
+    fn likelihood_row_doors_generic(d: &[f32], starts: &[usize], delta: &[f32], dstarts: &[usize], rays: &[f32], pen: [f32; 2], inv_lambda: f32, out: &mut [f32]) => likelihood_row_doors_impl;
 }
 
-dispatch! {
-    /// The best-of-two likelihood row (see the implementation's comment).
-    pub fn likelihood_row_nearest(d: &[f32], starts: &[usize], mh: &[f32], mstarts: &[usize], rays: &[f32], inv_lambda: f32, out: &mut [f32]) => likelihood_row_nearest_impl;
+/// The door-aware likelihood row (see `door_row`'s comment): `delta` holds
+/// closed − open distances in metres, `dstarts[k]` where ray `k`'s begin
+/// (`usize::MAX`: no door in that ray's plane). The best-of model
+/// (`pen = [0, 0]`) takes AVX-512's `vrangeps`, which gives `min(|x|, |y|)`
+/// in one instruction, where the CPU has it.
+#[allow(clippy::too_many_arguments)]
+pub fn likelihood_row_doors(
+    d: &[f32],
+    starts: &[usize],
+    delta: &[f32],
+    dstarts: &[usize],
+    rays: &[f32],
+    pen: [f32; 2],
+    inv_lambda: f32,
+    out: &mut [f32],
+) {
+    #[cfg(target_arch = "x86_64")]
+    if pen == [0.0, 0.0]
+        && out.len() >= LANES
+        && std::arch::is_x86_feature_detected!("avx512f")
+        && std::arch::is_x86_feature_detected!("avx512dq")
+        && std::arch::is_x86_feature_detected!("avx512vl")
+        && std::arch::is_x86_feature_detected!("avx512bw")
+        && std::arch::is_x86_feature_detected!("fma")
+    {
+        // SAFETY: the CPU supports the features the function is compiled for.
+        unsafe { best_of_row_avx512(d, starts, delta, dstarts, rays, inv_lambda, out) };
+        return;
+    }
+    likelihood_row_doors_generic(d, starts, delta, dstarts, rays, pen, inv_lambda, out)
+}
+
+/// `door_row::<_, false>` (the best of the two distances) for rows of at
+/// least `LANES` columns, with `min(|e|, |e − δ|)` as one `vrangeps`.
+///
+/// # Safety
+/// The CPU must support AVX-512 F, DQ, VL, BW and FMA.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f,avx512vl,avx512bw,avx512dq,avx2,fma")]
+unsafe fn best_of_row_avx512(
+    d: &[f32],
+    starts: &[usize],
+    delta: &[f32],
+    dstarts: &[usize],
+    rays: &[f32],
+    inv_lambda: f32,
+    out: &mut [f32],
+) {
+    use std::arch::x86_64::*;
+    let n = out.len();
+    debug_assert!(n >= LANES);
+    let v = starts.len().min(rays.len()).min(dstarts.len());
+    for k in 0..v {
+        assert!(starts[k] + n <= d.len());
+        assert!(dstarts[k] == usize::MAX || dstarts[k] + n <= delta.len());
+    }
+    // |x|: the sign bit cleared.
+    let abs_mask = _mm512_set1_ps(f32::from_bits(0x7fff_ffff));
+    let mut j0 = 0;
+    loop {
+        let (mut a0, mut a1) = (_mm512_setzero_ps(), _mm512_setzero_ps());
+        for k in 0..v {
+            let r = _mm512_set1_ps(rays[k]);
+            // SAFETY: starts[k] + n ≤ d.len() (asserted) and j0 + LANES ≤ n.
+            let p = d.as_ptr().add(starts[k] + j0);
+            let e0 = _mm512_sub_ps(r, _mm512_loadu_ps(p));
+            let e1 = _mm512_sub_ps(r, _mm512_loadu_ps(p.add(16)));
+            let ds = dstarts[k];
+            if ds != usize::MAX {
+                // SAFETY: ds + n ≤ delta.len() (asserted).
+                let q = delta.as_ptr().add(ds + j0);
+                let f0 = _mm512_sub_ps(e0, _mm512_loadu_ps(q));
+                let f1 = _mm512_sub_ps(e1, _mm512_loadu_ps(q.add(16)));
+                // imm 0b10_10: the operand of smaller magnitude, sign cleared.
+                a0 = _mm512_add_ps(a0, _mm512_range_ps::<0b1010>(e0, f0));
+                a1 = _mm512_add_ps(a1, _mm512_range_ps::<0b1010>(e1, f1));
+            } else {
+                a0 = _mm512_add_ps(a0, _mm512_and_ps(e0, abs_mask));
+                a1 = _mm512_add_ps(a1, _mm512_and_ps(e1, abs_mask));
+            }
+        }
+        let mut acc = [0f32; LANES];
+        _mm512_storeu_ps(acc.as_mut_ptr(), a0);
+        _mm512_storeu_ps(acc.as_mut_ptr().add(16), a1);
+        let o = &mut out[j0..j0 + LANES];
+        for l in 0..LANES {
+            o[l] = fast_exp_impl::<true>(-acc[l] * inv_lambda);
+        }
+        if j0 + LANES == n {
+            break;
+        }
+        j0 = (j0 + LANES).min(n - LANES);
+    }
 }
 
 dispatch! {
@@ -643,69 +686,44 @@ mod tests {
             let d: Vec<f32> = (0..v * n).map(|k| (k * 37 % 1000) as f32 * 0.01).collect();
             let starts: Vec<usize> = (0..v).map(|k| k * n).collect();
             let rays = [1.5f32, 4.0, 0.7];
-            // Closed planes for rays 1 and 2: equal to the open ones, except at
-            // a few columns of ray 1's.
-            let mut closed = d[n..].to_vec();
+            // Doors in the planes of rays 1 and 2 (closed − open, zero but
+            // at a few columns of ray 1's plane), none in ray 0's.
+            let mut delta = vec![0f32; 2 * n];
             let doors = [n / 3, n - 1];
             for &j in &doors {
-                closed[j] = 0.5 * d[n + j];
+                delta[j] = -0.5 * d[n + j];
             }
-            let cstarts = [usize::MAX, 0, n];
+            let dstarts = [usize::MAX, 0, n];
             for pen in [[0.0, 0.0], [0.0, 0.7], [0.7, 0.0], [0.0, f32::INFINITY]] {
                 let (mut plain, mut door) = (vec![0f32; n], vec![0f32; n]);
                 likelihood_row(&d, &starts, &rays, 0.2, &mut plain);
-                likelihood_row_doors(&d, &starts, &closed, &cstarts, &rays, pen, 0.2, &mut door);
+                likelihood_row_doors(&d, &starts, &delta, &dstarts, &rays, pen, 0.2, &mut door);
                 for j in 0..n {
                     if doors.contains(&j) {
-                        let best: f32 = (0..v)
+                        let best: f64 = (0..v)
                             .map(|k| {
-                                let e = (rays[k] - d[k * n + j]).abs();
+                                let (r, open) = (rays[k] as f64, d[k * n + j] as f64);
+                                let e = (r - open).abs();
                                 if k == 1 {
-                                    (e + pen[0]).min((rays[k] - closed[j]).abs() + pen[1])
+                                    let closed = 0.5 * open;
+                                    (e + pen[0] as f64).min((r - closed).abs() + pen[1] as f64)
                                 } else {
                                     e
                                 }
                             })
                             .sum();
                         let want = (-best * 0.2).exp();
-                        assert!(((door[j] - want) / want).abs() < 1e-5, "n {n} j {j}");
+                        let got = door[j] as f64;
+                        assert!(
+                            ((got - want) / want).abs() < 1e-5,
+                            "n {n} j {j} pen {pen:?}"
+                        );
                         if pen == [0.0, 0.0] {
                             assert!(door[j] >= plain[j]);
                         }
                     } else {
                         assert_eq!(door[j].to_bits(), plain[j].to_bits(), "n {n} j {j}");
                     }
-                }
-            }
-            // The midpoint / half-gap form of the best of the two.
-            let mut mh = vec![0f32; 4 * n];
-            for (p, cs) in [(1usize, 0usize), (2, n)] {
-                let at = (p - 1) * 2 * n;
-                for j in 0..n {
-                    let (a, b) = (d[p * n + j], closed[cs + j]);
-                    mh[at + j] = 0.5 * (a + b);
-                    mh[at + n + j] = 0.5 * (a - b).abs();
-                }
-            }
-            let (mut plain, mut near, mut door) = (vec![0f32; n], vec![0f32; n], vec![0f32; n]);
-            likelihood_row(&d, &starts, &rays, 0.2, &mut plain);
-            likelihood_row_doors(
-                &d, &starts, &closed, &cstarts, &rays, [0.0; 2], 0.2, &mut door,
-            );
-            likelihood_row_nearest(
-                &d,
-                &starts,
-                &mh,
-                &[usize::MAX, 0, 2 * n],
-                &rays,
-                0.2,
-                &mut near,
-            );
-            for j in 0..n {
-                if doors.contains(&j) {
-                    assert!(((near[j] - door[j]) / door[j]).abs() < 1e-5, "n {n} j {j}");
-                } else {
-                    assert_eq!(near[j].to_bits(), plain[j].to_bits(), "n {n} j {j}");
                 }
             }
         }

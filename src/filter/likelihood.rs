@@ -78,73 +78,51 @@ impl<'a> Scan<'a> {
         };
         let mut starts = [0usize; 64];
         let v = self.offs.len();
-        // Door rows: the distances with the doors closed (metres, dense over
-        // the columns) of every orientation plane that has a door in reach
-        // here: the open ones with the closed ones written over them. For
-        // the best of the two, each such plane becomes the midpoint and the
-        // half gap of the two distances (see `likelihood_row_nearest`).
+        // Door rows: per orientation plane with a door in reach here, the
+        // distance with the doors closed minus the open one (metres), in a
+        // zeroed buffer: written at the plane's entries only, and set back
+        // to zero once the row is done.
         let mut door_lease = None;
         let mut has = [false; MAX_ORIENTATIONS];
-        let nearest = self.penalties == [0.0, 0.0];
-        let per_plane = if nearest { 2 * n } else { n };
-        if let Some(dd) = self.doors.filter(|d| d.row_has_entries(i, on)) {
-            let closed = &mut door_lease.insert(pool.lease(on * per_plane)).buf[..on * per_plane];
-            for (p, hp) in has.iter_mut().enumerate().take(on) {
+        let mut spans = [(0u32, 0u32); MAX_ORIENTATIONS];
+        let doors = self.doors.filter(|d| d.row_has_entries(i, on));
+        if let Some(dd) = doors {
+            let delta = &mut door_lease.insert(pool.lease_zeroed(on * n)).buf[..on * n];
+            for p in 0..on {
                 let (dcols, dmm) = dd.entries(i, p, on);
                 let first = dcols.partition_point(|c| (*c as usize) < c0);
                 let last = dcols.partition_point(|c| (*c as usize) < c1);
                 if first == last {
                     continue;
                 }
-                *hp = true;
+                has[p] = true;
+                spans[p] = (first as u32, last as u32);
                 let open = &src[p * stride..p * stride + n];
-                let cp = &mut closed[p * per_plane..(p + 1) * per_plane];
-                cp[..n].copy_from_slice(open);
-                if nearest {
-                    cp[n..].fill(0.0);
-                    for (c, mm) in dcols[first..last].iter().zip(&dmm[first..last]) {
-                        let j = *c as usize - c0;
-                        let (a, b) = (open[j], *mm as f32 * 0.001);
-                        cp[j] = 0.5 * (a + b);
-                        cp[n + j] = 0.5 * (a - b).abs();
-                    }
-                } else {
-                    for (c, mm) in dcols[first..last].iter().zip(&dmm[first..last]) {
-                        cp[*c as usize - c0] = *mm as f32 * 0.001;
-                    }
+                let dp = &mut delta[p * n..(p + 1) * n];
+                for (c, mm) in dcols[first..last].iter().zip(&dmm[first..last]) {
+                    let j = *c as usize - c0;
+                    dp[j] = *mm as f32 * 0.001 - open[j];
                 }
             }
         }
         for o in 0..on {
-            for (k, off) in self.offs.iter().enumerate() {
-                starts[k] = ((o + off) % on) * stride;
-            }
             let lik = &mut out[o * n..(o + 1) * n];
-            let mut cst = [usize::MAX; 64];
+            let mut dst = [usize::MAX; 64];
             for (k, off) in self.offs.iter().enumerate() {
-                let p = (o + off) % on;
+                // (o + off) mod O, both below O (no division in this loop).
+                let p = if o + off >= on { o + off - on } else { o + off };
+                starts[k] = p * stride;
                 if has[p] {
-                    cst[k] = p * per_plane;
+                    dst[k] = p * n;
                 }
             }
             match &door_lease {
-                Some(mh) if nearest && cst[..v].iter().any(|c| *c != usize::MAX) => {
-                    kernels::likelihood_row_nearest(
-                        src,
-                        &starts[..v],
-                        &mh.buf,
-                        &cst[..v],
-                        self.rays,
-                        self.inv_lambda,
-                        lik,
-                    );
-                }
-                Some(closed) if cst[..v].iter().any(|c| *c != usize::MAX) => {
+                Some(delta) if dst[..v].iter().any(|c| *c != usize::MAX) => {
                     kernels::likelihood_row_doors(
                         src,
                         &starts[..v],
-                        &closed.buf,
-                        &cst[..v],
+                        &delta.buf,
+                        &dst[..v],
                         self.rays,
                         self.penalties,
                         self.inv_lambda,
@@ -152,6 +130,15 @@ impl<'a> Scan<'a> {
                     );
                 }
                 _ => kernels::likelihood_row(src, &starts[..v], self.rays, self.inv_lambda, lik),
+            }
+        }
+        if let (Some(dd), Some(lease)) = (doors, door_lease.as_mut()) {
+            for p in (0..on).filter(|p| has[*p]) {
+                let (first, last) = (spans[p].0 as usize, spans[p].1 as usize);
+                let dp = &mut lease.buf[p * n..(p + 1) * n];
+                for c in &dd.entries(i, p, on).0[first..last] {
+                    dp[*c as usize - c0] = 0.0;
+                }
             }
         }
     }
@@ -177,4 +164,93 @@ pub(crate) fn ray_offsets(rays: &[f32], on: usize, step: usize) -> Result<Vec<us
     Ok((0..v)
         .map(|k| ((c - k as i64) * step as i64).rem_euclid(on as i64) as usize)
         .collect())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::desdf::DesdfParams;
+    use crate::floorplan::MemoryBudget;
+
+    /// Every row of a generated layout with doors, for both door models,
+    /// against the likelihood written out from the DESDF's open and closed
+    /// distances; the zeroed scratch comes back zeroed after every row.
+    #[test]
+    fn door_rows_equal_the_likelihood_written_out_and_leave_the_scratch_zeroed() {
+        let layout = crate::layout::generate(
+            &crate::layout::LayoutParams {
+                width_m: 8.0,
+                height_m: 6.0,
+                ..Default::default()
+            },
+            40_001,
+        )
+        .unwrap();
+        let params = DesdfParams::default();
+        let desdf =
+            Desdf::build(&layout.floorplan, &params, &MemoryBudget::default(), None).unwrap();
+        let g = *desdf.geometry();
+        let (rows, cols, on) = (g.rows, g.cols, g.orientations);
+        let dd = desdf.doors().expect("the layout has doors");
+        assert!(!dd.is_empty());
+        let DesdfData::Millimetres(open_mm) = desdf.data() else {
+            panic!("the default DESDF is in millimetres")
+        };
+        let rays: Vec<f32> = (0..11).map(|k| 0.4 + 0.37 * k as f32).collect();
+        for doors in [DoorModel::BestOf, DoorModel::Prior { p_closed: 0.3 }] {
+            let config = FilterConfig {
+                doors,
+                lambda: 5.0,
+                ..FilterConfig::default()
+            };
+            let scan = Scan::new(&desdf, &rays, &config).unwrap();
+            let (po, pc) = doors.penalties(config.lambda);
+            let pool = Pool::default();
+            let mut out = vec![0f32; on * cols];
+            let (mut door_terms, mut checked) = (0usize, 0usize);
+            for i in 0..rows {
+                // A window that starts inside the row, to exercise the column offset.
+                let c0 = (i % 3).min(cols - 1);
+                let n = cols - c0;
+                scan.row(i, c0, cols, &pool, &mut out[..on * n]);
+                for z in pool.shelf(true).iter() {
+                    assert!(
+                        z.iter().all(|v| *v == 0.0),
+                        "row {i}: zeroed scratch left dirty"
+                    );
+                }
+                for o in 0..on {
+                    for j in 0..n {
+                        let c = c0 + j;
+                        let mut cost = 0f64;
+                        for (k, off) in scan.offs.iter().enumerate() {
+                            let p = (o + off) % on;
+                            let a = open_mm[(i * on + p) * cols + c] as f64 * 0.001;
+                            let e = (rays[k] as f64 - a).abs();
+                            let (dcols, dmm) = dd.entries(i, p, on);
+                            cost += match dcols.iter().position(|x| *x as usize == c) {
+                                Some(t) => {
+                                    door_terms += 1;
+                                    let b = dmm[t] as f64 * 0.001;
+                                    (e + po as f64).min((rays[k] as f64 - b).abs() + pc as f64)
+                                }
+                                None => e,
+                            };
+                        }
+                        let want = (-cost / config.lambda).exp();
+                        let got = out[o * n + j] as f64;
+                        assert!(
+                            (got - want).abs() <= 2e-5 * want + 1e-30,
+                            "{doors:?} row {i} col {c} o {o}: {got} against {want}"
+                        );
+                        checked += 1;
+                    }
+                }
+            }
+            assert!(
+                door_terms > 1000,
+                "{door_terms} door terms in {checked} voxels"
+            );
+        }
+    }
 }

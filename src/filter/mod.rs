@@ -323,35 +323,70 @@ impl Window {
     }
 }
 
-/// Reusable scratch buffers, handed to worker threads.
+/// Reusable scratch buffers, handed to worker threads: dirty ones
+/// ([`Pool::lease`], any contents) and zeroed ones ([`Pool::lease_zeroed`]).
 #[derive(Default)]
-struct Pool(Mutex<Vec<Vec<f32>>>);
+struct Pool {
+    dirty: Mutex<Vec<Vec<f32>>>,
+    /// Every value of every buffer here is 0.0: whoever leases one writes
+    /// back zeros over what it wrote before the lease ends.
+    zeroed: Mutex<Vec<Vec<f32>>>,
+}
 struct Lease<'a> {
     pool: &'a Pool,
     buf: Vec<f32>,
+    zeroed: bool,
 }
 impl Pool {
-    fn lease(&self, n: usize) -> Lease<'_> {
-        let mut buf = self
-            .0
-            .lock()
-            .unwrap_or_else(|e| e.into_inner())
-            .pop()
-            .unwrap_or_default();
+    fn shelf(&self, zeroed: bool) -> std::sync::MutexGuard<'_, Vec<Vec<f32>>> {
+        let m = if zeroed { &self.zeroed } else { &self.dirty };
+        m.lock().unwrap_or_else(|e| e.into_inner())
+    }
+
+    fn take(&self, n: usize, zeroed: bool) -> Lease<'_> {
+        let mut buf = self.shelf(zeroed).pop().unwrap_or_default();
         if buf.len() < n {
             buf.resize(n, 0.0);
         }
-        Lease { pool: self, buf }
+        Lease {
+            pool: self,
+            buf,
+            zeroed,
+        }
+    }
+
+    /// A buffer of at least `n` floats, contents unspecified.
+    fn lease(&self, n: usize) -> Lease<'_> {
+        self.take(n, false)
+    }
+
+    /// A buffer of at least `n` zeros. The caller must set every value it
+    /// changes back to 0.0 before the lease ends (checked in debug builds); a
+    /// lease dropped by a panic discards its buffer.
+    fn lease_zeroed(&self, n: usize) -> Lease<'_> {
+        self.take(n, true)
+    }
+
+    fn heap_bytes(&self) -> usize {
+        [false, true]
+            .iter()
+            .map(|z| self.shelf(*z).iter().map(|b| b.len() * 4).sum::<usize>())
+            .sum()
     }
 }
 impl Drop for Lease<'_> {
     fn drop(&mut self) {
         let b = std::mem::take(&mut self.buf);
-        self.pool
-            .0
-            .lock()
-            .unwrap_or_else(|e| e.into_inner())
-            .push(b);
+        if self.zeroed {
+            if std::thread::panicking() {
+                return;
+            }
+            debug_assert!(
+                b.iter().all(|v| *v == 0.0),
+                "a zeroed lease came back dirty"
+            );
+        }
+        self.pool.shelf(self.zeroed).push(b);
     }
 }
 
@@ -465,12 +500,7 @@ impl HistogramFilter {
     }
     /// Bytes held by the belief and scratch buffers (not the DESDF).
     pub fn heap_bytes(&self) -> usize {
-        let pool: usize = self
-            .pool
-            .0
-            .lock()
-            .map(|p| p.iter().map(|b| b.len() * 4).sum())
-            .unwrap_or(0);
+        let pool = self.pool.heap_bytes();
         self.belief.len() * 4 + self.mask.allowed.len() * 4 + pool + self.est.heap_bytes()
     }
 
