@@ -116,6 +116,12 @@ impl HistogramFilter {
             scale: self.scale as f32,
         };
         let (ky, rot) = (&self.kernels.y, &self.kernels.rot);
+        // Per rotation tap, its shift's opposite mod O: tap t of output
+        // orientation o reads orientation (o + rot_back[t]) mod O.
+        let rot_back: Vec<usize> = (0..rot.taps.len())
+            .map(|t| (-(rot.start + t as i64)).rem_euclid(on as i64) as usize)
+            .collect();
+        let rot_back = &rot_back;
         let thr_extent = (self.config.prune_below * self.rot_sum()) as f32;
         let pool = &self.pool;
         let allowed = &self.mask.allowed;
@@ -293,8 +299,9 @@ impl HistogramFilter {
                         let mut first = true;
                         for (chunk_i, chunk) in rot.taps.chunks(MAX_TAPS).enumerate() {
                             for (t, &wt) in chunk.iter().enumerate() {
-                                let sh = rot.start + (chunk_i * MAX_TAPS + t) as i64;
-                                let src_o = (o as i64 - sh).rem_euclid(on as i64) as usize;
+                                // (o − shift) mod O, without a division per voxel row.
+                                let src_o = o + rot_back[chunk_i * MAX_TAPS + t];
+                                let src_o = if src_o >= on { src_o - on } else { src_o };
                                 rw[t] = wt;
                                 s_buf[t] = &ybuf[src_o * ncols..(src_o + 1) * ncols];
                             }
