@@ -1,9 +1,9 @@
 //! The door model's cost per filter step, measured in one process with the
 //! reference likelihood and the door-aware one interleaved (a development
 //! aid; the machine's speed drifts between runs, their ratio much less):
-//! `door_cost MAP [REPS] [DOORS]`, DOORS as `f3loc replay --doors`
-//! (default `best-of`). Single-threaded, a spread belief, as `f3loc bench`'s
-//! `step`.
+//! `door_cost MAP [REPS] [DOORS]`, MAP a map_server YAML with a door layer,
+//! DOORS `best-of` (the default) or `prior=P`. Single-threaded, a spread
+//! belief, step + estimate as `f3loc bench`'s `step`.
 use f3loc::*;
 use std::sync::Arc;
 use std::time::Instant;
