@@ -113,6 +113,25 @@ fn likelihood_row_impl<T: Sample, const FMA: bool>(
     }
 }
 
+/// The number of rays a door row compares, after checking that each ray's
+/// open plane and door plane (where it has one) hold `n` values.
+#[inline(always)]
+fn door_rays(
+    d: &[f32],
+    starts: &[usize],
+    delta: &[f32],
+    dstarts: &[usize],
+    rays: &[f32],
+    n: usize,
+) -> usize {
+    let v = starts.len().min(rays.len()).min(dstarts.len());
+    for k in 0..v {
+        assert!(starts[k] + n <= d.len());
+        assert!(dstarts[k] == usize::MAX || dstarts[k] + n <= delta.len());
+    }
+    v
+}
+
 /// The door-aware likelihood row: as `likelihood_row_impl`, except that ray
 /// `k` with `dstarts[k] != usize::MAX` adds, with `e = r − d` its open
 /// distance's residual and `δ = delta[dstarts[k] + j]` the closed distance
@@ -135,11 +154,7 @@ fn door_row<const FMA: bool, const PEN: bool>(
     out: &mut [f32],
 ) {
     let n = out.len();
-    let v = starts.len().min(rays.len()).min(dstarts.len());
-    for k in 0..v {
-        assert!(starts[k] + n <= d.len());
-        assert!(dstarts[k] == usize::MAX || dstarts[k] + n <= delta.len());
-    }
+    let v = door_rays(d, starts, delta, dstarts, rays, n);
     let [po, pc] = pen;
     let term = |e: f32, dl: f32| {
         if PEN {
@@ -168,11 +183,11 @@ fn door_row<const FMA: bool, const PEN: bool>(
         let mut acc = [0f32; LANES];
         for k in 0..v {
             let r = rays[k];
-            // SAFETY: starts[k] + n ≤ d.len() (asserted above) and j0 + LANES ≤ n.
+            // SAFETY: starts[k] + n ≤ d.len() (`door_rays` asserts it) and j0 + LANES ≤ n.
             let p = unsafe { d.get_unchecked(starts[k] + j0..starts[k] + j0 + LANES) };
             let ds = dstarts[k];
             if ds != usize::MAX {
-                // SAFETY: ds + n ≤ delta.len() (asserted above).
+                // SAFETY: ds + n ≤ delta.len() (`door_rays` asserts it).
                 let q = unsafe { delta.get_unchecked(ds + j0..ds + j0 + LANES) };
                 for l in 0..LANES {
                     acc[l] += term(r - p[l], q[l]);
@@ -550,11 +565,7 @@ unsafe fn best_of_row_avx512(
     use std::arch::x86_64::*;
     let n = out.len();
     debug_assert!(n >= LANES);
-    let v = starts.len().min(rays.len()).min(dstarts.len());
-    for k in 0..v {
-        assert!(starts[k] + n <= d.len());
-        assert!(dstarts[k] == usize::MAX || dstarts[k] + n <= delta.len());
-    }
+    let v = door_rays(d, starts, delta, dstarts, rays, n);
     // |x|: the sign bit cleared.
     let abs_mask = _mm512_set1_ps(f32::from_bits(0x7fff_ffff));
     let mut j0 = 0;
@@ -562,13 +573,13 @@ unsafe fn best_of_row_avx512(
         let (mut a0, mut a1) = (_mm512_setzero_ps(), _mm512_setzero_ps());
         for k in 0..v {
             let r = _mm512_set1_ps(rays[k]);
-            // SAFETY: starts[k] + n ≤ d.len() (asserted) and j0 + LANES ≤ n.
+            // SAFETY: starts[k] + n ≤ d.len() (`door_rays` asserts it) and j0 + LANES ≤ n.
             let p = d.as_ptr().add(starts[k] + j0);
             let e0 = _mm512_sub_ps(r, _mm512_loadu_ps(p));
             let e1 = _mm512_sub_ps(r, _mm512_loadu_ps(p.add(16)));
             let ds = dstarts[k];
             if ds != usize::MAX {
-                // SAFETY: ds + n ≤ delta.len() (asserted).
+                // SAFETY: ds + n ≤ delta.len() (`door_rays` asserts it).
                 let q = delta.as_ptr().add(ds + j0);
                 let f0 = _mm512_sub_ps(e0, _mm512_loadu_ps(q));
                 let f1 = _mm512_sub_ps(e1, _mm512_loadu_ps(q.add(16)));
