@@ -469,6 +469,18 @@ fn masked_store_impl<const FMA: bool>(
     (lane_sum(b), lo, hi)
 }
 
+/// Whether the CPU has what the AVX-512 kernels are compiled for
+/// (`avx512f,avx512vl,avx512bw,avx512dq` and FMA).
+#[cfg(target_arch = "x86_64")]
+#[inline]
+fn has_avx512() -> bool {
+    std::arch::is_x86_feature_detected!("avx512f")
+        && std::arch::is_x86_feature_detected!("avx512vl")
+        && std::arch::is_x86_feature_detected!("avx512bw")
+        && std::arch::is_x86_feature_detected!("avx512dq")
+        && std::arch::is_x86_feature_detected!("fma")
+}
+
 macro_rules! dispatch {
     ($(#[$m:meta])* $vis:vis fn $name:ident $(<$g:ident : $b:ident>)? ($($a:ident : $t:ty),*) $(-> $r:ty)? => $imp:ident;) => {
         $(#[$m])*
@@ -480,12 +492,7 @@ macro_rules! dispatch {
                 #[target_feature(enable = "avx512f,avx512vl,avx512bw,avx512dq,avx2,fma")]
                 #[allow(clippy::too_many_arguments)]
                 unsafe fn avx512 $(<$g: $b>)? ($($a: $t),*) $(-> $r)? { $imp::<$($g,)? true>($($a),*) }
-                if std::arch::is_x86_feature_detected!("avx512f")
-                    && std::arch::is_x86_feature_detected!("avx512vl")
-                    && std::arch::is_x86_feature_detected!("avx512bw")
-                    && std::arch::is_x86_feature_detected!("avx512dq")
-                    && std::arch::is_x86_feature_detected!("fma")
-                {
+                if has_avx512() {
                     // SAFETY: the CPU supports the features `avx512` was compiled for.
                     unsafe { return avx512($($a),*) }
                 }
@@ -531,14 +538,7 @@ pub fn likelihood_row_doors(
     out: &mut [f32],
 ) {
     #[cfg(target_arch = "x86_64")]
-    if pen == [0.0, 0.0]
-        && out.len() >= LANES
-        && std::arch::is_x86_feature_detected!("avx512f")
-        && std::arch::is_x86_feature_detected!("avx512dq")
-        && std::arch::is_x86_feature_detected!("avx512vl")
-        && std::arch::is_x86_feature_detected!("avx512bw")
-        && std::arch::is_x86_feature_detected!("fma")
-    {
+    if pen == [0.0, 0.0] && out.len() >= LANES && has_avx512() {
         // SAFETY: the CPU supports the features the function is compiled for.
         unsafe { best_of_row_avx512(d, starts, delta, dstarts, rays, inv_lambda, out) };
         return;
