@@ -299,6 +299,24 @@ enum F3locStatus f3loc_localizer_push_frame(const struct F3locLocalizer *localiz
                                             const struct F3locVioDelta *motion,
                                             struct F3locEstimate *out);
 
+// Processes a scan of measured distances instead of a camera frame (a depth
+// sensor: a phone's LiDAR, a robot's laser scanner). `rays`: `rays_len`
+// floats, the fan's horizontal distances from the camera to the first wall
+// in metres, left to right, 10° apart and centred on the heading (11 of
+// them by default). `forward_m`, `left_m`, `yaw_rad`: the planar motion
+// since the previous frame or scan (metres, radians counter-clockwise, in
+// the previous level frame; ignored on the first). On success `*out` (if
+// not NULL) receives the estimate. On failure (a wrong count, a negative or
+// non-finite distance, an absurd motion) nothing changed.
+enum F3locStatus f3loc_localizer_push_rays(const struct F3locLocalizer *localizer,
+                                           double timestamp_s,
+                                           const float *rays,
+                                           size_t rays_len,
+                                           double forward_m,
+                                           double left_m,
+                                           double yaw_rad,
+                                           struct F3locEstimate *out);
+
 // Applies a planar motion without an image (metres forward and left, radians
 // counter-clockwise, in the previous camera's level frame).
 enum F3locStatus f3loc_localizer_push_motion(const struct F3locLocalizer *localizer,

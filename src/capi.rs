@@ -753,6 +753,43 @@ pub unsafe extern "C" fn f3loc_localizer_push_frame(
     }
 }
 
+/// Processes a scan of measured distances instead of a camera frame (a depth
+/// sensor: a phone's LiDAR, a robot's laser scanner). `rays`: `rays_len`
+/// floats, the fan's horizontal distances from the camera to the first wall
+/// in metres, left to right, 10° apart and centred on the heading (11 of
+/// them by default). `forward_m`, `left_m`, `yaw_rad`: the planar motion
+/// since the previous frame or scan (metres, radians counter-clockwise, in
+/// the previous level frame; ignored on the first). On success `*out` (if
+/// not NULL) receives the estimate. On failure (a wrong count, a negative or
+/// non-finite distance, an absurd motion) nothing changed.
+#[no_mangle]
+pub unsafe extern "C" fn f3loc_localizer_push_rays(
+    localizer: *const F3locLocalizer,
+    timestamp_s: f64,
+    rays: *const f32,
+    rays_len: usize,
+    forward_m: f64,
+    left_m: f64,
+    yaw_rad: f64,
+    out: *mut F3locEstimate,
+) -> F3locStatus {
+    unsafe {
+        with_handle(localizer, |loc| {
+            if rays.is_null() {
+                return Err(null("rays"));
+            }
+            let rays = std::slice::from_raw_parts(rays, rays_len);
+            let l = loc
+                .push_rays(timestamp_s, rays, &Motion2::new(forward_m, left_m, yaw_rad))
+                .map_err(err)?;
+            if let Some(o) = out.as_mut() {
+                *o = to_c(&l);
+            }
+            Ok(())
+        })
+    }
+}
+
 /// Applies a planar motion without an image (metres forward and left, radians
 /// counter-clockwise, in the previous camera's level frame).
 #[no_mangle]

@@ -687,6 +687,33 @@ impl Localizer {
         Ok(loc)
     }
 
+    /// Processes a scan of measured floorplan distances instead of a camera
+    /// frame: for a device with a depth sensor (a phone's LiDAR, a robot's
+    /// laser scanner), and for experiments with known rays. `rays`: the
+    /// fan's `config.rays.count` horizontal distances from the camera to the
+    /// first wall, metres, left to right at the angles [`RayFan::angle`]
+    /// gives (`spacing` apart, centred on the heading) — what the networks'
+    /// depths become on a camera frame; longer ones are clamped to the
+    /// DESDF's range. `motion`: the planar motion since the previous frame
+    /// or scan, as for [`Localizer::push_frame_planar`] (ignored on the
+    /// first). The keyframe policy applies as to frames. All or nothing: a
+    /// wrong count, a negative or non-finite distance, an absurd motion or
+    /// a timestamp that does not increase is refused and changes nothing.
+    /// (A later `push_frame` reduces its tracker motion with the gravity of
+    /// the last camera frame.)
+    pub fn push_rays(&self, timestamp_s: f64, rays: &[f32], motion: &Motion2) -> Result<Location> {
+        let mut inner = lock(&self.inner);
+        check_motion(motion, inner.config.max_step_m)?;
+        let m = if inner.last_t.is_some() {
+            *motion
+        } else {
+            Motion2::new(0.0, 0.0, 0.0)
+        };
+        let loc = inner.scan(timestamp_s, rays, m)?;
+        self.publish(&loc);
+        Ok(loc)
+    }
+
     /// Applies a planar motion without an image (a frame that was refused, or
     /// motion while the camera is covered). Returns the predicted estimate.
     pub fn push_motion(&self, motion: &Motion2) -> Result<Option<Location>> {
@@ -830,17 +857,7 @@ impl Inner {
     fn frame(&mut self, frame: &CameraFrame, motion: Motion2) -> Result<Location> {
         // Validate everything before changing anything.
         let t = frame.timestamp_s;
-        if !t.is_finite() {
-            return Err(Error::invalid("timestamp_s", format!("{t} is not finite")));
-        }
-        if let Some(last) = self.last_t {
-            if t <= last {
-                return Err(Error::invalid(
-                    "timestamp_s",
-                    format!("{t} s does not come after the previous frame's {last} s"),
-                ));
-            }
-        }
+        self.check_timestamp(t)?;
         let tilt = Tilt::from_gravity(frame.gravity)?;
         if frame.image.width() != frame.camera.width || frame.image.height() != frame.camera.height
         {
@@ -861,24 +878,15 @@ impl Inner {
             .map_err(|m| Error::invalid("camera", m))?;
 
         let pending = compose(&self.pending, &motion);
-        let k = &self.config.keyframes;
-        let due = match self.last_keyframe_t {
-            None => true,
-            Some(kt) => {
-                pending.distance() >= k.min_distance_m
-                    || pending.yaw.abs() >= k.min_rotation_rad
-                    || t - kt >= k.max_interval_s
-            }
-        };
-        let too_tilted = tilt.angle() > self.config.max_tilt_rad;
-        if !due {
-            self.commit_frame(t, frame.gravity, pending);
+        if !self.keyframe_due(t, &pending) {
+            self.commit_frame(t, Some(frame.gravity), pending);
             // A keyframe always came before (the first frame is one).
             return self
                 .predicted(t, false, StageTimes::default())
                 .ok_or_else(|| Error::invalid("frame", "no keyframe yet"));
         }
 
+        let too_tilted = tilt.angle() > self.config.max_tilt_rad;
         let mut times = StageTimes::default();
         let mut observed = false;
         let mut fused = false;
@@ -910,8 +918,96 @@ impl Inner {
             observed = true;
         }
         // From here on the frame is accepted.
-        self.commit_frame(t, frame.gravity, pending);
+        self.commit_frame(t, Some(frame.gravity), pending);
         self.observer.commit(t, &pending, observed);
+        self.keyframe(t, observed, fused, too_tilted, times)
+    }
+
+    /// Whether a frame at `t` with `pending` motion since the last keyframe
+    /// is a keyframe.
+    fn keyframe_due(&self, t: f64, pending: &Motion2) -> bool {
+        let k = &self.config.keyframes;
+        match self.last_keyframe_t {
+            None => true,
+            Some(kt) => {
+                pending.distance() >= k.min_distance_m
+                    || pending.yaw.abs() >= k.min_rotation_rad
+                    || t - kt >= k.max_interval_s
+            }
+        }
+    }
+
+    /// Checks a frame's timestamp `t` (seconds) against the previous frame's.
+    fn check_timestamp(&self, t: f64) -> Result<()> {
+        if !t.is_finite() {
+            return Err(Error::invalid("timestamp_s", format!("{t} is not finite")));
+        }
+        if let Some(last) = self.last_t {
+            if t <= last {
+                return Err(Error::invalid(
+                    "timestamp_s",
+                    format!("{t} s does not come after the previous frame's {last} s"),
+                ));
+            }
+        }
+        Ok(())
+    }
+
+    /// A scan of measured rays instead of a camera frame (see
+    /// [`Localizer::push_rays`]).
+    fn scan(&mut self, t: f64, rays: &[f32], motion: Motion2) -> Result<Location> {
+        self.check_timestamp(t)?;
+        let fan = self.config.rays;
+        if rays.len() != fan.count {
+            return Err(Error::invalid(
+                "rays",
+                format!(
+                    "{} rays given, the localizer's fan has {} ({:.1}° apart)",
+                    rays.len(),
+                    fan.count,
+                    fan.spacing.to_degrees()
+                ),
+            ));
+        }
+        if let Some((k, r)) = rays
+            .iter()
+            .enumerate()
+            .find(|(_, r)| !(r.is_finite() && **r >= 0.0))
+        {
+            return Err(Error::invalid(
+                "rays",
+                format!("ray {k} is {r}: distances must be finite and ≥ 0 m"),
+            ));
+        }
+        let pending = compose(&self.pending, &motion);
+        let gravity = self.last_gravity;
+        if !self.keyframe_due(t, &pending) {
+            self.commit_frame(t, gravity, pending);
+            return self
+                .predicted(t, false, StageTimes::default())
+                .ok_or_else(|| Error::invalid("rays", "no keyframe yet"));
+        }
+        let max = self.config.desdf.max_range_m as f32;
+        self.rays.clear();
+        self.rays.extend(rays.iter().map(|r| r.min(max)));
+        self.filter.geometry().rays_to_grid_order(&mut self.rays);
+        self.commit_frame(t, gravity, pending);
+        // No image: nothing for the multi-view history.
+        self.observer.commit(t, &pending, false);
+        self.keyframe(t, true, false, false, StageTimes::default())
+    }
+
+    /// The rest of an accepted keyframe: the filter's motion and observation
+    /// (`observed`: `self.rays` hold the keyframe's rays in grid order), the
+    /// estimate and the tracking state.
+    fn keyframe(
+        &mut self,
+        t: f64,
+        observed: bool,
+        fused: bool,
+        too_tilted: bool,
+        mut times: StageTimes,
+    ) -> Result<Location> {
         let g = *self.filter.geometry();
         let moving = self.keyframes > 0 || self.base.is_some();
         let gm = g.motion_to_grid(&self.pending);
@@ -1038,10 +1134,10 @@ impl Inner {
         Ok(loc)
     }
 
-    fn commit_frame(&mut self, t: f64, gravity: [f64; 3], pending: Motion2) {
+    fn commit_frame(&mut self, t: f64, gravity: Option<[f64; 3]>, pending: Motion2) {
         self.frames += 1;
         self.last_t = Some(t);
-        self.last_gravity = Some(gravity);
+        self.last_gravity = gravity;
         self.pending = pending;
     }
 

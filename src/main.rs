@@ -150,6 +150,11 @@ enum Command {
         /// walls, with the reference likelihood (overrides --doors).
         #[arg(long = "oracle-doors")]
         oracle_doors: bool,
+        /// The ray oracle: each simulated frame's ground-truth rays (the true
+        /// distances to the plan's walls) instead of the networks' (no image
+        /// is read): what the filter does with perfect observations.
+        #[arg(long = "oracle-rays")]
+        oracle_rays: bool,
     },
     /// Localize the bundled recording on its bundled floorplan with the default
     /// models, printing the estimates as they converge and writing pictures.
@@ -359,6 +364,7 @@ fn run(cli: Cli) -> Result<(), String> {
             single_frame,
             every,
             oracle_doors,
+            oracle_rays,
         } => {
             let recs = f3loc::replay::find_recordings(&dirs).map_err(|e| e.to_string())?;
             if recs.is_empty() {
@@ -367,6 +373,7 @@ fn run(cli: Cli) -> Result<(), String> {
             let opts = f3loc::replay::ReplayOptions {
                 config: localizer.config()?,
                 oracle_doors,
+                oracle_rays,
                 ..Default::default()
             };
             if single_frame {

@@ -30,6 +30,12 @@ pub struct ReplayOptions {
     /// (`DoorModel::Open`) on it, as a localizer that knew which doors are
     /// shut would. Needs recordings from `f3loc sim` on a plan with a door layer.
     pub oracle_doors: bool,
+    /// The ray oracle: feed each frame's ground-truth rays (the simulator's
+    /// `rays` label: the true distances to the plan's walls) to
+    /// [`Localizer::push_rays`] instead of its image to the networks, with the
+    /// tracker's motion reduced to the plane by the frame's gravity: what the
+    /// filter does with perfect observations. Needs recordings from `f3loc sim`.
+    pub oracle_rays: bool,
 }
 
 /// One frame's result.
@@ -151,40 +157,20 @@ pub fn replay(
     let rec = Recording::open(dir)?;
     let loc = localizer_for(dir, &rec, options)?;
     let map = loc.floorplan();
-    let camera = rec.header().camera;
     let mut results: Vec<FrameResult> = Vec::new();
-    let mut prev_vio = None;
     let mut between_ms = (0.0, 0u64);
     let mut pending_posteriors: Vec<u64> = options.posterior_frames.clone();
     pending_posteriors.sort_unstable();
     if let Some(out) = &options.out {
         std::fs::create_dir_all(out).map_err(|e| Error::io(out, e))?;
     }
+    let mut prev = None;
     for f in rec.frames()? {
         let f = f?;
-        let img = rec.load_image(&f)?;
-        let view = img.view()?;
-        let delta = match &prev_vio {
-            Some(p) => VioDelta::between(p, &f.vio),
-            None => VioDelta::IDENTITY,
-        };
-        prev_vio = Some(f.vio);
-        let frame = CameraFrame {
-            timestamp_s: f.t,
-            image: view,
-            camera,
-            gravity: f.gravity,
-        };
-        let t0 = std::time::Instant::now();
-        let l = loc
-            .push_frame(&frame, &delta)
-            .map_err(|e| Error::Recording {
-                path: dir.to_path_buf(),
-                frame: Some(f.index),
-                message: e.to_string(),
-            })?;
+        let (l, took_ms) = push_recorded(&loc, &rec, dir, &f, prev, options)?;
+        prev = Some((f.vio, f.gravity));
         if !l.keyframe {
-            between_ms.0 += t0.elapsed().as_secs_f64() * 1e3;
+            between_ms.0 += took_ms;
             between_ms.1 += 1;
         }
         if l.keyframe {
@@ -217,6 +203,63 @@ pub fn replay(
         write_outputs(out, &map, &results)?;
     }
     Ok((summary, results))
+}
+
+/// Feeds recorded frame `f` (of `rec`, at `dir`) to `loc`: its image, or with
+/// the ray oracle its true rays, with the tracker's motion since the previous
+/// frame (`prev`: that frame's VIO pose and gravity; `None` on the first).
+/// Returns the location and the milliseconds the push took (reading the
+/// image excluded).
+fn push_recorded(
+    loc: &Localizer,
+    rec: &Recording,
+    dir: &Path,
+    f: &crate::recording::Frame,
+    prev: Option<(crate::recording::VioPose, [f64; 3])>,
+    options: &ReplayOptions,
+) -> Result<(Location, f64)> {
+    let at_frame = |message: String| Error::Recording {
+        path: dir.to_path_buf(),
+        frame: Some(f.index),
+        message,
+    };
+    let delta = match &prev {
+        Some((p, _)) => VioDelta::between(p, &f.vio),
+        None => VioDelta::IDENTITY,
+    };
+    if options.oracle_rays {
+        let rays = truth_rays(f).ok_or_else(|| {
+            at_frame("no `rays` label (the ray oracle needs a recording from `f3loc sim`)".into())
+        })?;
+        let motion = match prev {
+            Some((_, g)) => delta
+                .planar(g)
+                .ok_or_else(|| at_frame("the previous camera looked straight up or down".into()))?,
+            None => crate::geometry::Motion2::new(0.0, 0.0, 0.0),
+        };
+        let t0 = std::time::Instant::now();
+        let l = loc.push_rays(f.t, &rays, &motion);
+        let took = crate::localizer::ms(t0);
+        return l.map(|l| (l, took)).map_err(|e| at_frame(e.to_string()));
+    }
+    let img = rec.load_image(f)?;
+    let frame = CameraFrame {
+        timestamp_s: f.t,
+        image: img.view()?,
+        camera: rec.header().camera,
+        gravity: f.gravity,
+    };
+    let t0 = std::time::Instant::now();
+    let l = loc.push_frame(&frame, &delta);
+    let took = crate::localizer::ms(t0);
+    l.map(|l| (l, took)).map_err(|e| at_frame(e.to_string()))
+}
+
+/// A simulated frame's ground-truth rays (its `rays` label), metres, left to
+/// right.
+fn truth_rays(f: &crate::recording::Frame) -> Option<Vec<f32>> {
+    let rays = f.labels.as_ref()?.get("rays")?.as_array()?;
+    rays.iter().map(|r| r.as_f64().map(|r| r as f32)).collect()
 }
 
 fn summarise(dir: &Path, results: &[FrameResult], between_ms: (f64, u64)) -> ReplaySummary {
@@ -453,7 +496,6 @@ pub fn single_frame(
     for dir in recordings {
         let rec = Recording::open(dir)?;
         let loc = localizer_for(dir, &rec, options)?;
-        let camera = rec.header().camera;
         let mut prev = None;
         for f in rec.frames()? {
             let f = f?;
@@ -464,33 +506,12 @@ pub fn single_frame(
             if evaluated {
                 loc.relocalize();
             }
-            let img = rec.load_image(&f)?;
-            let view = img.view()?;
-            let delta = match &prev {
-                Some(p) => VioDelta::between(p, &f.vio),
-                None => VioDelta::IDENTITY,
-            };
-            prev = Some(f.vio);
-            let t0 = std::time::Instant::now();
-            let l = loc
-                .push_frame(
-                    &CameraFrame {
-                        timestamp_s: f.t,
-                        image: view,
-                        camera,
-                        gravity: f.gravity,
-                    },
-                    &delta,
-                )
-                .map_err(|e| Error::Recording {
-                    path: dir.clone(),
-                    frame: Some(f.index),
-                    message: e.to_string(),
-                })?;
+            let (l, took_ms) = push_recorded(&loc, &rec, dir, &f, prev, options)?;
+            prev = Some((f.vio, f.gravity));
             let Some(truth) = f.truth.filter(|_| evaluated) else {
                 continue;
             };
-            ms += t0.elapsed().as_secs_f64() * 1e3;
+            ms += took_ms;
             let e = (l.pose.x - truth.x).hypot(l.pose.y - truth.y);
             let h = crate::geometry::wrap_angle(l.pose.yaw - truth.yaw).abs();
             n += 1;

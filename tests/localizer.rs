@@ -715,3 +715,79 @@ fn bad_input_door_model_through_the_c_abi() {
         }
     }
 }
+
+/// The simulated test recording (it has the `rays` labels).
+fn sim_recording() -> PathBuf {
+    root().join("tests/data/sim_small_seed7")
+}
+
+#[test]
+fn the_ray_oracle_localizes_a_simulated_walk_from_its_true_rays() {
+    let opts = ReplayOptions {
+        oracle_rays: true,
+        ..Default::default()
+    };
+    let (s, frames) = replay(sim_recording(), &opts, |_| {}).unwrap();
+    println!("{}", serde_json::to_string_pretty(&s).unwrap());
+    assert_eq!(s.success_1m, Some(true), "{s:?}");
+    assert!(s.rmse_last10_m.unwrap() < 0.3, "{s:?}");
+    // No network ran: the keyframes took no inference time.
+    assert_eq!(s.stages_ms.inference_ms, 0.0);
+    assert!(frames.iter().any(|f| f.location.keyframe));
+}
+
+#[test]
+fn bad_input_scans_of_the_wrong_count_nan_or_negative_are_refused_and_change_nothing() {
+    let rec = Recording::open(sim_recording()).unwrap();
+    let loc = Localizer::from_map_file(rec.floorplan_path().unwrap(), LocalizerConfig::default())
+        .unwrap();
+    let fan = loc_rays(&rec, 0);
+    let still = Motion2::new(0.0, 0.0, 0.0);
+    loc.push_rays(0.0, &fan, &still).unwrap();
+    let step = Motion2::new(0.3, 0.0, 0.0);
+    loc.push_rays(0.5, &fan, &step).unwrap();
+    let before = loc.estimate();
+    let mut nan = fan.clone();
+    nan[3] = f32::NAN;
+    let mut negative = fan.clone();
+    negative[10] = -0.5;
+    for (what, rays, t, motion) in [
+        ("10 rays", fan[..10].to_vec(), 1.0, step),
+        ("12 rays", [&fan[..], &[1.0]].concat(), 1.0, step),
+        ("a NaN ray", nan, 1.0, step),
+        ("a negative ray", negative, 1.0, step),
+        ("a timestamp going back", fan.clone(), 0.2, step),
+        (
+            "a motion of 100 m",
+            fan.clone(),
+            1.0,
+            Motion2::new(100.0, 0.0, 0.0),
+        ),
+        (
+            "a NaN motion",
+            fan.clone(),
+            1.0,
+            Motion2::new(f64::NAN, 0.0, 0.0),
+        ),
+    ] {
+        let err = loc.push_rays(t, &rays, &motion);
+        assert!(err.is_err(), "{what} was accepted");
+        println!("{what}: {}", err.unwrap_err());
+        assert_eq!(loc.estimate(), before, "{what} changed the estimate");
+    }
+    // Still usable: the next good scan is taken.
+    let l = loc.push_rays(1.0, &fan, &step).unwrap();
+    assert!(l.keyframe);
+    assert_eq!(loc.keyframes(), 3);
+}
+
+/// Frame `i`'s true rays from the simulator's labels, metres, left to right.
+fn loc_rays(rec: &Recording, i: usize) -> Vec<f32> {
+    let f = rec.frames().unwrap().nth(i).unwrap().unwrap();
+    f.labels.unwrap()["rays"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|r| r.as_f64().unwrap() as f32)
+        .collect()
+}

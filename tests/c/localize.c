@@ -119,6 +119,15 @@ int main(int argc, char **argv) {
         "multi_view.fuse = 0: %u multi-view keyframes, %u with fusion, %u estimates differ", alone_fused, early_fused, differ);
   f3loc_localizer_destroy(alone);
   CHECK(f3loc_localizer_reset(loc) == F3LOC_STATUS_OK, "reset");
+  /* A depth sensor's scan instead of a frame: 11 rays, left to right. */
+  float rays[12] = {2, 2.1f, 2.3f, 2.6f, 3, 3.2f, 3, 2.6f, 2.3f, 2.1f, 2, 9};
+  CHECK(f3loc_localizer_push_rays(loc, 100.0, rays, 12, 0, 0, 0, &est) == F3LOC_STATUS_INVALID_ARGUMENT, "12 rays");
+  CHECK(strstr(f3loc_localizer_last_error(loc), "rays") != NULL, "message: %s", f3loc_localizer_last_error(loc));
+  CHECK(f3loc_localizer_push_rays(loc, 100.0, NULL, 11, 0, 0, 0, &est) == F3LOC_STATUS_NULL_POINTER, "NULL rays");
+  s = f3loc_localizer_push_rays(loc, 100.0, rays, 11, 0, 0, 0, &est);
+  CHECK(s == F3LOC_STATUS_OK && est.keyframe, "scan: %s", f3loc_localizer_last_error(loc));
+  s = f3loc_localizer_push_rays(loc, 100.5, rays, 11, 0.3, 0, 0.1, &est);
+  CHECK(s == F3LOC_STATUS_OK && est.keyframe, "second scan: %s", f3loc_localizer_last_error(loc));
   f3loc_localizer_destroy(loc);
   f3loc_localizer_destroy(NULL);
   free_frames(&frames);
