@@ -583,6 +583,31 @@ impl FloorplanLocalizer {
         })
     }
 
+    /// Processes a scan of measured distances instead of a camera frame (a
+    /// depth sensor: LiDAR, a laser scanner): `rays`, the fan's horizontal
+    /// distances from the camera to the first wall in metres, left to right,
+    /// 10° apart and centred on the heading (11 by default); the planar
+    /// motion since the previous frame or scan (metres forward and left,
+    /// radians counter-clockwise, in the previous level frame; ignored on the
+    /// first). A wrong count, a negative or non-finite distance is refused and
+    /// changes nothing.
+    pub fn push_rays(
+        &self,
+        timestamp_s: f64,
+        rays: Vec<f32>,
+        forward_m: f64,
+        left_m: f64,
+        yaw_rad: f64,
+    ) -> Result<LocationEstimate, LocalizerError> {
+        guarded(|| {
+            let motion = crate::Motion2::new(forward_m, left_m, yaw_rad);
+            let l = self.inner.push_rays(timestamp_s, &rays, &motion)?;
+            let e = LocationEstimate::from(&l);
+            self.notify(&e);
+            Ok(e)
+        })
+    }
+
     /// The latest estimate, `None` before the first frame.
     pub fn estimate(&self) -> Option<LocationEstimate> {
         self.inner.estimate().as_ref().map(LocationEstimate::from)

@@ -525,6 +525,22 @@ fileprivate struct FfiConverterUInt64: FfiConverterPrimitive {
 #if swift(>=5.8)
 @_documentation(visibility: private)
 #endif
+fileprivate struct FfiConverterFloat: FfiConverterPrimitive {
+    typealias FfiType = Float
+    typealias SwiftType = Float
+
+    public static func read(from buf: inout (data: Data, offset: Data.Index)) throws -> Float {
+        return try lift(readFloat(&buf))
+    }
+
+    public static func write(_ value: Float, into buf: inout [UInt8]) {
+        writeFloat(&buf, lower(value))
+    }
+}
+
+#if swift(>=5.8)
+@_documentation(visibility: private)
+#endif
 fileprivate struct FfiConverterDouble: FfiConverterPrimitive {
     typealias FfiType = Double
     typealias SwiftType = Double
@@ -657,6 +673,18 @@ public protocol FloorplanLocalizerProtocol: AnyObject, Sendable {
      * z forward; any magnitude) and the tracker's motion since the previous frame.
      */
     func pushFrame(timestampS: Double, image: CameraImage, gravityX: Double, gravityY: Double, gravityZ: Double, motion: TrackerMotion) throws  -> LocationEstimate
+    
+    /**
+     * Processes a scan of measured distances instead of a camera frame (a
+     * depth sensor: LiDAR, a laser scanner): `rays`, the fan's horizontal
+     * distances from the camera to the first wall in metres, left to right,
+     * 10° apart and centred on the heading (11 by default); the planar
+     * motion since the previous frame or scan (metres forward and left,
+     * radians counter-clockwise, in the previous level frame; ignored on the
+     * first). A wrong count, a negative or non-finite distance is refused and
+     * changes nothing.
+     */
+    func pushRays(timestampS: Double, rays: [Float], forwardM: Double, leftM: Double, yawRad: Double) throws  -> LocationEstimate
     
     /**
      * Forgets everything.
@@ -799,6 +827,30 @@ open func pushFrame(timestampS: Double, image: CameraImage, gravityX: Double, gr
         FfiConverterDouble.lower(gravityY),
         FfiConverterDouble.lower(gravityZ),
         FfiConverterTypeTrackerMotion_lower(motion),uniffiCallStatus
+    )
+})
+}
+    
+    /**
+     * Processes a scan of measured distances instead of a camera frame (a
+     * depth sensor: LiDAR, a laser scanner): `rays`, the fan's horizontal
+     * distances from the camera to the first wall in metres, left to right,
+     * 10° apart and centred on the heading (11 by default); the planar
+     * motion since the previous frame or scan (metres forward and left,
+     * radians counter-clockwise, in the previous level frame; ignored on the
+     * first). A wrong count, a negative or non-finite distance is refused and
+     * changes nothing.
+     */
+open func pushRays(timestampS: Double, rays: [Float], forwardM: Double, leftM: Double, yawRad: Double)throws  -> LocationEstimate  {
+    return try  FfiConverterTypeLocationEstimate_lift(try rustCallWithError(FfiConverterTypeLocalizerError_lift) {
+        uniffiCallStatus in
+    uniffi_f3loc_fn_method_floorplanlocalizer_push_rays(
+            self.uniffiCloneHandle(),
+        FfiConverterDouble.lower(timestampS),
+        FfiConverterSequenceFloat.lower(rays),
+        FfiConverterDouble.lower(forwardM),
+        FfiConverterDouble.lower(leftM),
+        FfiConverterDouble.lower(yawRad),uniffiCallStatus
     )
 })
 }
@@ -2706,6 +2758,31 @@ fileprivate struct FfiConverterOptionTypeLocationEstimate: FfiConverterRustBuffe
 #if swift(>=5.8)
 @_documentation(visibility: private)
 #endif
+fileprivate struct FfiConverterSequenceFloat: FfiConverterRustBuffer {
+    typealias SwiftType = [Float]
+
+    public static func write(_ value: [Float], into buf: inout [UInt8]) {
+        let len = Int32(value.count)
+        writeInt(&buf, len)
+        for item in value {
+            FfiConverterFloat.write(item, into: &buf)
+        }
+    }
+
+    public static func read(from buf: inout (data: Data, offset: Data.Index)) throws -> [Float] {
+        let len: Int32 = try readInt(&buf)
+        var seq = [Float]()
+        seq.reserveCapacity(Int(len))
+        for _ in 0 ..< len {
+            seq.append(try FfiConverterFloat.read(from: &buf))
+        }
+        return seq
+    }
+}
+
+#if swift(>=5.8)
+@_documentation(visibility: private)
+#endif
 fileprivate struct FfiConverterSequenceTypeCandidate: FfiConverterRustBuffer {
     typealias SwiftType = [Candidate]
 
@@ -2779,6 +2856,9 @@ private let initializationResult: InitializationResult = {
         return InitializationResult.apiChecksumMismatch
     }
     if (uniffi_f3loc_checksum_method_floorplanlocalizer_push_frame() != 18230) {
+        return InitializationResult.apiChecksumMismatch
+    }
+    if (uniffi_f3loc_checksum_method_floorplanlocalizer_push_rays() != 47646) {
         return InitializationResult.apiChecksumMismatch
     }
     if (uniffi_f3loc_checksum_method_floorplanlocalizer_reset() != 55987) {

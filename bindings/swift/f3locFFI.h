@@ -302,6 +302,11 @@ RustBuffer uniffi_f3loc_fn_method_floorplanlocalizer_estimate(uint64_t ptr, Rust
 RustBuffer uniffi_f3loc_fn_method_floorplanlocalizer_push_frame(uint64_t ptr, double timestamp_s, RustBuffer image, double gravity_x, double gravity_y, double gravity_z, RustBuffer motion, RustCallStatus *_Nonnull out_status
 );
 #endif
+#ifndef UNIFFI_FFIDEF_UNIFFI_F3LOC_FN_METHOD_FLOORPLANLOCALIZER_PUSH_RAYS
+#define UNIFFI_FFIDEF_UNIFFI_F3LOC_FN_METHOD_FLOORPLANLOCALIZER_PUSH_RAYS
+RustBuffer uniffi_f3loc_fn_method_floorplanlocalizer_push_rays(uint64_t ptr, double timestamp_s, RustBuffer rays, double forward_m, double left_m, double yaw_rad, RustCallStatus *_Nonnull out_status
+);
+#endif
 #ifndef UNIFFI_FFIDEF_UNIFFI_F3LOC_FN_METHOD_FLOORPLANLOCALIZER_RESET
 #define UNIFFI_FFIDEF_UNIFFI_F3LOC_FN_METHOD_FLOORPLANLOCALIZER_RESET
 void uniffi_f3loc_fn_method_floorplanlocalizer_reset(uint64_t ptr, RustCallStatus *_Nonnull out_status
@@ -647,6 +652,12 @@ uint16_t uniffi_f3loc_checksum_method_floorplanlocalizer_estimate(void
 #ifndef UNIFFI_FFIDEF_UNIFFI_F3LOC_CHECKSUM_METHOD_FLOORPLANLOCALIZER_PUSH_FRAME
 #define UNIFFI_FFIDEF_UNIFFI_F3LOC_CHECKSUM_METHOD_FLOORPLANLOCALIZER_PUSH_FRAME
 uint16_t uniffi_f3loc_checksum_method_floorplanlocalizer_push_frame(void
+    
+);
+#endif
+#ifndef UNIFFI_FFIDEF_UNIFFI_F3LOC_CHECKSUM_METHOD_FLOORPLANLOCALIZER_PUSH_RAYS
+#define UNIFFI_FFIDEF_UNIFFI_F3LOC_CHECKSUM_METHOD_FLOORPLANLOCALIZER_PUSH_RAYS
+uint16_t uniffi_f3loc_checksum_method_floorplanlocalizer_push_rays(void
     
 );
 #endif

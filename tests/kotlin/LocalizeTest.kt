@@ -102,6 +102,16 @@ fun main(args: Array<String>) {
     Thread.sleep(200)
     println("Kotlin: $within of the last 10 frames within 1 m; listener: ${rec.estimates.get()} estimates, ${rec.changes.get()} state changes, off the caller's thread: ${rec.offCallerThread}")
     loc.setListener(null)
+    // A depth sensor's scan instead of a frame: 11 rays, left to right.
+    val scan = listOf(2.0f, 2.1f, 2.3f, 2.6f, 3.0f, 3.2f, 3.0f, 2.6f, 2.3f, 2.1f, 2.0f)
+    var scanRefused = false
+    try {
+        loc.pushRays(1000.0, scan + 9.0f, 0.0, 0.0, 0.0)
+    } catch (e: LocalizerException.InvalidArgument) {
+        scanRefused = e.message!!.contains("rays")
+    }
+    check(scanRefused) { "12 rays were not refused" }
+    check(loc.pushRays(1000.0, scan, 0.3, 0.0, 0.0).keyframe) { "a scan after 0.3 m is a keyframe" }
     loc.close()
     alone.close()
     check(earlyFused > 0 && differ > 0) { "multiView.fuse = false: $earlyFused multi-view keyframes, $differ estimates differ" }

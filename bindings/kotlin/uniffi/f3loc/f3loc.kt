@@ -773,6 +773,8 @@ internal object IntegrityCheckingUniffiLib {
     ): Int
     external fun uniffi_f3loc_checksum_method_floorplanlocalizer_push_frame(
     ): Int
+    external fun uniffi_f3loc_checksum_method_floorplanlocalizer_push_rays(
+    ): Int
     external fun uniffi_f3loc_checksum_method_floorplanlocalizer_reset(
     ): Int
     external fun uniffi_f3loc_checksum_method_floorplanlocalizer_set_initial_pose(
@@ -820,6 +822,8 @@ internal object UniffiLib {
     external fun uniffi_f3loc_fn_method_floorplanlocalizer_estimate(`ptr`: Long,uniffi_out_err: Pointer, 
     ): RustBuffer.ByValue
     external fun uniffi_f3loc_fn_method_floorplanlocalizer_push_frame(`ptr`: Long,`timestampS`: Double,`image`: RustBuffer.ByValue,`gravityX`: Double,`gravityY`: Double,`gravityZ`: Double,`motion`: RustBuffer.ByValue,uniffi_out_err: Pointer, 
+    ): RustBuffer.ByValue
+    external fun uniffi_f3loc_fn_method_floorplanlocalizer_push_rays(`ptr`: Long,`timestampS`: Double,`rays`: RustBuffer.ByValue,`forwardM`: Double,`leftM`: Double,`yawRad`: Double,uniffi_out_err: Pointer, 
     ): RustBuffer.ByValue
     external fun uniffi_f3loc_fn_method_floorplanlocalizer_reset(`ptr`: Long,uniffi_out_err: Pointer, 
     ): Unit
@@ -976,6 +980,9 @@ private fun uniffiCheckApiChecksums(lib: IntegrityCheckingUniffiLib) {
         throw RuntimeException("UniFFI API checksum mismatch: try cleaning and rebuilding your project")
     }
     if ((lib.uniffi_f3loc_checksum_method_floorplanlocalizer_push_frame() and 0xFFFF) != 18230) {
+        throw RuntimeException("UniFFI API checksum mismatch: try cleaning and rebuilding your project")
+    }
+    if ((lib.uniffi_f3loc_checksum_method_floorplanlocalizer_push_rays() and 0xFFFF) != 47646) {
         throw RuntimeException("UniFFI API checksum mismatch: try cleaning and rebuilding your project")
     }
     if ((lib.uniffi_f3loc_checksum_method_floorplanlocalizer_reset() and 0xFFFF) != 55987) {
@@ -1233,6 +1240,29 @@ public object FfiConverterULong: FfiConverter<ULong, Long> {
 /**
  * @suppress
  */
+public object FfiConverterFloat: FfiConverter<Float, Float> {
+    override fun lift(value: Float): Float {
+        return value
+    }
+
+    override fun read(buf: ByteBuffer): Float {
+        return buf.getFloat()
+    }
+
+    override fun lower(value: Float): Float {
+        return value
+    }
+
+    override fun allocationSize(value: Float) = 4UL
+
+    override fun write(value: Float, buf: ByteBuffer) {
+        buf.putFloat(value)
+    }
+}
+
+/**
+ * @suppress
+ */
 public object FfiConverterDouble: FfiConverter<Double, Double> {
     override fun lift(value: Double): Double {
         return value
@@ -1478,6 +1508,18 @@ public interface FloorplanLocalizerInterface {
     fun `pushFrame`(`timestampS`: kotlin.Double, `image`: CameraImage, `gravityX`: kotlin.Double, `gravityY`: kotlin.Double, `gravityZ`: kotlin.Double, `motion`: TrackerMotion): LocationEstimate
     
     /**
+     * Processes a scan of measured distances instead of a camera frame (a
+     * depth sensor: LiDAR, a laser scanner): `rays`, the fan's horizontal
+     * distances from the camera to the first wall in metres, left to right,
+     * 10° apart and centred on the heading (11 by default); the planar
+     * motion since the previous frame or scan (metres forward and left,
+     * radians counter-clockwise, in the previous level frame; ignored on the
+     * first). A wrong count, a negative or non-finite distance is refused and
+     * changes nothing.
+     */
+    fun `pushRays`(`timestampS`: kotlin.Double, `rays`: List<kotlin.Float>, `forwardM`: kotlin.Double, `leftM`: kotlin.Double, `yawRad`: kotlin.Double): LocationEstimate
+    
+    /**
      * Forgets everything.
      */
     fun `reset`()
@@ -1689,6 +1731,35 @@ open class FloorplanLocalizer: Disposable, AutoCloseable, FloorplanLocalizerInte
         FfiConverterDouble.lower(`gravityY`),
         FfiConverterDouble.lower(`gravityZ`),
         FfiConverterTypeTrackerMotion.lower(`motion`),_status)
+}
+    }
+    )
+    }
+    
+
+    
+    /**
+     * Processes a scan of measured distances instead of a camera frame (a
+     * depth sensor: LiDAR, a laser scanner): `rays`, the fan's horizontal
+     * distances from the camera to the first wall in metres, left to right,
+     * 10° apart and centred on the heading (11 by default); the planar
+     * motion since the previous frame or scan (metres forward and left,
+     * radians counter-clockwise, in the previous level frame; ignored on the
+     * first). A wrong count, a negative or non-finite distance is refused and
+     * changes nothing.
+     */
+    @Throws(LocalizerException::class)override fun `pushRays`(`timestampS`: kotlin.Double, `rays`: List<kotlin.Float>, `forwardM`: kotlin.Double, `leftM`: kotlin.Double, `yawRad`: kotlin.Double): LocationEstimate {
+            return FfiConverterTypeLocationEstimate.lift(
+    callWithHandle {
+    uniffiRustCallWithError(LocalizerException) { _status ->
+    UniffiLib.uniffi_f3loc_fn_method_floorplanlocalizer_push_rays(
+        it,
+        
+        FfiConverterDouble.lower(`timestampS`),
+        FfiConverterSequenceFloat.lower(`rays`),
+        FfiConverterDouble.lower(`forwardM`),
+        FfiConverterDouble.lower(`leftM`),
+        FfiConverterDouble.lower(`yawRad`),_status)
 }
     }
     )
@@ -3318,6 +3389,34 @@ public object FfiConverterOptionalTypeLocationEstimate: FfiConverterRustBuffer<L
         } else {
             buf.put(1)
             FfiConverterTypeLocationEstimate.write(value, buf)
+        }
+    }
+}
+
+
+
+
+/**
+ * @suppress
+ */
+public object FfiConverterSequenceFloat: FfiConverterRustBuffer<List<kotlin.Float>> {
+    override fun read(buf: ByteBuffer): List<kotlin.Float> {
+        val len = buf.getInt()
+        return List<kotlin.Float>(len) {
+            FfiConverterFloat.read(buf)
+        }
+    }
+
+    override fun allocationSize(value: List<kotlin.Float>): ULong {
+        val sizeForLength = 4UL
+        val sizeForItems = value.map { FfiConverterFloat.allocationSize(it) }.sum()
+        return sizeForLength + sizeForItems
+    }
+
+    override fun write(value: List<kotlin.Float>, buf: ByteBuffer) {
+        buf.putInt(value.size)
+        value.iterator().forEach {
+            FfiConverterFloat.write(it, buf)
         }
     }
 }
