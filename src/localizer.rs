@@ -8,6 +8,8 @@
 //! observation model gives per-column floorplan depths, those become rays and
 //! the rays update the belief. Between keyframes the last keyframe's estimate
 //! is moved by the accumulated motion: cheap, no network, no filter pass.
+//! A device that measures the rays itself (LiDAR, a laser scanner) hands
+//! them to [`Localizer::push_rays`] instead, and the networks do not run.
 //!
 //! Frames: the estimate's pose is in the floorplan's world frame ([`Pose2`]:
 //! metres, x right, y up the map image, yaw counter-clockwise from +x) and

@@ -791,3 +791,33 @@ fn loc_rays(rec: &Recording, i: usize) -> Vec<f32> {
         .map(|r| r.as_f64().unwrap() as f32)
         .collect()
 }
+
+proptest::proptest! {
+    #![proptest_config(proptest::prelude::ProptestConfig { cases: 24, .. Default::default() })]
+
+    /// Any finite, non-negative scan with a plausible motion is taken, and the
+    /// estimate stays on the floorplan with finite uncertainty.
+    #[test]
+    fn any_valid_scan_is_taken_and_the_estimate_stays_on_the_map(
+        scans in proptest::collection::vec(
+            (proptest::collection::vec(0.0f32..25.0, 11), -1.0f64..1.0, -1.0f64..1.0, -3.2f64..3.2),
+            1..8,
+        ),
+    ) {
+        static LOC: std::sync::OnceLock<(Localizer, Floorplan)> = std::sync::OnceLock::new();
+        let (loc, map) = LOC.get_or_init(|| {
+            let rec = Recording::open(sim_recording()).unwrap();
+            let path = rec.floorplan_path().unwrap();
+            let loc = Localizer::from_map_file(&path, LocalizerConfig::default()).unwrap();
+            (loc, Floorplan::from_yaml(&path, &MemoryBudget::default()).unwrap())
+        });
+        loc.reset();
+        for (i, (rays, fwd, left, yaw)) in scans.iter().enumerate() {
+            let l = loc
+                .push_rays(i as f64 * 0.5, rays, &Motion2::new(*fwd, *left, *yaw))
+                .unwrap();
+            proptest::prop_assert!(l.horizontal_accuracy_m.is_finite());
+            proptest::prop_assert!(map.world_to_cell(l.pose.x, l.pose.y).is_some(), "{l:?}");
+        }
+    }
+}
