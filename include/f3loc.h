@@ -166,6 +166,10 @@ typedef struct F3locConfig {
   struct F3locMotionNoise motion_noise;
   // When the multi-view model runs.
   struct F3locMultiViewPolicy multi_view;
+  // 1: no observation model — the localizer takes scans
+  // (`f3loc_localizer_push_rays`) only, loads no network and needs no ONNX
+  // Runtime, and refuses camera frames; 0 (the default): camera frames.
+  uint8_t scans_only;
 } F3locConfig;
 
 // A camera image, borrowed for the duration of the call.

@@ -327,6 +327,10 @@ pub struct F3locConfig {
     pub motion_noise: F3locMotionNoise,
     /// When the multi-view model runs.
     pub multi_view: F3locMultiViewPolicy,
+    /// 1: no observation model — the localizer takes scans
+    /// (`f3loc_localizer_push_rays`) only, loads no network and needs no ONNX
+    /// Runtime, and refuses camera frames; 0 (the default): camera frames.
+    pub scans_only: u8,
 }
 
 const MAGIC: u64 = 0x6633_6c6f_635f_6c7a; // "f3loc_lz"
@@ -521,6 +525,7 @@ pub unsafe extern "C" fn f3loc_config_default(config: *mut F3locConfig) -> F3loc
             door_prior_closed: 0.5,
             motion_noise: n.into(),
             multi_view: d.multi_view_policy.into(),
+            scans_only: d.scans_only as u8,
         }
     };
     F3locStatus::F3locStatusOk
@@ -569,6 +574,7 @@ pub unsafe extern "C" fn f3loc_localizer_create(
         cfg.keyframes.max_interval_s = c.keyframe_interval_s;
         cfg.set_motion_noise(c.motion_noise.into());
         cfg.multi_view_policy = c.multi_view.into();
+        cfg.scans_only = c.scans_only != 0;
     }
     create(map_yaml, cfg, out)
 }

@@ -133,6 +133,12 @@ pub struct LocalizerConfig {
     pub max_tilt_rad: f64,
     /// A motion longer than this between two frames is refused, metres.
     pub max_step_m: f64,
+    /// No observation model: the localizer takes scans
+    /// ([`Localizer::push_rays`]) only, loads no network and needs no ONNX
+    /// Runtime, and refuses camera frames. For devices that measure the
+    /// rays themselves (LiDAR, a laser scanner). `model`, `multi_view`,
+    /// `fusion` and `runtime` are then unused.
+    pub scans_only: bool,
 }
 
 impl Default for LocalizerConfig {
@@ -156,6 +162,7 @@ impl Default for LocalizerConfig {
             states: StatePolicy::default(),
             max_tilt_rad: 40f64.to_radians(),
             max_step_m: 3.0,
+            scans_only: false,
         }
     }
 }
@@ -233,6 +240,12 @@ impl LocalizerConfig {
     pub fn mono_only(mut self) -> Self {
         self.multi_view = None;
         self.fusion = None;
+        self
+    }
+
+    /// No observation model: scans only ([`LocalizerConfig::scans_only`]).
+    pub fn without_camera(mut self) -> Self {
+        self.scans_only = true;
         self
     }
 }
@@ -485,14 +498,47 @@ pub struct Location {
     pub times: StageTimes,
 }
 
-struct Inner {
-    map: Arc<Floorplan>,
-    filter: HistogramFilter,
+/// The camera side of a localizer: the observation models and their buffers.
+struct Camera {
     observer: Observer,
     aligner: Aligner,
     columns: ColumnCamera,
     aligned: AlignedImage,
     depth: Vec<f32>,
+}
+
+impl Camera {
+    /// The models `config` names, checked against its ray fan.
+    fn load(config: &LocalizerConfig) -> Result<Camera> {
+        let observer = Observer::load(
+            &config.model,
+            config.multi_view.as_deref(),
+            config.fusion.as_deref(),
+            &config.runtime,
+            config.multi_view_policy,
+        )?;
+        let manifest = observer.manifest().clone();
+        let columns = manifest.column_camera();
+        config
+            .rays
+            .check_fits(&columns)
+            .map_err(|e| Error::model(&config.model, e.to_string()))?;
+        let aligner = Aligner::new(manifest.intrinsics(), manifest.normalisation())?;
+        Ok(Camera {
+            observer,
+            aligner,
+            columns,
+            aligned: AlignedImage::default(),
+            depth: vec![0.0; manifest.columns],
+        })
+    }
+}
+
+struct Inner {
+    map: Arc<Floorplan>,
+    filter: HistogramFilter,
+    /// `None` for a localizer of scans only.
+    camera: Option<Camera>,
     rays: Vec<f32>,
     config: LocalizerConfig,
     frames: u64,
@@ -576,30 +622,17 @@ impl Localizer {
         check_config(&config)?;
         check_floorplan(&map)?;
         desdf.check_matches(&map, &config.desdf)?;
-        let observer = Observer::load(
-            &config.model,
-            config.multi_view.as_deref(),
-            config.fusion.as_deref(),
-            &config.runtime,
-            config.multi_view_policy,
-        )?;
-        let manifest = observer.manifest().clone();
-        let columns = manifest.column_camera();
-        config
-            .rays
-            .check_fits(&columns)
-            .map_err(|e| Error::model(&config.model, e.to_string()))?;
-        let aligner = Aligner::new(manifest.intrinsics(), manifest.normalisation())?;
+        let camera = if config.scans_only {
+            None
+        } else {
+            Some(Camera::load(&config)?)
+        };
         let mask = MassMask::free_space(&map, &desdf, config.wall_clearance_m);
         let filter = HistogramFilter::new(desdf.clone(), mask, config.filter)?;
         let inner = Inner {
             map,
             filter,
-            observer,
-            aligner,
-            columns,
-            aligned: AlignedImage::default(),
-            depth: vec![0.0; manifest.columns],
+            camera,
             rays: vec![0.0; config.rays.count],
             config,
             frames: 0,
@@ -778,7 +811,9 @@ impl Localizer {
     pub fn reset(&self) {
         let mut inner = lock(&self.inner);
         inner.filter.reset_uniform();
-        inner.observer.clear();
+        if let Some(cam) = inner.camera.as_mut() {
+            cam.observer.clear();
+        }
         inner.frames = 0;
         inner.last_t = None;
         inner.last_gravity = None;
@@ -858,6 +893,12 @@ pub(crate) fn ms(t: Instant) -> f64 {
 impl Inner {
     fn frame(&mut self, frame: &CameraFrame, motion: Motion2) -> Result<Location> {
         // Validate everything before changing anything.
+        if self.camera.is_none() {
+            return Err(Error::invalid(
+                "frame",
+                "this localizer takes scans only (`scans_only`): it has no observation model for camera frames; use push_rays",
+            ));
+        }
         let t = frame.timestamp_s;
         self.check_timestamp(t)?;
         let tilt = Tilt::from_gravity(frame.gravity)?;
@@ -892,20 +933,20 @@ impl Inner {
         let mut times = StageTimes::default();
         let mut observed = false;
         let mut fused = false;
-        if !too_tilted {
+        if let (false, Some(cam)) = (too_tilted, self.camera.as_mut()) {
             let t0 = Instant::now();
-            self.aligner
-                .align(&frame.image, &frame.camera, &tilt, &mut self.aligned)?;
+            cam.aligner
+                .align(&frame.image, &frame.camera, &tilt, &mut cam.aligned)?;
             times.align_ms = ms(t0);
-            let obs = self
+            let obs = cam
                 .observer
-                .observe(t, &pending, &self.aligned, &mut self.depth)?;
+                .observe(t, &pending, &cam.aligned, &mut cam.depth)?;
             times.inference_ms = obs.mono_ms + obs.multi_view_ms;
             times.multi_view_ms = obs.multi_view_ms;
             fused = obs.fused;
             self.config
                 .rays
-                .from_depths(&self.depth, &self.columns, &mut self.rays)?;
+                .from_depths(&cam.depth, &cam.columns, &mut self.rays)?;
             let max = self.config.desdf.max_range_m as f32;
             if self.rays.iter().any(|r| !r.is_finite()) {
                 return Err(Error::model(
@@ -921,7 +962,9 @@ impl Inner {
         }
         // From here on the frame is accepted.
         self.commit_frame(t, Some(frame.gravity), pending);
-        self.observer.commit(t, &pending, observed);
+        if let Some(cam) = self.camera.as_mut() {
+            cam.observer.commit(t, &pending, observed);
+        }
         self.keyframe(t, observed, fused, too_tilted, times)
     }
 
@@ -995,7 +1038,9 @@ impl Inner {
         self.filter.geometry().rays_to_grid_order(&mut self.rays);
         self.commit_frame(t, gravity, pending);
         // No image: nothing for the multi-view history.
-        self.observer.commit(t, &pending, false);
+        if let Some(cam) = self.camera.as_mut() {
+            cam.observer.commit(t, &pending, false);
+        }
         self.keyframe(t, true, false, false, StageTimes::default())
     }
 
@@ -1169,7 +1214,9 @@ impl Inner {
         if self.pending.distance() > 0.0 || self.pending.yaw != 0.0 {
             let g = *self.filter.geometry();
             self.filter.predict(&g.motion_to_grid(&self.pending))?;
-            self.observer.advance(&self.pending);
+            if let Some(cam) = self.camera.as_mut() {
+                cam.observer.advance(&self.pending);
+            }
             self.pending = Motion2::new(0.0, 0.0, 0.0);
         }
         Ok(())

@@ -135,11 +135,13 @@ pub fn floorplan_as_recorded(map: &crate::Floorplan, rec: &Recording) -> Result<
 /// likelihood.
 fn localizer_for(dir: &Path, rec: &Recording, options: &ReplayOptions) -> Result<Localizer> {
     let map_path = floorplan_of(dir, rec, options)?;
+    let mut config = options.config.clone();
+    // The ray oracle needs no network.
+    config.scans_only |= options.oracle_rays;
     if !options.oracle_doors {
-        return Localizer::from_map_file(&map_path, options.config.clone());
+        return Localizer::from_map_file(&map_path, config);
     }
     let map = crate::Floorplan::from_yaml(&map_path, &crate::MemoryBudget::default())?;
-    let mut config = options.config.clone();
     config.filter.doors = crate::DoorModel::Open;
     Localizer::new(
         std::sync::Arc::new(floorplan_as_recorded(&map, rec)?),

@@ -106,6 +106,9 @@ pub struct LocalizerSettings {
     pub motion_noise: MotionNoiseSettings,
     /// When the multi-view model runs.
     pub multi_view: MultiViewSettings,
+    /// No observation model: the localizer takes scans (`push_rays`) only,
+    /// loads no network and needs no ONNX Runtime, and refuses camera frames.
+    pub scans_only: bool,
 }
 
 /// Motion noise of the transition between keyframes (AMCL's odometry model):
@@ -190,6 +193,7 @@ pub fn default_settings() -> LocalizerSettings {
             .unwrap_or(crate::localizer::DEFAULT_MOTION_NOISE)
             .into(),
         multi_view: d.multi_view_policy.into(),
+        scans_only: d.scans_only,
     }
 }
 
@@ -525,6 +529,7 @@ impl FloorplanLocalizer {
             };
             cfg.set_motion_noise(settings.motion_noise.into());
             cfg.multi_view_policy = settings.multi_view.into();
+            cfg.scans_only = settings.scans_only;
             let inner = crate::Localizer::from_map_file(&map_yaml, cfg)?;
             Ok(Arc::new(FloorplanLocalizer {
                 inner,

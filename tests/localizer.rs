@@ -821,3 +821,37 @@ proptest::proptest! {
         }
     }
 }
+
+#[test]
+fn a_scans_only_localizer_loads_no_model_takes_scans_and_refuses_frames() {
+    let rec = Recording::open(sim_recording()).unwrap();
+    let map = rec.floorplan_path().unwrap();
+    // A model path that does not exist: never loaded.
+    let mut config = LocalizerConfig::default().without_camera();
+    config.use_models("/nonexistent/models");
+    let scans_only = Localizer::from_map_file(&map, config).unwrap();
+    let with_models = Localizer::from_map_file(&map, LocalizerConfig::default()).unwrap();
+    let fr = frames(&rec);
+    let (f, img, d) = &fr[0];
+    let err = push(&scans_only, &rec, f, img, d).unwrap_err();
+    assert!(err.to_string().contains("scans only"), "{err}");
+    assert!(scans_only.estimate().is_none());
+    // The same scans give the same estimates with or without the models.
+    let mut prev_gravity = None;
+    let mut last = None;
+    for (f, _, d) in &fr {
+        let motion = match prev_gravity {
+            Some(g) => d.planar(g).unwrap(),
+            None => Motion2::new(0.0, 0.0, 0.0),
+        };
+        prev_gravity = Some(f.gravity);
+        let rays = loc_rays(&rec, f.index as usize);
+        let a = scans_only.push_rays(f.t, &rays, &motion).unwrap();
+        let b = with_models.push_rays(f.t, &rays, &motion).unwrap();
+        assert_eq!(a.pose, b.pose, "frame {}", f.index);
+        assert_eq!(a.state, b.state, "frame {}", f.index);
+        last = Some((a, f.truth.unwrap()));
+    }
+    let (l, truth) = last.unwrap();
+    assert!(truth.distance(&l.pose) < 0.5, "{l:?} vs {truth:?}");
+}

@@ -1493,6 +1493,11 @@ public struct LocalizerSettings: Equatable, Hashable {
      * When the multi-view model runs.
      */
     public var multiView: MultiViewSettings
+    /**
+     * No observation model: the localizer takes scans (`push_rays`) only,
+     * loads no network and needs no ONNX Runtime, and refuses camera frames.
+     */
+    public var scansOnly: Bool
 
     // Default memberwise initializers are never public by default, so we
     // declare one manually.
@@ -1531,7 +1536,11 @@ public struct LocalizerSettings: Equatable, Hashable {
          */motionNoise: MotionNoiseSettings, 
         /**
          * When the multi-view model runs.
-         */multiView: MultiViewSettings) {
+         */multiView: MultiViewSettings, 
+        /**
+         * No observation model: the localizer takes scans (`push_rays`) only,
+         * loads no network and needs no ONNX Runtime, and refuses camera frames.
+         */scansOnly: Bool) {
         self.modelPath = modelPath
         self.onnxruntimePath = onnxruntimePath
         self.desdfCachePath = desdfCachePath
@@ -1543,6 +1552,7 @@ public struct LocalizerSettings: Equatable, Hashable {
         self.doorPriorClosed = doorPriorClosed
         self.motionNoise = motionNoise
         self.multiView = multiView
+        self.scansOnly = scansOnly
     }
 
     
@@ -1571,7 +1581,8 @@ public struct FfiConverterTypeLocalizerSettings: FfiConverterRustBuffer {
                 doorModel: FfiConverterTypeDoorHandling.read(from: &buf), 
                 doorPriorClosed: FfiConverterDouble.read(from: &buf), 
                 motionNoise: FfiConverterTypeMotionNoiseSettings.read(from: &buf), 
-                multiView: FfiConverterTypeMultiViewSettings.read(from: &buf)
+                multiView: FfiConverterTypeMultiViewSettings.read(from: &buf), 
+                scansOnly: FfiConverterBool.read(from: &buf)
         )
     }
 
@@ -1587,6 +1598,7 @@ public struct FfiConverterTypeLocalizerSettings: FfiConverterRustBuffer {
         FfiConverterDouble.write(value.doorPriorClosed, into: &buf)
         FfiConverterTypeMotionNoiseSettings.write(value.motionNoise, into: &buf)
         FfiConverterTypeMultiViewSettings.write(value.multiView, into: &buf)
+        FfiConverterBool.write(value.scansOnly, into: &buf)
     }
 }
 

@@ -128,6 +128,32 @@ int main(int argc, char **argv) {
   CHECK(s == F3LOC_STATUS_OK && est.keyframe, "scan: %s", f3loc_localizer_last_error(loc));
   s = f3loc_localizer_push_rays(loc, 100.5, rays, 11, 0.3, 0, 0.1, &est);
   CHECK(s == F3LOC_STATUS_OK && est.keyframe, "second scan: %s", f3loc_localizer_last_error(loc));
+  /* A localizer for scans only loads no model (this path does not exist),
+   * refuses camera frames and takes scans. */
+  {
+    F3locLocalizer *scans = NULL;
+    F3locImage img;
+    F3locIntrinsics k = {frames.fx, frames.fy, frames.cx, frames.cy};
+    F3locVioDelta d = {{0, 0, 0}, {0, 0, 0, 1}};
+    bad_config = config;
+    bad_config.model_path = "/nonexistent/models";
+    bad_config.scans_only = 1;
+    s = f3loc_localizer_create(argv[1], &bad_config, &scans);
+    CHECK(s == F3LOC_STATUS_OK && scans != NULL, "create for scans: %s", f3loc_last_error());
+    memset(&img, 0, sizeof img);
+    img.data = frames.frames[0].rgb;
+    img.data_len = (size_t)frames.width * frames.height * 3;
+    img.width = frames.width;
+    img.height = frames.height;
+    img.stride = (size_t)frames.width * 3;
+    img.format = F3LOC_PIXEL_FORMAT_RGB8;
+    s = f3loc_localizer_push_frame(scans, 0.0, &img, &k, frames.frames[0].gravity, &d, &est);
+    CHECK(s == F3LOC_STATUS_INVALID_ARGUMENT, "a frame to a scans-only localizer gave %d", (int)s);
+    CHECK(strstr(f3loc_localizer_last_error(scans), "scans only") != NULL, "message: %s", f3loc_localizer_last_error(scans));
+    s = f3loc_localizer_push_rays(scans, 0.0, rays, 11, 0, 0, 0, &est);
+    CHECK(s == F3LOC_STATUS_OK && est.keyframe, "scan: %s", f3loc_localizer_last_error(scans));
+    f3loc_localizer_destroy(scans);
+  }
   f3loc_localizer_destroy(loc);
   f3loc_localizer_destroy(NULL);
   free_frames(&frames);

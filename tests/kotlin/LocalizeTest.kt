@@ -112,6 +112,10 @@ fun main(args: Array<String>) {
     }
     check(scanRefused) { "12 rays were not refused" }
     check(loc.pushRays(1000.0, scan, 0.3, 0.0, 0.0).keyframe) { "a scan after 0.3 m is a keyframe" }
+    // For scans only: no model is loaded (this path does not exist).
+    val scansOnly = FloorplanLocalizer(args[0], settings.copy(modelPath = "/nonexistent/models", scansOnly = true))
+    check(scansOnly.pushRays(0.0, scan, 0.0, 0.0, 0.0).keyframe) { "the first scan is a keyframe" }
+    scansOnly.close()
     loc.close()
     alone.close()
     check(earlyFused > 0 && differ > 0) { "multiView.fuse = false: $earlyFused multi-view keyframes, $differ estimates differ" }

@@ -2460,6 +2460,12 @@ data class LocalizerSettings (
      * When the multi-view model runs.
      */
     var `multiView`: MultiViewSettings
+    , 
+    /**
+     * No observation model: the localizer takes scans (`push_rays`) only,
+     * loads no network and needs no ONNX Runtime, and refuses camera frames.
+     */
+    var `scansOnly`: kotlin.Boolean
     
 ){
     
@@ -2487,6 +2493,7 @@ public object FfiConverterTypeLocalizerSettings: FfiConverterRustBuffer<Localize
             FfiConverterDouble.read(buf),
             FfiConverterTypeMotionNoiseSettings.read(buf),
             FfiConverterTypeMultiViewSettings.read(buf),
+            FfiConverterBoolean.read(buf),
         )
     }
 
@@ -2501,7 +2508,8 @@ public object FfiConverterTypeLocalizerSettings: FfiConverterRustBuffer<Localize
             FfiConverterTypeDoorHandling.allocationSize(value.`doorModel`) +
             FfiConverterDouble.allocationSize(value.`doorPriorClosed`) +
             FfiConverterTypeMotionNoiseSettings.allocationSize(value.`motionNoise`) +
-            FfiConverterTypeMultiViewSettings.allocationSize(value.`multiView`)
+            FfiConverterTypeMultiViewSettings.allocationSize(value.`multiView`) +
+            FfiConverterBoolean.allocationSize(value.`scansOnly`)
     )
 
     override fun write(value: LocalizerSettings, buf: ByteBuffer) {
@@ -2516,6 +2524,7 @@ public object FfiConverterTypeLocalizerSettings: FfiConverterRustBuffer<Localize
             FfiConverterDouble.write(value.`doorPriorClosed`, buf)
             FfiConverterTypeMotionNoiseSettings.write(value.`motionNoise`, buf)
             FfiConverterTypeMultiViewSettings.write(value.`multiView`, buf)
+            FfiConverterBoolean.write(value.`scansOnly`, buf)
     }
 }
 
