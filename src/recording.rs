@@ -150,6 +150,15 @@ pub struct Frame {
 }
 
 impl Frame {
+    /// The true rays of a simulated frame (its `rays` label, from `f3loc
+    /// sim`): the 11 horizontal distances from the camera to the plan's first
+    /// wall, metres, left to right, 10° apart about the heading — what
+    /// [`crate::Localizer::push_rays`] takes. `None` without that label.
+    pub fn true_rays(&self) -> Option<Vec<f32>> {
+        let rays = self.labels.as_ref()?.get("rays")?.as_array()?;
+        rays.iter().map(|r| r.as_f64().map(|r| r as f32)).collect()
+    }
+
     /// Checks the frame's own values (not the image).
     fn validate(&self) -> std::result::Result<(), String> {
         if !self.t.is_finite() {

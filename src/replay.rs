@@ -230,7 +230,7 @@ fn push_recorded(
         None => VioDelta::IDENTITY,
     };
     if options.oracle_rays {
-        let rays = truth_rays(f).ok_or_else(|| {
+        let rays = f.true_rays().ok_or_else(|| {
             at_frame("no `rays` label (the ray oracle needs a recording from `f3loc sim`)".into())
         })?;
         let motion = match prev {
@@ -255,13 +255,6 @@ fn push_recorded(
     let l = loc.push_frame(&frame, &delta);
     let took = crate::localizer::ms(t0);
     l.map(|l| (l, took)).map_err(|e| at_frame(e.to_string()))
-}
-
-/// A simulated frame's ground-truth rays (its `rays` label), metres, left to
-/// right.
-fn truth_rays(f: &crate::recording::Frame) -> Option<Vec<f32>> {
-    let rays = f.labels.as_ref()?.get("rays")?.as_array()?;
-    rays.iter().map(|r| r.as_f64().map(|r| r as f32)).collect()
 }
 
 fn summarise(dir: &Path, results: &[FrameResult], between_ms: (f64, u64)) -> ReplaySummary {

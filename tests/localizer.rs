@@ -741,7 +741,14 @@ fn bad_input_scans_of_the_wrong_count_nan_or_negative_are_refused_and_change_not
     let rec = Recording::open(sim_recording()).unwrap();
     let loc = Localizer::from_map_file(rec.floorplan_path().unwrap(), LocalizerConfig::default())
         .unwrap();
-    let fan = loc_rays(&rec, 0);
+    let fan = rec
+        .frames()
+        .unwrap()
+        .next()
+        .unwrap()
+        .unwrap()
+        .true_rays()
+        .unwrap();
     let still = Motion2::new(0.0, 0.0, 0.0);
     loc.push_rays(0.0, &fan, &still).unwrap();
     let step = Motion2::new(0.3, 0.0, 0.0);
@@ -779,17 +786,6 @@ fn bad_input_scans_of_the_wrong_count_nan_or_negative_are_refused_and_change_not
     let l = loc.push_rays(1.0, &fan, &step).unwrap();
     assert!(l.keyframe);
     assert_eq!(loc.keyframes(), 3);
-}
-
-/// Frame `i`'s true rays from the simulator's labels, metres, left to right.
-fn loc_rays(rec: &Recording, i: usize) -> Vec<f32> {
-    let f = rec.frames().unwrap().nth(i).unwrap().unwrap();
-    f.labels.unwrap()["rays"]
-        .as_array()
-        .unwrap()
-        .iter()
-        .map(|r| r.as_f64().unwrap() as f32)
-        .collect()
 }
 
 proptest::proptest! {
@@ -845,7 +841,7 @@ fn a_scans_only_localizer_loads_no_model_takes_scans_and_refuses_frames() {
             None => Motion2::new(0.0, 0.0, 0.0),
         };
         prev_gravity = Some(f.gravity);
-        let rays = loc_rays(&rec, f.index as usize);
+        let rays = f.true_rays().unwrap();
         let a = scans_only.push_rays(f.t, &rays, &motion).unwrap();
         let b = with_models.push_rays(f.t, &rays, &motion).unwrap();
         assert_eq!(a.pose, b.pose, "frame {}", f.index);

@@ -17,6 +17,19 @@
     }                                      \
   } while (0)
 
+/* The F3locImage of a recorded frame's RGB8 pixels. */
+static F3locImage frame_image(const TestFrames *frames, const TestFrame *fr) {
+  F3locImage img;
+  memset(&img, 0, sizeof img);
+  img.data = fr->rgb;
+  img.data_len = (size_t)frames->width * frames->height * 3;
+  img.width = frames->width;
+  img.height = frames->height;
+  img.stride = (size_t)frames->width * 3;
+  img.format = F3LOC_PIXEL_FORMAT_RGB8;
+  return img;
+}
+
 int main(int argc, char **argv) {
   TestFrames frames;
   F3locLocalizer *loc = NULL, *alone = NULL;
@@ -63,16 +76,9 @@ int main(int argc, char **argv) {
 
   for (i = 0; i < frames.count; i++) {
     const TestFrame *fr = &frames.frames[i];
-    F3locImage img;
+    F3locImage img = frame_image(&frames, fr);
     F3locIntrinsics k = {frames.fx, frames.fy, frames.cx, frames.cy};
     F3locVioDelta d;
-    memset(&img, 0, sizeof img);
-    img.data = fr->rgb;
-    img.data_len = (size_t)frames.width * frames.height * 3;
-    img.width = frames.width;
-    img.height = frames.height;
-    img.stride = (size_t)frames.width * 3;
-    img.format = F3LOC_PIXEL_FORMAT_RGB8;
     memcpy(d.translation, fr->translation, sizeof d.translation);
     memcpy(d.rotation, fr->rotation, sizeof d.rotation);
 
@@ -132,7 +138,7 @@ int main(int argc, char **argv) {
    * refuses camera frames and takes scans. */
   {
     F3locLocalizer *scans = NULL;
-    F3locImage img;
+    F3locImage img = frame_image(&frames, &frames.frames[0]);
     F3locIntrinsics k = {frames.fx, frames.fy, frames.cx, frames.cy};
     F3locVioDelta d = {{0, 0, 0}, {0, 0, 0, 1}};
     bad_config = config;
@@ -140,13 +146,6 @@ int main(int argc, char **argv) {
     bad_config.scans_only = 1;
     s = f3loc_localizer_create(argv[1], &bad_config, &scans);
     CHECK(s == F3LOC_STATUS_OK && scans != NULL, "create for scans: %s", f3loc_last_error());
-    memset(&img, 0, sizeof img);
-    img.data = frames.frames[0].rgb;
-    img.data_len = (size_t)frames.width * frames.height * 3;
-    img.width = frames.width;
-    img.height = frames.height;
-    img.stride = (size_t)frames.width * 3;
-    img.format = F3LOC_PIXEL_FORMAT_RGB8;
     s = f3loc_localizer_push_frame(scans, 0.0, &img, &k, frames.frames[0].gravity, &d, &est);
     CHECK(s == F3LOC_STATUS_INVALID_ARGUMENT, "a frame to a scans-only localizer gave %d", (int)s);
     CHECK(strstr(f3loc_localizer_last_error(scans), "scans only") != NULL, "message: %s", f3loc_localizer_last_error(scans));
