@@ -225,14 +225,15 @@ pub(crate) fn compute(f: &mut HistogramFilter) -> GridEstimate {
             .zip(s.argo.par_chunks_mut(ncols))
             .enumerate()
             .for_each(|(ri, ((m, mx), ao))| {
-                let i = w.r0 + ri;
-                m.fill(0.0);
-                mx.fill(-1.0);
-                for o in 0..on {
-                    let at = (i * on + o) * cols;
-                    let row = &belief[at + w.c0..at + w.c1];
-                    super::kernels::marginal_row(row, o as u32, m, mx, ao);
-                }
+                let at = (w.r0 + ri) * on * cols;
+                super::kernels::cell_planes(
+                    &belief[at + w.c0..at + on * cols],
+                    cols,
+                    on,
+                    m,
+                    mx,
+                    ao,
+                );
             });
         s.scale = scale;
         s.valid = true;

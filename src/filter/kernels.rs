@@ -293,24 +293,71 @@ fn weighted_sum_impl<const FMA: bool>(
     }
 }
 
-/// `marg[j] += v[j]`; `maxv`/`argo` keep the largest value and its orientation
-/// `o` (the first on ties).
+/// The per-cell planes of one grid row from its `on` orientation rows
+/// (row `o` at `block[o * stride..]`, `n = marg.len()` columns each):
+/// `marg[j] = Σ_o v` (summed in orientation order), `maxv[j]` the largest
+/// value and `argo[j]` its orientation (the first on ties; −1 and 0 when every
+/// value is below −1). The orientations are walked with the cells' running
+/// sums, maxima and arguments in registers, a chunk of columns at a time, so
+/// that each value is loaded once and each plane stored once.
 #[inline(always)]
-fn marginal_row_impl<const FMA: bool>(
-    v: &[f32],
-    o: u32,
+fn cell_planes_impl<const FMA: bool>(
+    block: &[f32],
+    stride: usize,
+    on: usize,
     marg: &mut [f32],
     maxv: &mut [f32],
     argo: &mut [u32],
 ) {
-    let n = v.len();
-    let (marg, maxv, argo) = (&mut marg[..n], &mut maxv[..n], &mut argo[..n]);
-    for j in 0..n {
-        let x = v[j];
-        marg[j] += x;
-        let gt = x > maxv[j];
-        maxv[j] = if gt { x } else { maxv[j] };
-        argo[j] = if gt { o } else { argo[j] };
+    let n = marg.len();
+    let (maxv, argo) = (&mut maxv[..n], &mut argo[..n]);
+    if on == 0 || n == 0 {
+        marg.fill(0.0);
+        maxv.fill(-1.0);
+        argo.fill(0);
+        return;
+    }
+    assert!((on - 1) * stride + n <= block.len());
+    if n < LANES {
+        marg.fill(0.0);
+        maxv.fill(-1.0);
+        for o in 0..on {
+            let v = &block[o * stride..o * stride + n];
+            for j in 0..n {
+                marg[j] += v[j];
+                let gt = v[j] > maxv[j];
+                maxv[j] = if gt { v[j] } else { maxv[j] };
+                argo[j] = if gt { o as u32 } else { argo[j] };
+            }
+        }
+        return;
+    }
+    // Full chunks; the last one overlaps the one before when n is not a
+    // multiple of LANES (the planes are written, not accumulated).
+    let mut j0 = 0;
+    loop {
+        let mut sum = [0f32; LANES];
+        let mut mx = [-1f32; LANES];
+        let mut ao = [0u32; LANES];
+        for o in 0..on {
+            // SAFETY: o·stride + j0 + LANES ≤ (on − 1)·stride + n ≤ block.len().
+            let v = unsafe { block.get_unchecked(o * stride + j0..o * stride + j0 + LANES) };
+            let ov = o as u32;
+            for l in 0..LANES {
+                let x = v[l];
+                sum[l] += x;
+                let gt = x > mx[l];
+                mx[l] = if gt { x } else { mx[l] };
+                ao[l] = if gt { ov } else { ao[l] };
+            }
+        }
+        marg[j0..j0 + LANES].copy_from_slice(&sum);
+        maxv[j0..j0 + LANES].copy_from_slice(&mx);
+        argo[j0..j0 + LANES].copy_from_slice(&ao);
+        if j0 + LANES == n {
+            break;
+        }
+        j0 = (j0 + LANES).min(n - LANES);
     }
 }
 
@@ -332,20 +379,15 @@ fn lane_sum(v: &[f32]) -> f32 {
     acc.iter().sum()
 }
 
-/// `b[j] *= lik[j] · scale · mask[j]`, returning Σ b and updating the per-cell
-/// marginal (see `marginal_row`) and the first/last column with `b ≥ thr`.
+/// `b[j] *= lik[j] · scale · mask[j]`, returning Σ b and the first/last
+/// column with `b ≥ thr`.
 #[inline(always)]
-#[allow(clippy::too_many_arguments)]
 fn posterior_row_impl<const FMA: bool>(
     b: &mut [f32],
     lik: &[f32],
     mask: &[f32],
     scale: f32,
     thr: f32,
-    o: u32,
-    marg: &mut [f32],
-    maxv: &mut [f32],
-    argo: &mut [u32],
 ) -> (f32, usize, usize) {
     let n = b.len();
     let (lik, mask) = (&lik[..n], &mask[..n]);
@@ -356,7 +398,6 @@ fn posterior_row_impl<const FMA: bool>(
         let v = b[j] * lik[j] * scale * mask[j];
         b[j] = if v >= thr { v } else { 0.0 };
     }
-    marginal_row_impl::<FMA>(b, o, marg, maxv, argo);
     let (lo, hi) = extent(b, thr);
     (lane_sum(b), lo, hi)
 }
@@ -384,72 +425,214 @@ fn extent(b: &[f32], thr: f32) -> (usize, usize) {
     (lo, hi)
 }
 
-/// The fused motion + observation row: `p[j] = src[j] · mask[j]` (the
-/// predicted value), `b[j] = p[j] · lik[j]`, stored as zero below `thr`;
-/// updates the per-cell marginal (see `marginal_row`) and returns
-/// (Σ p, Σ b, the extent of `b ≥ thr`).
+/// What [`rotate_posterior`] returns for one grid row.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct RowSums {
+    /// Σ of the predicted values (after the rotation and the mask).
+    pub predicted: f64,
+    /// Σ of the stored posterior values.
+    pub posterior: f64,
+    /// First column (from the row's start) with a stored value `≥ thr` in any
+    /// orientation, and one past the last; (n, 0) when none.
+    pub lo: usize,
+    /// One past the last such column.
+    pub hi: usize,
+}
+
+/// One grid row of the fused motion + observation pass after the y-pass, for
+/// every orientation at once, a chunk of columns at a time: per orientation
+/// `o` the rotation `r = Σ_t taps[t] · y[(o + back[t]) mod on]` (`y` =
+/// `ybuf`, `on` planes of `n` columns), the predicted value `p = r · mask`,
+/// the posterior `q = p · lik[o]` stored in `out[o * stride..][..n]` as zero
+/// below `thr`, and the row's per-cell planes (`marg` = Σ_o q, `maxv`/`argo`
+/// the largest q and its orientation, the first on ties). The running sums,
+/// maxima and the rotation's taps stay in registers across orientations.
 #[inline(always)]
 #[allow(clippy::too_many_arguments)]
-fn predicted_posterior_row_impl<const FMA: bool>(
-    b: &mut [f32],
-    src: &[f32],
+fn rotate_posterior_impl<const FMA: bool>(
+    ybuf: &[f32],
+    taps: &[f32],
+    back: &[usize],
     lik: &[f32],
     mask: &[f32],
     thr: f32,
-    o: u32,
+    out: &mut [f32],
+    stride: usize,
     marg: &mut [f32],
     maxv: &mut [f32],
     argo: &mut [u32],
-) -> (f32, f32, usize, usize) {
-    let n = b.len();
-    let (src, lik, mask) = (&src[..n], &lik[..n], &mask[..n]);
-    let (marg, maxv, argo) = (&mut marg[..n], &mut maxv[..n], &mut argo[..n]);
-    let (mut ps, mut qs) = ([0f32; LANES], [0f32; LANES]);
+) -> RowSums {
+    let n = mask.len();
+    let on = ybuf.len() / n.max(1);
+    let m = taps.len().min(back.len());
+    let mut sums = RowSums {
+        predicted: 0.0,
+        posterior: 0.0,
+        lo: n,
+        hi: 0,
+    };
+    if n == 0 || on == 0 {
+        return sums;
+    }
+    assert!(ybuf.len() == on * n && lik.len() >= on * n);
+    assert!((on - 1) * stride + n <= out.len());
+    assert!(marg.len() >= n && maxv.len() >= n && argo.len() >= n);
+    assert!(back[..m].iter().all(|b| *b < on));
+    let ones = [1f32; LANES];
     if n < LANES {
-        for j in 0..n {
-            let p = src[j] * mask[j];
-            let q = p * lik[j];
-            let q = if q >= thr { q } else { 0.0 };
-            b[j] = q;
-            ps[0] += p;
-            qs[0] += q;
+        // Narrow rows: the chunk on zero-padded copies.
+        let mut yp = vec![0f32; on * LANES];
+        let mut lp = vec![0f32; on * LANES];
+        let mut op = vec![0f32; (on - 1) * LANES + LANES];
+        for o in 0..on {
+            yp[o * LANES..o * LANES + n].copy_from_slice(&ybuf[o * n..(o + 1) * n]);
+            lp[o * LANES..o * LANES + n].copy_from_slice(&lik[o * n..(o + 1) * n]);
         }
-        marginal_row_impl::<FMA>(b, o, marg, maxv, argo);
-    } else {
-        // Full chunks, then the last LANES elements with the lanes the
-        // previous chunk already did weighted out of the sums (their stored
-        // values are recomputed identically).
-        let ones = [1f32; LANES];
+        let mut mp = [0f32; LANES];
+        mp[..n].copy_from_slice(&mask[..n]);
+        let (mut mg, mut mx, mut ao) = ([0f32; LANES], [0f32; LANES], [0u32; LANES]);
+        let mut pad = RowSums { lo: LANES, ..sums };
+        // SAFETY: every buffer holds `on` planes of LANES columns.
+        unsafe {
+            rotate_posterior_chunk::<FMA>(
+                &yp, LANES, on, taps, back, m, &lp, &mp, thr, &mut op, LANES, 0, &ones, &mut mg,
+                &mut mx, &mut ao, &mut pad,
+            )
+        };
+        for o in 0..on {
+            out[o * stride..o * stride + n].copy_from_slice(&op[o * LANES..o * LANES + n]);
+        }
+        marg[..n].copy_from_slice(&mg[..n]);
+        maxv[..n].copy_from_slice(&mx[..n]);
+        argo[..n].copy_from_slice(&ao[..n]);
+        sums.predicted = pad.predicted;
+        sums.posterior = pad.posterior;
+        if pad.hi > pad.lo {
+            sums.lo = pad.lo.min(n);
+            sums.hi = pad.hi.min(n);
+        }
+        return sums;
+    }
+    let mut j0 = 0;
+    while j0 + LANES <= n {
+        // SAFETY: j0 + LANES ≤ n; the sizes are asserted above.
+        unsafe {
+            rotate_posterior_chunk::<FMA>(
+                ybuf, n, on, taps, back, m, lik, mask, thr, out, stride, j0, &ones, marg, maxv,
+                argo, &mut sums,
+            )
+        };
+        j0 += LANES;
+    }
+    if j0 < n {
+        // The last LANES columns again: the stored values and planes are
+        // recomputed identically, the columns done already are not counted
+        // in the sums again.
         let mut tail = [0f32; LANES];
-        let full = n - n % LANES;
-        tail[LANES - (n - full)..].fill(1.0);
-        let mut j0 = 0;
-        loop {
-            let w = if j0 + LANES <= full { &ones } else { &tail };
-            let r = j0..j0 + LANES;
-            let (s, m, l) = (&src[r.clone()], &mask[r.clone()], &lik[r.clone()]);
-            let (bb, mg) = (&mut b[r.clone()], &mut marg[r.clone()]);
-            let (mx, ao) = (&mut maxv[r.clone()], &mut argo[r]);
-            for k in 0..LANES {
-                let p = s[k] * m[k];
-                let q = p * l[k];
-                let q = if q >= thr { q } else { 0.0 };
-                bb[k] = q;
-                ps[k] += p * w[k];
-                qs[k] += q * w[k];
-                mg[k] += q * w[k];
-                let gt = q > mx[k];
-                mx[k] = if gt { q } else { mx[k] };
-                ao[k] = if gt { o } else { ao[k] };
+        tail[LANES - (n - j0)..].fill(1.0);
+        // SAFETY: n − LANES + LANES = n; the sizes are asserted above.
+        unsafe {
+            rotate_posterior_chunk::<FMA>(
+                ybuf,
+                n,
+                on,
+                taps,
+                back,
+                m,
+                lik,
+                mask,
+                thr,
+                out,
+                stride,
+                n - LANES,
+                &tail,
+                marg,
+                maxv,
+                argo,
+                &mut sums,
+            )
+        };
+    }
+    sums
+}
+
+/// One LANES-wide chunk of `rotate_posterior_impl` at columns `j0..j0 + LANES`
+/// (`ybuf` and `lik`: `on` planes of `n` columns); `counted[l]` weighs lane
+/// `l` in the sums.
+///
+/// # Safety
+/// `j0 + LANES ≤ n`, `ybuf` and `lik` at least `on · n` long, `out` at least
+/// `(on − 1) · stride + j0 + LANES`, the planes at least `j0 + LANES`,
+/// `back[t] < on` and `m ≤ taps.len(), back.len()`.
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+unsafe fn rotate_posterior_chunk<const FMA: bool>(
+    ybuf: &[f32],
+    n: usize,
+    on: usize,
+    taps: &[f32],
+    back: &[usize],
+    m: usize,
+    lik: &[f32],
+    mask: &[f32],
+    thr: f32,
+    out: &mut [f32],
+    stride: usize,
+    j0: usize,
+    counted: &[f32; LANES],
+    marg: &mut [f32],
+    maxv: &mut [f32],
+    argo: &mut [u32],
+    sums: &mut RowSums,
+) {
+    let mut mk = [0f32; LANES];
+    mk.copy_from_slice(unsafe { mask.get_unchecked(j0..j0 + LANES) });
+    let (mut ps, mut qs) = ([0f32; LANES], [0f32; LANES]);
+    let (mut sum, mut mx, mut ao) = ([0f32; LANES], [-1f32; LANES], [0u32; LANES]);
+    let mut any = [0u32; LANES];
+    for o in 0..on {
+        let mut acc = [0f32; LANES];
+        for t in 0..m {
+            let (wt, b) = unsafe { (*taps.get_unchecked(t), *back.get_unchecked(t)) };
+            let so = o + b;
+            let so = if so >= on { so - on } else { so };
+            let y = unsafe { ybuf.get_unchecked(so * n + j0..so * n + j0 + LANES) };
+            for l in 0..LANES {
+                acc[l] = fmadd::<FMA>(wt, y[l], acc[l]);
             }
-            if j0 + LANES >= n {
-                break;
-            }
-            j0 = (j0 + LANES).min(n - LANES);
+        }
+        let lk = unsafe { lik.get_unchecked(o * n + j0..o * n + j0 + LANES) };
+        let dst = unsafe { out.get_unchecked_mut(o * stride + j0..o * stride + j0 + LANES) };
+        let ov = o as u32;
+        for l in 0..LANES {
+            let p = acc[l] * mk[l];
+            let q = p * lk[l];
+            let keep = q >= thr;
+            let q = if keep { q } else { 0.0 };
+            dst[l] = q;
+            ps[l] = fmadd::<FMA>(p, counted[l], ps[l]);
+            qs[l] = fmadd::<FMA>(q, counted[l], qs[l]);
+            sum[l] += q;
+            // The maximum as a `max`, not a select: a select compiles to a
+            // masked store, which the next orientation's load cannot forward.
+            let gt = q > mx[l];
+            mx[l] = mx[l].max(q);
+            ao[l] = if gt { ov } else { ao[l] };
+            any[l] |= keep as u32;
         }
     }
-    let (lo, hi) = extent(b, thr);
-    (ps.iter().sum::<f32>(), qs.iter().sum::<f32>(), lo, hi)
+    unsafe {
+        marg.get_unchecked_mut(j0..j0 + LANES).copy_from_slice(&sum);
+        maxv.get_unchecked_mut(j0..j0 + LANES).copy_from_slice(&mx);
+        argo.get_unchecked_mut(j0..j0 + LANES).copy_from_slice(&ao);
+    }
+    sums.predicted += ps.iter().map(|v| *v as f64).sum::<f64>();
+    sums.posterior += qs.iter().map(|v| *v as f64).sum::<f64>();
+    if let Some(l) = any.iter().position(|a| *a != 0) {
+        let r = any.iter().rposition(|a| *a != 0).unwrap_or(l);
+        sums.lo = sums.lo.min(j0 + l);
+        sums.hi = sums.hi.max(j0 + r + 1);
+    }
 }
 
 /// `b[j] = src[j] · mask[j]`, returning Σ b and the extent of `b ≥ thr`.
@@ -467,6 +650,33 @@ fn masked_store_impl<const FMA: bool>(
     }
     let (lo, hi) = extent(b, thr);
     (lane_sum(b), lo, hi)
+}
+
+/// Asks the cache hierarchy to fetch `v`'s cache lines (64 bytes apart) ahead of
+/// their use, so that reading them later does not wait on memory. A hint only:
+/// it changes no value, and on targets without a prefetch instruction it does
+/// nothing.
+#[inline]
+pub fn prefetch<T>(v: &[T]) {
+    let bytes = std::mem::size_of_val(v);
+    let p = v.as_ptr() as *const u8;
+    let mut at = 0;
+    while at < bytes {
+        // SAFETY: `p + at` lies inside `v`; a prefetch reads nothing and
+        // cannot fault.
+        #[cfg(target_arch = "x86_64")]
+        unsafe {
+            use std::arch::x86_64::{_mm_prefetch, _MM_HINT_T1};
+            _mm_prefetch::<_MM_HINT_T1>(p.add(at) as *const i8);
+        }
+        #[cfg(target_arch = "aarch64")]
+        unsafe {
+            std::arch::asm!("prfm pldl2keep, [{0}]", in(reg) p.add(at), options(nostack, readonly, preserves_flags));
+        }
+        #[cfg(not(any(target_arch = "x86_64", target_arch = "aarch64")))]
+        let _ = p;
+        at += 64;
+    }
 }
 
 /// Whether the CPU has what the AVX-512 kernels are compiled for
@@ -612,7 +822,7 @@ dispatch! {
 
 dispatch! {
     /// The posterior row update, see the implementation's comment.
-    pub fn posterior_row(b: &mut [f32], lik: &[f32], mask: &[f32], scale: f32, thr: f32, o: u32, marg: &mut [f32], maxv: &mut [f32], argo: &mut [u32]) -> (f32, usize, usize) => posterior_row_impl;
+    pub fn posterior_row(b: &mut [f32], lik: &[f32], mask: &[f32], scale: f32, thr: f32) -> (f32, usize, usize) => posterior_row_impl;
 }
 
 /// Millimetres to metres.
@@ -624,18 +834,20 @@ fn mm_to_m_impl<const FMA: bool>(src: &[u16], dst: &mut [f32]) {
 }
 
 dispatch! {
-    /// The fused motion + observation row, see the implementation's comment.
-    pub fn predicted_posterior_row(b: &mut [f32], src: &[f32], lik: &[f32], mask: &[f32], thr: f32, o: u32, marg: &mut [f32], maxv: &mut [f32], argo: &mut [u32]) -> (f32, f32, usize, usize) => predicted_posterior_row_impl;
-}
-
-dispatch! {
     /// `dst[j] = src[j] / 1000`: millimetres to metres.
     pub fn mm_to_m(src: &[u16], dst: &mut [f32]) => mm_to_m_impl;
 }
 
 dispatch! {
-    /// `marg[j] += v[j]`, and `maxv`/`argo` the largest value so far and its orientation `o`.
-    pub fn marginal_row(v: &[f32], o: u32, marg: &mut [f32], maxv: &mut [f32], argo: &mut [u32]) => marginal_row_impl;
+    /// The rotation, mask, observation and per-cell planes of one grid row for
+    /// every orientation (see `rotate_posterior_impl`).
+    pub fn rotate_posterior(ybuf: &[f32], taps: &[f32], back: &[usize], lik: &[f32], mask: &[f32], thr: f32, out: &mut [f32], stride: usize, marg: &mut [f32], maxv: &mut [f32], argo: &mut [u32]) -> RowSums => rotate_posterior_impl;
+}
+
+dispatch! {
+    /// The per-cell planes of a grid row: Σ, maximum and its orientation over
+    /// the `on` orientation rows at `block[o * stride..]` (see `cell_planes_impl`).
+    pub fn cell_planes(block: &[f32], stride: usize, on: usize, marg: &mut [f32], maxv: &mut [f32], argo: &mut [u32]) => cell_planes_impl;
 }
 
 dispatch! {
@@ -673,6 +885,77 @@ mod tests {
         }
         weighted_sum(&mut dst, &[&a[..]], &[1.0], false);
         assert_eq!(dst[36], 36.0);
+    }
+
+    /// `rotate_posterior` against the computation written out, for rows
+    /// narrower than a chunk, a multiple of it and in between, a rotation
+    /// that wraps around the orientations, values pruned below `thr`, ties
+    /// for the maximum and cells with no mass; `cell_planes` on its output.
+    #[test]
+    fn rotate_posterior_matches_scalar() {
+        let on = 7;
+        let taps = [0.2f32, 0.5, 0.3];
+        let back = [6usize, 0, 1]; // shifts +1, 0, −1 (mod 7)
+        for n in [1, 5, 31, 32, 45, 64, 100] {
+            let y: Vec<f32> = (0..on * n)
+                .map(|k| {
+                    if k % 13 == 0 {
+                        0.0
+                    } else {
+                        ((k * 37) % 17) as f32 * 0.1
+                    }
+                })
+                .collect();
+            let lik: Vec<f32> = (0..on * n).map(|k| ((k * 11) % 5) as f32 * 0.25).collect();
+            let mask: Vec<f32> = (0..n).map(|j| if j % 9 == 4 { 0.0 } else { 1.0 }).collect();
+            let thr = 0.3;
+            let stride = n + 3;
+            let mut out = vec![f32::NAN; (on - 1) * stride + n];
+            let (mut mg, mut mx, mut ao) = (vec![f32::NAN; n], vec![f32::NAN; n], vec![9u32; n]);
+            let got = rotate_posterior(
+                &y, &taps, &back, &lik, &mask, thr, &mut out, stride, &mut mg, &mut mx, &mut ao,
+            );
+            let (mut ps, mut qs, mut lo, mut hi) = (0f64, 0f64, n, 0);
+            for j in 0..n {
+                let (mut sum, mut best) = (0f32, -1f32);
+                for o in 0..on {
+                    let r: f32 = (0..3)
+                        .map(|t| taps[t] * y[((o + back[t]) % on) * n + j])
+                        .sum();
+                    let p = r * mask[j];
+                    let q = p * lik[o * n + j];
+                    let q = if q >= thr { q } else { 0.0 };
+                    assert!(
+                        (out[o * stride + j] - q).abs() <= 1e-6,
+                        "n {n}, o {o}, column {j}"
+                    );
+                    ps += p as f64;
+                    qs += q as f64;
+                    sum += q;
+                    best = best.max(q);
+                    if q >= thr {
+                        lo = lo.min(j);
+                        hi = hi.max(j + 1);
+                    }
+                }
+                assert!((mg[j] - sum).abs() <= 1e-5, "n {n}, column {j}");
+                // The maximum of the stored values, at the first orientation
+                // that holds it (the written-out sums may round differently).
+                let col: Vec<f32> = (0..on).map(|o| out[o * stride + j]).collect();
+                let first = col.iter().position(|v| *v == mx[j]);
+                assert!(
+                    (mx[j] - best).abs() <= 1e-6 && col.iter().all(|v| *v <= mx[j]),
+                    "n {n}, column {j}"
+                );
+                assert_eq!(first, Some(ao[j] as usize), "n {n}, column {j}");
+            }
+            assert!((got.predicted - ps).abs() <= 1e-5 * ps.max(1.0), "n {n}");
+            assert!((got.posterior - qs).abs() <= 1e-5 * qs.max(1.0), "n {n}");
+            assert_eq!((got.lo, got.hi), (lo, hi), "n {n}");
+            let (mut mg2, mut mx2, mut ao2) = (vec![0f32; n], vec![0f32; n], vec![0u32; n]);
+            cell_planes(&out, stride, on, &mut mg2, &mut mx2, &mut ao2);
+            assert_eq!((mg2, mx2, ao2), (mg, mx, ao), "n {n}");
+        }
     }
 
     #[test]

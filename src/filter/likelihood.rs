@@ -71,6 +71,11 @@ impl<'a> Scan<'a> {
                 for o in 0..on {
                     let at = (i * on + o) * cols;
                     kernels::mm_to_m(&d[at + c0..at + c1], &mut conv[o * n..(o + 1) * n]);
+                    // The next row's plane, which a pass over the rows reads
+                    // next, fetched from memory while this row computes.
+                    if let Some(next) = d.get(at + block + c0..at + block + c1) {
+                        kernels::prefetch(next);
+                    }
                 }
                 (&conv[..], n)
             }

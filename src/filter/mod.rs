@@ -809,24 +809,14 @@ impl HistogramFilter {
                 let lik = &mut lease.buf[..on * n];
                 scan.row(i, w.c0, w.c1, pool, lik);
                 let mut st = RowStat::empty();
-                marg.fill(0.0);
-                maxv.fill(-1.0);
                 let arow = &allowed[i * cols + w.c0..i * cols + w.c1];
                 for o in 0..on {
                     let b = &mut brow[o * cols + w.c0..o * cols + w.c1];
-                    let (sum, lo, hi) = kernels::posterior_row(
-                        b,
-                        &lik[o * n..(o + 1) * n],
-                        arow,
-                        scale,
-                        thr,
-                        o as u32,
-                        marg,
-                        maxv,
-                        argo,
-                    );
-                    st.add(sum, w.c0 + lo, w.c0 + hi);
+                    let (sum, lo, hi) =
+                        kernels::posterior_row(b, &lik[o * n..(o + 1) * n], arow, scale, thr);
+                    st.add(sum as f64, w.c0 + lo, w.c0 + hi);
                 }
+                kernels::cell_planes(&brow[w.c0..], cols, on, marg, maxv, argo);
                 st
             })
             .collect();
@@ -1075,8 +1065,8 @@ impl RowStat {
             hi: 0,
         }
     }
-    fn add(&mut self, sum: f32, lo: usize, hi: usize) {
-        self.sum += sum as f64;
+    fn add(&mut self, sum: f64, lo: usize, hi: usize) {
+        self.sum += sum;
         if hi > lo {
             self.lo = self.lo.min(lo);
             self.hi = self.hi.max(hi);

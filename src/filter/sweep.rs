@@ -249,6 +249,13 @@ impl HistogramFilter {
                     }
                     // y-pass: the predicted row i of every orientation, before the rotation.
                     for o in 0..on {
+                        // The next output row's new input row, fetched from
+                        // memory while this row computes (its DESDF row is
+                        // fetched by `Scan::row`).
+                        if next < b && next < win.r1 {
+                            let at = ((next - a) * on + o) * cols;
+                            kernels::prefetch(&mine[at + win.c0..at + win.c1]);
+                        }
                         let k = &ky[o];
                         let dst = &mut ybuf[o * ncols..(o + 1) * ncols];
                         let mut s_buf: [&[f32]; MAX_TAPS] = [&[]; MAX_TAPS];
@@ -283,58 +290,49 @@ impl HistogramFilter {
                         predicted: 0.0,
                         out: RowStat::empty(),
                     };
-                    let mut planes_row = planes.as_mut().map(|(m, x, g)| {
-                        let at = (i - a) * ncols;
-                        let (m, x, g) = (
-                            &mut m[at..at + ncols],
-                            &mut x[at..at + ncols],
-                            &mut g[at..at + ncols],
-                        );
-                        m.fill(0.0);
-                        x.fill(-1.0);
-                        (m, x, g)
-                    });
-                    let mut s_buf: [&[f32]; MAX_TAPS] = [&[]; MAX_TAPS];
-                    for o in 0..on {
-                        let mut first = true;
-                        for (chunk_i, chunk) in rot.taps.chunks(MAX_TAPS).enumerate() {
-                            for (t, &wt) in chunk.iter().enumerate() {
-                                // (o − shift) mod O, without a division per voxel row.
-                                let src_o = o + rot_back[chunk_i * MAX_TAPS + t];
-                                let src_o = if src_o >= on { src_o - on } else { src_o };
-                                rw[t] = wt;
-                                s_buf[t] = &ybuf[src_o * ncols..(src_o + 1) * ncols];
-                            }
-                            kernels::weighted_sum(
-                                rotated,
-                                &s_buf[..chunk.len()],
-                                &rw[..chunk.len()],
-                                !first,
+                    match (scan, planes.as_mut()) {
+                        (Some(_), Some((m, x, g))) => {
+                            let at = (i - a) * ncols;
+                            let s = kernels::rotate_posterior(
+                                ybuf,
+                                &rot.taps,
+                                rot_back,
+                                lik,
+                                arow,
+                                thr_post,
+                                &mut brow[wout.c0..],
+                                cols,
+                                &mut m[at..at + ncols],
+                                &mut x[at..at + ncols],
+                                &mut g[at..at + ncols],
                             );
-                            first = false;
+                            row.predicted = s.predicted;
+                            row.out.add(s.posterior, wout.c0 + s.lo, wout.c0 + s.hi);
                         }
-                        let dst = &mut brow[o * cols + wout.c0..o * cols + wout.c1];
-                        match planes_row.as_mut() {
-                            None => {
+                        _ => {
+                            let mut s_buf: [&[f32]; MAX_TAPS] = [&[]; MAX_TAPS];
+                            for o in 0..on {
+                                let mut first = true;
+                                for (chunk_i, chunk) in rot.taps.chunks(MAX_TAPS).enumerate() {
+                                    for (t, &wt) in chunk.iter().enumerate() {
+                                        let src_o = o + rot_back[chunk_i * MAX_TAPS + t];
+                                        let src_o = if src_o >= on { src_o - on } else { src_o };
+                                        rw[t] = wt;
+                                        s_buf[t] = &ybuf[src_o * ncols..(src_o + 1) * ncols];
+                                    }
+                                    kernels::weighted_sum(
+                                        rotated,
+                                        &s_buf[..chunk.len()],
+                                        &rw[..chunk.len()],
+                                        !first,
+                                    );
+                                    first = false;
+                                }
+                                let dst = &mut brow[o * cols + wout.c0..o * cols + wout.c1];
                                 let (sum, lo, hi) =
                                     kernels::masked_store(dst, rotated, arow, thr_extent);
                                 row.predicted += sum as f64;
-                                row.out.add(sum, wout.c0 + lo, wout.c0 + hi);
-                            }
-                            Some((m, x, g)) => {
-                                let (p, q, lo, hi) = kernels::predicted_posterior_row(
-                                    dst,
-                                    rotated,
-                                    &lik[o * ncols..(o + 1) * ncols],
-                                    arow,
-                                    thr_post,
-                                    o as u32,
-                                    m,
-                                    x,
-                                    g,
-                                );
-                                row.predicted += p as f64;
-                                row.out.add(q, wout.c0 + lo, wout.c0 + hi);
+                                row.out.add(sum as f64, wout.c0 + lo, wout.c0 + hi);
                             }
                         }
                     }
