@@ -480,36 +480,33 @@ fn rotate_posterior_impl<const FMA: bool>(
     assert!(back[..m].iter().all(|b| *b < on));
     let ones = [1f32; LANES];
     if n < LANES {
-        // Narrow rows: the chunk on zero-padded copies.
-        let mut yp = vec![0f32; on * LANES];
-        let mut lp = vec![0f32; on * LANES];
-        let mut op = vec![0f32; (on - 1) * LANES + LANES];
-        for o in 0..on {
-            yp[o * LANES..o * LANES + n].copy_from_slice(&ybuf[o * n..(o + 1) * n]);
-            lp[o * LANES..o * LANES + n].copy_from_slice(&lik[o * n..(o + 1) * n]);
-        }
-        let mut mp = [0f32; LANES];
-        mp[..n].copy_from_slice(&mask[..n]);
-        let (mut mg, mut mx, mut ao) = ([0f32; LANES], [0f32; LANES], [0u32; LANES]);
-        let mut pad = RowSums { lo: LANES, ..sums };
-        // SAFETY: every buffer holds `on` planes of LANES columns.
-        unsafe {
-            rotate_posterior_chunk::<FMA>(
-                &yp, LANES, on, taps, back, m, &lp, &mp, thr, &mut op, LANES, 0, &ones, &mut mg,
-                &mut mx, &mut ao, &mut pad,
-            )
-        };
-        for o in 0..on {
-            out[o * stride..o * stride + n].copy_from_slice(&op[o * LANES..o * LANES + n]);
-        }
-        marg[..n].copy_from_slice(&mg[..n]);
-        maxv[..n].copy_from_slice(&mx[..n]);
-        argo[..n].copy_from_slice(&ao[..n]);
-        sums.predicted = pad.predicted;
-        sums.posterior = pad.posterior;
-        if pad.hi > pad.lo {
-            sums.lo = pad.lo.min(n);
-            sums.hi = pad.hi.min(n);
+        // Narrow rows (a converged belief's window), column by column.
+        for j in 0..n {
+            let (mut sum, mut mx, mut ao) = (0f32, -1f32, 0u32);
+            for o in 0..on {
+                let mut acc = 0f32;
+                for t in 0..m {
+                    let so = o + back[t];
+                    let so = if so >= on { so - on } else { so };
+                    acc = fmadd::<FMA>(taps[t], ybuf[so * n + j], acc);
+                }
+                let p = acc * mask[j];
+                let q = p * lik[o * n + j];
+                let keep = q >= thr;
+                let q = if keep { q } else { 0.0 };
+                out[o * stride + j] = q;
+                sums.predicted += p as f64;
+                sums.posterior += q as f64;
+                sum += q;
+                if q > mx {
+                    (mx, ao) = (q, o as u32);
+                }
+                if keep {
+                    sums.lo = sums.lo.min(j);
+                    sums.hi = sums.hi.max(j + 1);
+                }
+            }
+            (marg[j], maxv[j], argo[j]) = (sum, mx, ao);
         }
         return sums;
     }
