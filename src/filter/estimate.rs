@@ -170,6 +170,8 @@ pub(crate) struct Scratch {
     pub(crate) maxv: Vec<f32>,
     pub(crate) argo: Vec<u32>,
     claimed: Vec<bool>,
+    /// Per window row, the largest unclaimed `maxv` and its column.
+    row_best: Vec<(f32, usize)>,
     /// The window the planes cover.
     pub(crate) window: Window,
     /// The planes describe the current belief.
@@ -183,6 +185,7 @@ impl Scratch {
             + self.maxv.capacity() * 4
             + self.argo.capacity() * 4
             + self.claimed.capacity()
+            + self.row_best.capacity() * std::mem::size_of::<(f32, usize)>()
     }
     pub(crate) fn resize(&mut self, w: Window) {
         let n = w.cells();
@@ -371,45 +374,27 @@ pub(crate) fn compute(f: &mut HistogramFilter) -> GridEstimate {
     }
 
     // Separated modes by suppression.
-    s.claimed.clear();
-    s.claimed.resize(ncells, false);
     let sep = (cfg.mode_separation_m / cs).ceil() as i64;
     let sep2 = (cfg.mode_separation_m / cs).powi(2);
-    let mut modes = Vec::with_capacity(cfg.modes);
-    for _ in 0..cfg.modes {
-        let mut bk = usize::MAX;
-        let mut bv = 0f32;
-        for (k, v) in s.maxv[..ncells].iter().enumerate() {
-            if *v > bv && !s.claimed[k] {
-                bv = *v;
-                bk = k;
-            }
-        }
-        if bk == usize::MAX {
-            break;
-        }
-        let (mr, mc) = ((w.r0 + bk / ncols) as i64, (w.c0 + bk % ncols) as i64);
-        let mut mass = 0f64;
-        for r in (mr - sep)..=(mr + sep) {
-            for c in (mc - sep)..=(mc + sep) {
-                if in_w(r, c) && (((r - mr).pow(2) + (c - mc).pow(2)) as f64) <= sep2 {
-                    let k = (r as usize - w.r0) * ncols + (c as usize - w.c0);
-                    if !s.claimed[k] {
-                        s.claimed[k] = true;
-                        mass += s.marg[k] as f64;
-                    }
-                }
-            }
-        }
-        modes.push(GridMode {
+    let picked = separated_modes(
+        &s.maxv[..ncells],
+        &s.marg[..ncells],
+        ncols,
+        (sep, sep2),
+        cfg.modes,
+        (&mut s.claimed, &mut s.row_best),
+    );
+    let modes = picked
+        .into_iter()
+        .map(|(bk, mass)| GridMode {
             pose: GridPose {
-                row: mr as f64,
-                col: mc as f64,
+                row: (w.r0 + bk / ncols) as f64,
+                col: (w.c0 + bk % ncols) as f64,
                 theta: s.argo[bk] as f64 * step,
             },
             mass: mass * scale,
-        });
-    }
+        })
+        .collect();
 
     GridEstimate {
         argmax: (ar, ac, ao),
@@ -424,5 +409,123 @@ pub(crate) fn compute(f: &mut HistogramFilter) -> GridEstimate {
         heading_std_rad,
         modes,
         mass_near_mode: (near * scale).min(1.0),
+    }
+}
+
+/// Up to `count` separated modes of the planes `maxv` / `marg` (a window
+/// `ncols` cells wide, row-major): repeatedly the unclaimed cell with the
+/// largest positive `maxv` (the first in row-major order on ties), which
+/// claims the unclaimed cells within `sep.0` cells (squared distance at most
+/// `sep.1`) and their `marg`. Returns (cell index, claimed mass in stored
+/// units) in order. Each row keeps its best unclaimed cell, so that a pick
+/// costs a pass over the rows and a rescan of the rows it claimed in, not a
+/// pass over every cell.
+fn separated_modes(
+    maxv: &[f32],
+    marg: &[f32],
+    ncols: usize,
+    sep: (i64, f64),
+    count: usize,
+    (claimed, row_best): (&mut Vec<bool>, &mut Vec<(f32, usize)>),
+) -> Vec<(usize, f64)> {
+    let nrows = maxv.len() / ncols.max(1);
+    claimed.clear();
+    claimed.resize(maxv.len(), false);
+    let best_of = |ri: usize, claimed: &[bool]| {
+        let mut b = (0f32, usize::MAX);
+        let at = ri * ncols;
+        for (j, v) in maxv[at..at + ncols].iter().enumerate() {
+            if *v > b.0 && !claimed[at + j] {
+                b = (*v, j);
+            }
+        }
+        b
+    };
+    row_best.clear();
+    row_best.extend((0..nrows).map(|ri| best_of(ri, claimed)));
+    let mut modes = Vec::with_capacity(count);
+    for _ in 0..count {
+        let mut pick = None;
+        let mut bv = 0f32;
+        for (ri, (v, j)) in row_best.iter().enumerate() {
+            if *j != usize::MAX && *v > bv {
+                bv = *v;
+                pick = Some((ri, *j));
+            }
+        }
+        let Some((mr, mc)) = pick else { break };
+        let (mr, mc) = (mr as i64, mc as i64);
+        let mut mass = 0f64;
+        let rows = (mr - sep.0).max(0)..=(mr + sep.0).min(nrows as i64 - 1);
+        for r in rows.clone() {
+            for c in (mc - sep.0).max(0)..=(mc + sep.0).min(ncols as i64 - 1) {
+                if (((r - mr).pow(2) + (c - mc).pow(2)) as f64) <= sep.1 {
+                    let k = r as usize * ncols + c as usize;
+                    if !claimed[k] {
+                        claimed[k] = true;
+                        mass += marg[k] as f64;
+                    }
+                }
+            }
+        }
+        for r in rows {
+            row_best[r as usize] = best_of(r as usize, claimed);
+        }
+        modes.push((mr as usize * ncols + mc as usize, mass));
+    }
+    modes
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The per-row bookkeeping picks what the greedy search over every cell
+    /// picks: the same cells, in the same order, with the same mass, on planes
+    /// with plateaus (ties), zeros and modes near the window's edges.
+    #[test]
+    fn separated_modes_equal_the_search_over_every_cell() {
+        for (nrows, ncols, seed) in [(1, 1, 1u64), (3, 40, 2), (37, 29, 3), (60, 90, 4)] {
+            let mut x = seed;
+            let mut next = || {
+                x = x
+                    .wrapping_mul(6364136223846793005)
+                    .wrapping_add(1442695040888963407);
+                (x >> 33) as u32
+            };
+            let n = nrows * ncols;
+            let maxv: Vec<f32> = (0..n).map(|_| (next() % 7) as f32 * 0.5).collect();
+            let marg: Vec<f32> = maxv.iter().map(|v| v * 3.0 + 0.25).collect();
+            for (sep_cells, count) in [(0.0f64, 3), (2.5, 5), (10.0, 8)] {
+                let sep = (sep_cells.ceil() as i64, sep_cells.powi(2));
+                let got =
+                    separated_modes(&maxv, &marg, ncols, sep, count, (&mut vec![], &mut vec![]));
+                // The search written out.
+                let mut claimed = vec![false; n];
+                let mut want = vec![];
+                for _ in 0..count {
+                    let (mut bk, mut bv) = (usize::MAX, 0f32);
+                    for (k, v) in maxv.iter().enumerate() {
+                        if *v > bv && !claimed[k] {
+                            (bk, bv) = (k, *v);
+                        }
+                    }
+                    if bk == usize::MAX {
+                        break;
+                    }
+                    let (mr, mc) = ((bk / ncols) as i64, (bk % ncols) as i64);
+                    let mut mass = 0f64;
+                    for k in 0..n {
+                        let (r, c) = ((k / ncols) as i64, (k % ncols) as i64);
+                        if !claimed[k] && (((r - mr).pow(2) + (c - mc).pow(2)) as f64) <= sep.1 {
+                            claimed[k] = true;
+                            mass += marg[k] as f64;
+                        }
+                    }
+                    want.push((bk, mass));
+                }
+                assert_eq!(got, want, "{nrows} × {ncols}, separation {sep_cells}");
+            }
+        }
     }
 }
