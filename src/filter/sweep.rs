@@ -4,9 +4,9 @@
 //! The transition is separable: per orientation a kernel along columns (the
 //! x-pass) and one along rows (the y-pass), then one circular kernel along
 //! orientations (the rotation). The pass walks the grid rows once, in
-//! increasing order, in place: each input row is x-passed for every
-//! orientation into a ring of the last `2·ry + 1` rows (ry the largest row
-//! shift of any tap) before its own output row overwrites it; each output row
+//! increasing order, in place: each input row is x-passed, orientation by
+//! orientation, into that orientation's ring of the rows its y-kernel reaches
+//! before its own output row overwrites it; each output row
 //! is the y-pass of the ring for every orientation (a row of all orientations,
 //! in cache), rotated, masked, and, fused with an observation, multiplied by
 //! the row's likelihood and reduced to the estimate's per-cell planes. The
@@ -74,6 +74,26 @@ impl XPass<'_> {
             kernels::weighted_sum(dst, &s_buf[..chunk.len()], &w_buf[..chunk.len()], !first);
             first = false;
         }
+    }
+}
+
+/// One orientation's ring of x-passed rows in a band (see the band loop).
+struct Lane {
+    /// Offset of its first slot in the band's ring buffer.
+    off: usize,
+    /// Rows it keeps.
+    slots: usize,
+    /// How many rows ahead of the output row its y-kernel reads (−s0 when
+    /// its first shift s0 is negative, else 0).
+    lead: usize,
+    /// The next input row to x-pass.
+    next: usize,
+}
+
+impl Lane {
+    /// Where input row `r` sits in the ring buffer.
+    fn at(&self, r: usize, ncols: usize) -> usize {
+        self.off + (r % self.slots) * ncols
     }
 }
 
@@ -210,50 +230,80 @@ impl HistogramFilter {
                     mut planes,
                     halo,
                 } = band;
-                let len_ring = on * ring_rows * ncols;
+                // Per orientation o, a ring of the x-passed input rows its
+                // y-kernel reaches: output row i reads rows i − s1 ..= i − s0
+                // (s0, s1 its first and last shift). Input row r is x-passed
+                // before its first use and before output row r overwrites it
+                // (at i = r + min(s0, 0)) and kept until i = r + s1: a ring of
+                // s1 − min(s0, 0) + 1 rows, about half of the 2·ry + 1 every
+                // orientation would otherwise keep, so that the rings stay in
+                // L2 with the rest of a row's working set.
+                let lanes: Vec<Lane> = {
+                    let mut off = 0;
+                    ky.iter()
+                        .map(|k| {
+                            let (s0, s1) = (k.start, k.start + k.taps.len().max(1) as i64 - 1);
+                            let slots = (s1 - s0.min(0) + 1).max(1) as usize;
+                            let first = (a as i64 - s1).max(win.r0 as i64) as usize;
+                            let lane = Lane {
+                                off,
+                                slots,
+                                lead: (-s0).max(0) as usize,
+                                next: first,
+                            };
+                            off += slots * ncols;
+                            lane
+                        })
+                        .collect()
+                };
+                let mut lanes = lanes;
+                let len_ring = lanes.last().map_or(0, |l| l.off + l.slots * ncols);
                 let mut lease = pool.lease(len_ring + 2 * on * ncols + ncols + xp.padded_len());
                 let (ring, rest) = lease.buf.split_at_mut(len_ring);
                 let (ybuf, rest) = rest.split_at_mut(on * ncols);
                 let (lik, rest) = rest.split_at_mut(on * ncols);
                 let (rotated, padded) = rest.split_at_mut(ncols);
                 padded.fill(0.0);
-                let slot = |r: usize| r % ring_rows;
-                // Input row r of every orientation into its ring slot.
-                let mut x_pass = |r: usize, mine: &[f32], ring: &mut [f32]| {
-                    for o in 0..on {
-                        let at = (o * ring_rows + slot(r)) * ncols;
-                        let dst = &mut ring[at..at + ncols];
-                        if r >= a && r < b {
-                            let src =
-                                &mine[((r - a) * on + o) * cols..((r - a) * on + o + 1) * cols];
-                            xp.run(o, src, padded, dst);
-                        } else {
-                            // Only bands with neighbours read outside their rows.
-                            let halo = &halo.as_ref().expect("a halo with several bands").buf;
-                            let h = if r < a { r + ry - a } else { ry + r - b };
-                            dst.copy_from_slice(
-                                &halo[(h * on + o) * ncols..(h * on + o + 1) * ncols],
-                            );
-                        }
+                // Input row r of orientation o into its ring slot.
+                let mut x_pass = |r: usize,
+                                  o: usize,
+                                  lane: &Lane,
+                                  mine: &[f32],
+                                  ring: &mut [f32]| {
+                    let at = lane.at(r, ncols);
+                    let dst = &mut ring[at..at + ncols];
+                    if r >= a && r < b {
+                        let src = &mine[((r - a) * on + o) * cols..((r - a) * on + o + 1) * cols];
+                        xp.run(o, src, padded, dst);
+                    } else {
+                        // Only bands with neighbours read outside their rows.
+                        let halo = &halo.as_ref().expect("a halo with several bands").buf;
+                        let h = if r < a { r + ry - a } else { ry + r - b };
+                        dst.copy_from_slice(&halo[(h * on + o) * ncols..(h * on + o + 1) * ncols]);
                     }
                 };
-                let mut next = a.saturating_sub(ry).max(win.r0);
                 let mut out = Vec::with_capacity(b - a);
                 let mut yw = [0f32; MAX_TAPS];
                 let mut rw = [0f32; MAX_TAPS];
                 for i in a..b {
-                    let last = (i + ry).min(win.r1.saturating_sub(1));
-                    while next <= last && next < win.r1 {
-                        x_pass(next, mine, ring);
-                        next += 1;
+                    for (o, lane) in lanes.iter_mut().enumerate() {
+                        let last = (i + lane.lead).min(win.r1.saturating_sub(1));
+                        while lane.next <= last {
+                            x_pass(lane.next, o, lane, mine, ring);
+                            lane.next += 1;
+                        }
                     }
+                    // The next output row's new input row (the farthest any
+                    // orientation reads), fetched from memory while this row
+                    // computes (its DESDF row is fetched by `Scan::row`).
+                    let ahead = i + 1 + ry;
                     // y-pass: the predicted row i of every orientation, before the rotation.
                     for o in 0..on {
                         // The next output row's new input row, fetched from
                         // memory while this row computes (its DESDF row is
                         // fetched by `Scan::row`).
-                        if next < b && next < win.r1 {
-                            let at = ((next - a) * on + o) * cols;
+                        if ahead < b && ahead < win.r1 {
+                            let at = ((ahead - a) * on + o) * cols;
                             kernels::prefetch(&mine[at + win.c0..at + win.c1]);
                         }
                         let k = &ky[o];
@@ -266,7 +316,7 @@ impl HistogramFilter {
                             if r < win.r0 as i64 || r >= win.r1 as i64 {
                                 continue;
                             }
-                            let at = (o * ring_rows + slot(r as usize)) * ncols;
+                            let at = lanes[o].at(r as usize, ncols);
                             yw[m] = wt;
                             s_buf[m] = &ring[at..at + ncols];
                             m += 1;
