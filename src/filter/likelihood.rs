@@ -71,11 +71,6 @@ impl<'a> Scan<'a> {
                 for o in 0..on {
                     let at = (i * on + o) * cols;
                     kernels::mm_to_m(&d[at + c0..at + c1], &mut conv[o * n..(o + 1) * n]);
-                    // The next row's plane, which a pass over the rows reads
-                    // next, fetched from memory while this row computes.
-                    if let Some(next) = d.get(at + block + c0..at + block + c1) {
-                        kernels::prefetch(next);
-                    }
                 }
                 (&conv[..], n)
             }
@@ -111,6 +106,14 @@ impl<'a> Scan<'a> {
             }
         }
         for o in 0..on {
+            // The next row's plane, which a pass over the rows reads next,
+            // fetched from memory while this row computes.
+            if let DesdfData::Millimetres(d) = self.desdf.data() {
+                let at = ((i + 1) * on + o) * cols;
+                if let Some(next) = d.get(at + c0..at + c1) {
+                    kernels::prefetch(next);
+                }
+            }
             let lik = &mut out[o * n..(o + 1) * n];
             let mut dst = [usize::MAX; 64];
             for (k, off) in self.offs.iter().enumerate() {

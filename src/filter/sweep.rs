@@ -293,15 +293,12 @@ impl HistogramFilter {
                             lane.next += 1;
                         }
                     }
-                    // The next output row's new input row (the farthest any
-                    // orientation reads), fetched from memory while this row
-                    // computes (its DESDF row is fetched by `Scan::row`).
-                    let ahead = i + 1 + ry;
                     // y-pass: the predicted row i of every orientation, before the rotation.
                     for o in 0..on {
-                        // The next output row's new input row, fetched from
-                        // memory while this row computes (its DESDF row is
-                        // fetched by `Scan::row`).
+                        // The input row this orientation x-passes next, fetched
+                        // from memory while this row computes (the DESDF's
+                        // next row is fetched by `Scan::row`).
+                        let ahead = i + 1 + lanes[o].lead;
                         if ahead < b && ahead < win.r1 {
                             let at = ((ahead - a) * on + o) * cols;
                             kernels::prefetch(&mine[at + win.c0..at + win.c1]);
