@@ -76,6 +76,10 @@ impl<'a> Scan<'a> {
             }
             DesdfData::Metres(d) => (&d[i * block + c0..], cols),
         };
+        let next_row: &[u16] = match self.desdf.data() {
+            DesdfData::Millimetres(d) => d.get((i + 1) * block..(i + 2) * block).unwrap_or(&[]),
+            DesdfData::Metres(_) => &[],
+        };
         let mut starts = [0usize; 64];
         let v = self.offs.len();
         // Door rows: per orientation plane with a door in reach here, the
@@ -108,11 +112,8 @@ impl<'a> Scan<'a> {
         for o in 0..on {
             // The next row's plane, which a pass over the rows reads next,
             // fetched from memory while this row computes.
-            if let DesdfData::Millimetres(d) = self.desdf.data() {
-                let at = ((i + 1) * on + o) * cols;
-                if let Some(next) = d.get(at + c0..at + c1) {
-                    kernels::prefetch(next);
-                }
+            if !next_row.is_empty() {
+                kernels::prefetch(&next_row[o * cols + c0..o * cols + c1]);
             }
             let lik = &mut out[o * n..(o + 1) * n];
             let mut dst = [usize::MAX; 64];

@@ -238,7 +238,7 @@ impl HistogramFilter {
                 // s1 − min(s0, 0) + 1 rows, about half of the 2·ry + 1 every
                 // orientation would otherwise keep, so that the rings stay in
                 // L2 with the rest of a row's working set.
-                let lanes: Vec<Lane> = {
+                let mut lanes: Vec<Lane> = {
                     let mut off = 0;
                     ky.iter()
                         .map(|k| {
@@ -256,7 +256,6 @@ impl HistogramFilter {
                         })
                         .collect()
                 };
-                let mut lanes = lanes;
                 let len_ring = lanes.last().map_or(0, |l| l.off + l.slots * ncols);
                 let mut lease = pool.lease(len_ring + 2 * on * ncols + ncols + xp.padded_len());
                 let (ring, rest) = lease.buf.split_at_mut(len_ring);
