@@ -34,6 +34,29 @@ fn main() {
         "f32: {:.3} ns per voxel",
         t.elapsed().as_secs_f64() * 1e9 / (reps * n) as f64
     );
+    let mm = f3loc::filter::kernels::MmRays::new(&rays, 10_000).unwrap();
+    let t = Instant::now();
+    for r in 0..reps {
+        let o = r % planes;
+        let starts: Vec<usize> = (0..nr).map(|k| ((o + k) % planes) * n).collect();
+        f3loc::filter::kernels::likelihood_row_mm(&d, &starts, &mm, -2.5e-5, &mut out);
+        std::hint::black_box(&out);
+    }
+    println!(
+        "u16 integer: {:.3} ns per voxel",
+        t.elapsed().as_secs_f64() * 1e9 / (reps * n) as f64
+    );
+    let t = Instant::now();
+    for r in 0..reps {
+        let o = r % planes;
+        let starts: Vec<usize> = vec![o * n];
+        f3loc::filter::kernels::likelihood_row_mm(&d, &starts, &mm, -2.5e-5, &mut out);
+        std::hint::black_box(&out);
+    }
+    println!(
+        "u16 integer, one ray: {:.3} ns per voxel",
+        t.elapsed().as_secs_f64() * 1e9 / (reps * n) as f64
+    );
     // A 7-tap weighted sum over rows of 184 and 750 columns.
     for w in [184usize, 750] {
         let src: Vec<f32> = (0..w + 8).map(|k| k as f32 * 0.5).collect();

@@ -79,13 +79,15 @@ fn likelihood_row_impl<T: Sample, const FMA: bool>(
     for &s in &starts[..v] {
         assert!(s + n <= d.len());
     }
+    // exp(−a / λ) = 2^(a · s2).
+    let s2 = -inv_lambda * std::f32::consts::LOG2_E;
     if n < LANES {
         for j in 0..n {
             let mut a = 0f32;
             for k in 0..v {
                 a += (rays[k] - d[starts[k] + j].metres()).abs();
             }
-            out[j] = fast_exp_impl::<FMA>(-a * inv_lambda);
+            out[j] = exp2_nonpositive::<FMA>(a * s2);
         }
         return;
     }
@@ -104,12 +106,242 @@ fn likelihood_row_impl<T: Sample, const FMA: bool>(
         }
         let o = &mut out[j0..j0 + LANES];
         for l in 0..LANES {
-            o[l] = fast_exp_impl::<FMA>(-acc[l] * inv_lambda);
+            o[l] = exp2_nonpositive::<FMA>(acc[l] * s2);
         }
         if j0 + LANES == n {
             break;
         }
         j0 = (j0 + LANES).min(n - LANES);
+    }
+}
+
+/// Millimetre rays for [`likelihood_row_mm`]: each ray rounded to the
+/// millimetre and clamped to `[0, max_mm]` (where every DESDF distance lies),
+/// the clamped-off part summed into a constant, and the rays grouped so that
+/// one group's sum of differences fits a `u16`.
+#[derive(Clone, Debug, PartialEq)]
+pub struct MmRays {
+    /// The clamped rays, millimetres, left to right.
+    pub rays: Vec<u16>,
+    /// The maximum distance, millimetres.
+    pub max_mm: u16,
+    /// Rays per `u16` accumulator: `⌊65535 / max_mm⌋`.
+    pub group: usize,
+    /// `Σ_k |round(r_k) − clamp(round(r_k))|`, millimetres: added to every
+    /// voxel's cost, since every distance lies within `[0, max_mm]`.
+    pub offset_mm: u32,
+}
+
+/// Largest maximum range, millimetres, that [`MmRays`] handles: differences
+/// must fit an `i16`.
+pub const MM_RAYS_MAX_RANGE: u16 = i16::MAX as u16;
+
+impl MmRays {
+    /// The rays `rays_m` (metres) for distances within `[0, max_mm]`
+    /// millimetres; `None` when `max_mm` is 0 or over [`MM_RAYS_MAX_RANGE`].
+    pub fn new(rays_m: &[f32], max_mm: u16) -> Option<MmRays> {
+        if max_mm == 0 || max_mm > MM_RAYS_MAX_RANGE {
+            return None;
+        }
+        let mut offset_mm = 0u32;
+        let rays = rays_m
+            .iter()
+            .map(|r| {
+                // Rays are validated finite and ≥ 0; the clamp keeps the sum exact.
+                let q = (*r as f64 * 1000.0).round().clamp(0.0, 4.0e9) as u32;
+                let c = q.min(max_mm as u32);
+                offset_mm = offset_mm.saturating_add(q - c);
+                c as u16
+            })
+            .collect();
+        Some(MmRays {
+            rays,
+            max_mm,
+            group: (u16::MAX / max_mm) as usize,
+            offset_mm,
+        })
+    }
+
+    /// The door hypotheses' penalties (metres, see `DoorModel::penalties`) in
+    /// millimetres, clamped to `max_mm`: no term exceeds the maximum range
+    /// (one penalty is 0, and a penalty of at least the range never wins, so
+    /// the clamp changes nothing).
+    pub fn penalties(pen_m: [f32; 2], max_mm: u16) -> [u16; 2] {
+        pen_m.map(|p| (p as f64 * 1000.0).round().clamp(0.0, max_mm as f64) as u16)
+    }
+
+    /// The rounded rays in metres (before the clamp), for the paths that
+    /// compare them in floating point.
+    pub fn metres(&self, rays_m: &[f32]) -> Vec<f32> {
+        rays_m
+            .iter()
+            .map(|r| ((*r as f64 * 1000.0).round() * 0.001) as f32)
+            .collect()
+    }
+}
+
+/// `2^y` for `y ≤ 0` (inputs below −126 give 2⁻¹²⁶), relative error below
+/// 2.5·10⁻⁷ (2⁰ = 1 exactly), branch-free: `y = n + f` with `n` the nearest integer, a degree-5
+/// minimax polynomial for `2^f` on `[−½, ½]`, and `n` added to its exponent
+/// bits. Twelve vector operations, against nineteen for [`fast_exp`]'s
+/// Cephes reduction: the likelihood's `exp` is most of its cost.
+#[inline(always)]
+fn exp2_nonpositive<const FMA: bool>(y: f32) -> f32 {
+    const ROUND: f32 = 12_582_912.0; // 1.5 · 2^23: adding it rounds to an integer.
+    let y = y.max(-126.0);
+    let t = y + ROUND;
+    let n = t - ROUND;
+    let f = y - n;
+    // Minimax for 2^f with the constant term 1, so that 2⁰ = 1 exactly.
+    let mut p = 1.326_470_9e-3f32;
+    p = fmadd::<FMA>(p, f, 9.671_509e-3);
+    p = fmadd::<FMA>(p, f, 5.550_733_6e-2);
+    p = fmadd::<FMA>(p, f, 2.402_224_2e-1);
+    p = fmadd::<FMA>(p, f, 6.931_470_4e-1);
+    p = fmadd::<FMA>(p, f, 1.0);
+    // t's low mantissa bits hold n (two's complement, n in [−126, 0]).
+    let ni = t.to_bits().wrapping_sub(ROUND.to_bits());
+    f32::from_bits(p.to_bits().wrapping_add(ni << 23))
+}
+
+/// Columns per chunk of the integer likelihood (`u16` lanes).
+const MM_LANES: usize = 64;
+
+/// `out[j] = exp(scale · (Σ_k t_k(j) + offset))` with the rays and distances
+/// in millimetres (`offset = rays.offset_mm`): differences of 16-bit
+/// integers, twice the lanes of `f32`, summed exactly in `u16` per group of
+/// rays and in `f32` over the groups. Without doors (`DOORS = false`,
+/// `delta` and `dstarts` unused) `t_k = |e|` with `e = rays[k] − d[starts[k] + j]`.
+/// With doors, a ray with `dstarts[k] ≠ usize::MAX` takes
+/// `t_k = min(|e| + pen[0], |e − δ| + pen[1])` (`PEN`) or `min(|e|, |e − δ|)`,
+/// `δ = delta[dstarts[k] + j]` the closed minus the open distance.
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+fn mm_row<const FMA: bool, const DOORS: bool, const PEN: bool>(
+    d: &[u16],
+    starts: &[usize],
+    delta: &[i16],
+    dstarts: &[usize],
+    rays: &MmRays,
+    pen: [u16; 2],
+    scale: f32,
+    out: &mut [f32],
+) {
+    let n = out.len();
+    let v = starts.len().min(rays.rays.len());
+    for (k, &s) in starts[..v].iter().enumerate() {
+        assert!(s + n <= d.len());
+        if DOORS {
+            assert!(dstarts[k] == usize::MAX || dstarts[k] + n <= delta.len());
+        }
+    }
+    let g = rays.group.max(1);
+    // exp(scale · x) = 2^(x · scale · log₂e), x ≥ 0 and scale < 0.
+    let s2 = scale * std::f32::consts::LOG2_E;
+    let b2 = rays.offset_mm as f32 * s2;
+    // One ray's term; every operand within [0, MM_RAYS_MAX_RANGE], so the
+    // differences fit an i16, and each term is at most the maximum range (the
+    // penalties are clamped to it, and one of them is 0), so a group's sum of
+    // at most ⌊65535 / max⌋ terms fits a u16.
+    let [po, pc] = pen;
+    let term = |r: i16, a: u16, dl: i16| -> u16 {
+        let e = r.wrapping_sub(a as i16);
+        if !DOORS {
+            return e.unsigned_abs();
+        }
+        let f = e.wrapping_sub(dl);
+        if PEN {
+            (e.unsigned_abs() + po).min(f.unsigned_abs() + pc)
+        } else {
+            e.unsigned_abs().min(f.unsigned_abs())
+        }
+    };
+    let door_of = |k: usize| if DOORS { dstarts[k] } else { usize::MAX };
+    if n < MM_LANES {
+        for j in 0..n {
+            let mut a = 0u32;
+            for k in 0..v {
+                let ds = door_of(k);
+                let dl = if ds != usize::MAX { delta[ds + j] } else { 0 };
+                a += term(rays.rays[k] as i16, d[starts[k] + j], dl) as u32;
+            }
+            out[j] = exp2_nonpositive::<FMA>(fmadd::<FMA>(a as f32, s2, b2));
+        }
+        return;
+    }
+    // Full chunks; the last one overlaps the one before when n is not a
+    // multiple of MM_LANES (the values are written, not accumulated).
+    let mut j0 = 0;
+    loop {
+        let mut total = [0f32; MM_LANES];
+        let mut k0 = 0;
+        while k0 < v {
+            let k1 = (k0 + g).min(v);
+            let mut acc = [0u16; MM_LANES];
+            for k in k0..k1 {
+                let r = rays.rays[k] as i16;
+                // SAFETY: starts[k] + n ≤ d.len() (asserted above) and j0 + MM_LANES ≤ n.
+                let p = unsafe { d.get_unchecked(starts[k] + j0..starts[k] + j0 + MM_LANES) };
+                let ds = door_of(k);
+                if DOORS && ds != usize::MAX {
+                    // SAFETY: ds + n ≤ delta.len() (asserted above).
+                    let q = unsafe { delta.get_unchecked(ds + j0..ds + j0 + MM_LANES) };
+                    for l in 0..MM_LANES {
+                        acc[l] = acc[l].wrapping_add(term(r, p[l], q[l]));
+                    }
+                } else {
+                    for l in 0..MM_LANES {
+                        acc[l] = acc[l].wrapping_add(r.wrapping_sub(p[l] as i16).unsigned_abs());
+                    }
+                }
+            }
+            for l in 0..MM_LANES {
+                total[l] += acc[l] as f32;
+            }
+            k0 = k1;
+        }
+        let o = &mut out[j0..j0 + MM_LANES];
+        for l in 0..MM_LANES {
+            o[l] = exp2_nonpositive::<FMA>(fmadd::<FMA>(total[l], s2, b2));
+        }
+        if j0 + MM_LANES == n {
+            break;
+        }
+        j0 = (j0 + MM_LANES).min(n - MM_LANES);
+    }
+}
+
+#[inline(always)]
+fn likelihood_row_mm_impl<const FMA: bool>(
+    d: &[u16],
+    starts: &[usize],
+    rays: &MmRays,
+    scale: f32,
+    out: &mut [f32],
+) {
+    mm_row::<FMA, false, false>(d, starts, &[], &[], rays, [0, 0], scale, out)
+}
+
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+fn likelihood_row_mm_doors_impl<const FMA: bool>(
+    d: &[u16],
+    starts: &[usize],
+    delta: &[i16],
+    dstarts: &[usize],
+    rays: &MmRays,
+    pen: [u16; 2],
+    scale: f32,
+    out: &mut [f32],
+) {
+    assert!(
+        pen[0] == 0 || pen[1] == 0,
+        "one door hypothesis costs nothing"
+    );
+    if pen == [0, 0] {
+        mm_row::<FMA, true, false>(d, starts, delta, dstarts, rays, pen, scale, out)
+    } else {
+        mm_row::<FMA, true, true>(d, starts, delta, dstarts, rays, pen, scale, out)
     }
 }
 
@@ -156,6 +388,8 @@ fn door_row<const FMA: bool, const PEN: bool>(
     let n = out.len();
     let v = door_rays(d, starts, delta, dstarts, rays, n);
     let [po, pc] = pen;
+    // exp(−a / λ) = 2^(a · s2).
+    let s2 = -inv_lambda * std::f32::consts::LOG2_E;
     let term = |e: f32, dl: f32| {
         if PEN {
             (e.abs() + po).min((e - dl).abs() + pc)
@@ -174,7 +408,7 @@ fn door_row<const FMA: bool, const PEN: bool>(
                     e.abs()
                 };
             }
-            out[j] = fast_exp_impl::<FMA>(-a * inv_lambda);
+            out[j] = exp2_nonpositive::<FMA>(a * s2);
         }
         return;
     }
@@ -200,7 +434,7 @@ fn door_row<const FMA: bool, const PEN: bool>(
         }
         let o = &mut out[j0..j0 + LANES];
         for l in 0..LANES {
-            o[l] = fast_exp_impl::<FMA>(-acc[l] * inv_lambda);
+            o[l] = exp2_nonpositive::<FMA>(acc[l] * s2);
         }
         if j0 + LANES == n {
             break;
@@ -724,6 +958,24 @@ dispatch! {
 }
 
 dispatch! {
+    /// One row of the likelihood from a millimetre DESDF:
+    /// `out[j] = exp(scale · (Σ_k |rays.rays[k] − d[starts[k] + j]| + rays.offset_mm))`,
+    /// `scale = −1 / (1000 λ)` for the reference's `exp(−‖·‖₁ / λ)` in metres.
+    /// The rays must come from [`MmRays::new`] with the DESDF's maximum range.
+    pub fn likelihood_row_mm(d: &[u16], starts: &[usize], rays: &MmRays, scale: f32, out: &mut [f32]) => likelihood_row_mm_impl;
+}
+
+dispatch! {
+    /// [`likelihood_row_mm`] on a door row: ray `k` with `dstarts[k] ≠
+    /// usize::MAX` compares with the better of its open distance and its
+    /// closed one, `d[starts[k] + j] + delta[dstarts[k] + j]` (millimetres),
+    /// the first hypothesis charged `pen[0]` millimetres, the second `pen[1]`
+    /// (see [`MmRays::penalties`]). With `delta = 0` a ray's term is the
+    /// plain one, exactly.
+    pub fn likelihood_row_mm_doors(d: &[u16], starts: &[usize], delta: &[i16], dstarts: &[usize], rays: &MmRays, pen: [u16; 2], scale: f32, out: &mut [f32]) => likelihood_row_mm_doors_impl;
+}
+
+dispatch! {
     /// The door-aware likelihood row, portable (see `door_row`'s comment).
     fn likelihood_row_doors_generic(d: &[f32], starts: &[usize], delta: &[f32], dstarts: &[usize], rays: &[f32], pen: [f32; 2], inv_lambda: f32, out: &mut [f32]) => likelihood_row_doors_impl;
 }
@@ -775,6 +1027,7 @@ unsafe fn best_of_row_avx512(
     let v = door_rays(d, starts, delta, dstarts, rays, n);
     // |x|: the sign bit cleared.
     let abs_mask = _mm512_set1_ps(f32::from_bits(0x7fff_ffff));
+    let s2 = -inv_lambda * std::f32::consts::LOG2_E;
     let mut j0 = 0;
     loop {
         let (mut a0, mut a1) = (_mm512_setzero_ps(), _mm512_setzero_ps());
@@ -803,7 +1056,7 @@ unsafe fn best_of_row_avx512(
         _mm512_storeu_ps(acc.as_mut_ptr().add(16), a1);
         let o = &mut out[j0..j0 + LANES];
         for l in 0..LANES {
-            o[l] = fast_exp_impl::<true>(-acc[l] * inv_lambda);
+            o[l] = exp2_nonpositive::<true>(acc[l] * s2);
         }
         if j0 + LANES == n {
             break;
@@ -869,6 +1122,70 @@ mod tests {
         assert!(worst < 3e-7, "worst relative error {worst}");
         assert!(fast_exp(-1000.0) > 0.0 && fast_exp(-1000.0) < 1e-37);
         assert_eq!(fast_exp(0.0), 1.0);
+    }
+
+    #[test]
+    fn exp2_nonpositive_is_accurate() {
+        let mut worst = 0f64;
+        let mut y = -126.0f32;
+        while y <= 0.0 {
+            let e = exp2_nonpositive::<PORTABLE_FMA>(y) as f64;
+            let t = (y as f64).exp2();
+            worst = worst.max(((e - t) / t).abs());
+            y += 0.000_731;
+        }
+        assert!(worst < 2.5e-7, "worst relative error {worst}");
+        assert_eq!(exp2_nonpositive::<PORTABLE_FMA>(0.0), 1.0);
+        assert_eq!(exp2_nonpositive::<PORTABLE_FMA>(-3.0), 0.125);
+        assert_eq!(exp2_nonpositive::<PORTABLE_FMA>(-1000.0), 2f32.powi(-126));
+    }
+
+    /// The integer likelihood row against the cost written out in `f64` from
+    /// the rays rounded to the millimetre, for row lengths below, at and
+    /// around the chunk, and maximum ranges that give groups of 6, 2 and 1
+    /// rays; rays beyond the maximum range and at zero included.
+    #[test]
+    fn likelihood_row_mm_matches_the_cost_written_out() {
+        for max_mm in [10_000u16, 30_000, 32_767] {
+            for n in [1usize, 13, 63, 64, 65, 100, 200] {
+                let v = 11;
+                let d: Vec<u16> = (0..v * n)
+                    .map(|k| ((k * 7919 + 13) % (max_mm as usize + 1)) as u16)
+                    .collect();
+                let starts: Vec<usize> = (0..v).map(|k| ((k * 5) % v) * n).collect();
+                let rays: Vec<f32> = (0..v)
+                    .map(|k| match k {
+                        0 => 0.0,
+                        3 => max_mm as f32 * 0.001 + 4.2,
+                        _ => 0.000_37 + 0.734_5 * k as f32,
+                    })
+                    .collect();
+                let mm = MmRays::new(&rays, max_mm).unwrap();
+                assert_eq!(mm.group, (65_535 / max_mm) as usize);
+                assert_eq!(mm.offset_mm, 4_200);
+                let lambda = 7.0f64;
+                let scale = (-0.001 / lambda) as f32;
+                let mut out = vec![0f32; n];
+                likelihood_row_mm(&d, &starts, &mm, scale, &mut out);
+                for j in 0..n {
+                    let cost_mm: f64 = (0..v)
+                        .map(|k| {
+                            ((rays[k] as f64 * 1000.0).round() - d[starts[k] + j] as f64).abs()
+                        })
+                        .sum();
+                    let x = cost_mm * 0.001 / lambda;
+                    let want = (-x).exp();
+                    let got = out[j] as f64;
+                    // The exponent itself is an f32: about 6·10⁻⁸ of it.
+                    assert!(
+                        ((got - want) / want).abs() < 3e-7 + 1.2e-7 * x,
+                        "max {max_mm} n {n} j {j}: {got} against {want}"
+                    );
+                }
+            }
+        }
+        assert!(MmRays::new(&[1.0], 0).is_none());
+        assert!(MmRays::new(&[1.0], MM_RAYS_MAX_RANGE + 1).is_none());
     }
 
     #[test]

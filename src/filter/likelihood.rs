@@ -15,7 +15,13 @@ const MAX_ORIENTATIONS: usize = 720;
 /// A validated ray scan against a DESDF.
 pub(crate) struct Scan<'a> {
     desdf: &'a Desdf,
-    rays: &'a [f32],
+    /// The rays compared in floating point, metres: as given against a DESDF
+    /// in metres, rounded to the millimetre against one in millimetres (so
+    /// that every row compares the same rays, whichever kernel it takes).
+    rays: std::borrow::Cow<'a, [f32]>,
+    /// Against a DESDF in millimetres (with a maximum range of at most
+    /// 32.767 m), the rays in millimetres for the integer kernel.
+    mm: Option<kernels::MmRays>,
     /// Per ray k (left to right), the orientation offset of its DESDF plane.
     offs: Vec<usize>,
     inv_lambda: f32,
@@ -40,9 +46,20 @@ impl<'a> Scan<'a> {
             _ => desdf.doors().filter(|d| !d.is_empty()),
         };
         let (po, pc) = config.doors.penalties(config.lambda);
+        let mm = match desdf.data() {
+            DesdfData::Millimetres(_) => {
+                kernels::MmRays::new(rays, (desdf.max_range_m() * 1000.0).round() as u16)
+            }
+            DesdfData::Metres(_) => None,
+        };
+        let rays = match &mm {
+            Some(m) => std::borrow::Cow::Owned(m.metres(rays)),
+            None => std::borrow::Cow::Borrowed(rays),
+        };
         Ok(Scan {
             desdf,
             rays,
+            mm,
             offs,
             inv_lambda: (1.0 / config.lambda) as f32,
             doors,
@@ -63,6 +80,68 @@ impl<'a> Scan<'a> {
         let (cols, on) = (g.cols, g.orientations);
         let n = c1 - c0;
         let block = on * cols;
+        let mut starts = [0usize; 64];
+        let v = self.offs.len();
+        let doors = self.doors.filter(|d| d.row_has_entries(i, on));
+        let mut has = [false; MAX_ORIENTATIONS];
+        let mut spans = [(0u32, 0u32); MAX_ORIENTATIONS];
+        if let (Some(mm), DesdfData::Millimetres(d)) = (&self.mm, self.desdf.data()) {
+            // The integer kernel reads the DESDF in place.
+            let next_row = d.get((i + 1) * block..(i + 2) * block).unwrap_or(&[]);
+            let scale = -0.001 * self.inv_lambda;
+            // Door rows: per orientation plane with a door in reach here, the
+            // distance with the doors closed minus the open one (millimetres),
+            // in a zeroed buffer: written at the plane's entries only, and set
+            // back to zero once the row is done.
+            let mut door_lease = None;
+            if let Some(dd) = doors {
+                let lease = door_lease.insert(pool.lease_zeroed(on * n));
+                let delta = as_i16(&mut lease.buf[..on * n]);
+                door_planes(dd, i, on, c0, c1, &mut has, &mut spans, |p, c, closed| {
+                    let open = d[(i * on + p) * cols + c];
+                    delta[p * n + c - c0] = (closed as i32 - open as i32) as i16;
+                });
+            }
+            let pen = kernels::MmRays::penalties(self.penalties, mm.max_mm);
+            for o in 0..on {
+                // The next row's plane, which a pass over the rows reads next,
+                // fetched from memory while this row computes.
+                if !next_row.is_empty() {
+                    kernels::prefetch(&next_row[o * cols + c0..o * cols + c1]);
+                }
+                let mut dst = [usize::MAX; 64];
+                for (k, off) in self.offs.iter().enumerate() {
+                    // (o + off) mod O, both below O (no division in this loop).
+                    let p = if o + off >= on { o + off - on } else { o + off };
+                    starts[k] = (i * on + p) * cols + c0;
+                    if has[p] {
+                        dst[k] = p * n;
+                    }
+                }
+                let lik = &mut out[o * n..(o + 1) * n];
+                match door_lease.as_mut() {
+                    Some(lease) if dst[..v].iter().any(|c| *c != usize::MAX) => {
+                        let delta = as_i16(&mut lease.buf[..on * n]);
+                        kernels::likelihood_row_mm_doors(
+                            d,
+                            &starts[..v],
+                            delta,
+                            &dst[..v],
+                            mm,
+                            pen,
+                            scale,
+                            lik,
+                        );
+                    }
+                    _ => kernels::likelihood_row_mm(d, &starts[..v], mm, scale, lik),
+                }
+            }
+            if let (Some(dd), Some(lease)) = (doors, door_lease.as_mut()) {
+                let delta = as_i16(&mut lease.buf[..on * n]);
+                clear_door_planes(dd, i, on, &has, &spans, |p, c| delta[p * n + c - c0] = 0);
+            }
+            return;
+        }
         // The row of every orientation plane in metres (converted once, read V times).
         let mut lease = pool.lease(self.scratch_len(n));
         let conv = &mut lease.buf[..on * n];
@@ -80,45 +159,22 @@ impl<'a> Scan<'a> {
             DesdfData::Millimetres(d) => d.get((i + 1) * block..(i + 2) * block).unwrap_or(&[]),
             DesdfData::Metres(_) => &[],
         };
-        let mut starts = [0usize; 64];
-        let v = self.offs.len();
-        // Door rows: per orientation plane with a door in reach here, the
-        // distance with the doors closed minus the open one (metres), in a
-        // zeroed buffer: written at the plane's entries only, and set back
-        // to zero once the row is done.
+        // Door rows, as above in metres.
         let mut door_lease = None;
-        let mut has = [false; MAX_ORIENTATIONS];
-        let mut spans = [(0u32, 0u32); MAX_ORIENTATIONS];
-        let doors = self.doors.filter(|d| d.row_has_entries(i, on));
         if let Some(dd) = doors {
             let delta = &mut door_lease.insert(pool.lease_zeroed(on * n)).buf[..on * n];
-            for p in 0..on {
-                let (dcols, dmm) = dd.entries(i, p, on);
-                let first = dcols.partition_point(|c| (*c as usize) < c0);
-                let last = dcols.partition_point(|c| (*c as usize) < c1);
-                if first == last {
-                    continue;
-                }
-                has[p] = true;
-                spans[p] = (first as u32, last as u32);
-                let open = &src[p * stride..p * stride + n];
-                let dp = &mut delta[p * n..(p + 1) * n];
-                for (c, mm) in dcols[first..last].iter().zip(&dmm[first..last]) {
-                    let j = *c as usize - c0;
-                    dp[j] = *mm as f32 * 0.001 - open[j];
-                }
-            }
+            door_planes(dd, i, on, c0, c1, &mut has, &mut spans, |p, c, closed| {
+                let j = c - c0;
+                delta[p * n + j] = closed as f32 * 0.001 - src[p * stride + j];
+            });
         }
         for o in 0..on {
-            // The next row's plane, which a pass over the rows reads next,
-            // fetched from memory while this row computes.
             if !next_row.is_empty() {
                 kernels::prefetch(&next_row[o * cols + c0..o * cols + c1]);
             }
             let lik = &mut out[o * n..(o + 1) * n];
             let mut dst = [usize::MAX; 64];
             for (k, off) in self.offs.iter().enumerate() {
-                // (o + off) mod O, both below O (no division in this loop).
                 let p = if o + off >= on { o + off - on } else { o + off };
                 starts[k] = p * stride;
                 if has[p] {
@@ -132,23 +188,73 @@ impl<'a> Scan<'a> {
                         &starts[..v],
                         &delta.buf,
                         &dst[..v],
-                        self.rays,
+                        &self.rays,
                         self.penalties,
                         self.inv_lambda,
                         lik,
                     );
                 }
-                _ => kernels::likelihood_row(src, &starts[..v], self.rays, self.inv_lambda, lik),
+                _ => kernels::likelihood_row(src, &starts[..v], &self.rays, self.inv_lambda, lik),
             }
         }
         if let (Some(dd), Some(lease)) = (doors, door_lease.as_mut()) {
-            for p in (0..on).filter(|p| has[*p]) {
-                let (first, last) = (spans[p].0 as usize, spans[p].1 as usize);
-                let dp = &mut lease.buf[p * n..(p + 1) * n];
-                for c in &dd.entries(i, p, on).0[first..last] {
-                    dp[*c as usize - c0] = 0.0;
-                }
-            }
+            clear_door_planes(dd, i, on, &has, &spans, |p, c| {
+                lease.buf[p * n + c - c0] = 0.0
+            });
+        }
+    }
+}
+
+/// A zeroed `f32` scratch seen as twice as many `i16` (all-zero bits are 0 in
+/// both, so the zeroed pool's invariant holds for either view).
+fn as_i16(buf: &mut [f32]) -> &mut [i16] {
+    // SAFETY: f32 is 4-byte aligned (more than i16 needs), every bit pattern
+    // is a valid i16, and the new slice covers exactly the same bytes.
+    unsafe { std::slice::from_raw_parts_mut(buf.as_mut_ptr().cast::<i16>(), buf.len() * 2) }
+}
+
+/// Marks the orientation planes of grid row `i` that hold door entries in
+/// columns `c0..c1` (`has[p]`, their entries' index range `spans[p]`) and
+/// calls `put(p, column, closed distance in millimetres)` for each entry.
+#[allow(clippy::too_many_arguments)]
+fn door_planes(
+    dd: &DoorDistances,
+    i: usize,
+    on: usize,
+    c0: usize,
+    c1: usize,
+    has: &mut [bool],
+    spans: &mut [(u32, u32)],
+    mut put: impl FnMut(usize, usize, u16),
+) {
+    for p in 0..on {
+        let (dcols, dmm) = dd.entries(i, p, on);
+        let first = dcols.partition_point(|c| (*c as usize) < c0);
+        let last = dcols.partition_point(|c| (*c as usize) < c1);
+        if first == last {
+            continue;
+        }
+        has[p] = true;
+        spans[p] = (first as u32, last as u32);
+        for (c, mm) in dcols[first..last].iter().zip(&dmm[first..last]) {
+            put(p, *c as usize, *mm);
+        }
+    }
+}
+
+/// Calls `clear(p, column)` for each entry [`door_planes`] marked.
+fn clear_door_planes(
+    dd: &DoorDistances,
+    i: usize,
+    on: usize,
+    has: &[bool],
+    spans: &[(u32, u32)],
+    mut clear: impl FnMut(usize, usize),
+) {
+    for p in (0..on).filter(|p| has[*p]) {
+        let (first, last) = (spans[p].0 as usize, spans[p].1 as usize);
+        for c in &dd.entries(i, p, on).0[first..last] {
+            clear(p, *c as usize);
         }
     }
 }
@@ -205,7 +311,13 @@ mod tests {
         let DesdfData::Millimetres(open_mm) = desdf.data() else {
             panic!("the default DESDF is in millimetres")
         };
-        let rays: Vec<f32> = (0..11).map(|k| 0.4 + 0.37 * k as f32).collect();
+        let rays: Vec<f32> = (0..11).map(|k| 0.4 + 0.3713 * k as f32).collect();
+        // Against a DESDF in millimetres the rays are compared at its
+        // resolution: rounded to the millimetre.
+        let rounded: Vec<f64> = rays
+            .iter()
+            .map(|r| (*r as f64 * 1000.0).round() * 0.001)
+            .collect();
         for doors in [DoorModel::BestOf, DoorModel::Prior { p_closed: 0.3 }] {
             let config = FilterConfig {
                 doors,
@@ -213,7 +325,10 @@ mod tests {
                 ..FilterConfig::default()
             };
             let scan = Scan::new(&desdf, &rays, &config).unwrap();
+            // The penalties, like the rays, at the millimetre.
             let (po, pc) = doors.penalties(config.lambda);
+            let mm = |p: f32| (p as f64 * 1000.0).round() * 0.001;
+            let (po, pc) = (mm(po), mm(pc));
             let pool = Pool::default();
             let mut out = vec![0f32; on * cols];
             let (mut door_terms, mut checked) = (0usize, 0usize);
@@ -235,13 +350,13 @@ mod tests {
                         for (k, off) in scan.offs.iter().enumerate() {
                             let p = (o + off) % on;
                             let a = open_mm[(i * on + p) * cols + c] as f64 * 0.001;
-                            let e = (rays[k] as f64 - a).abs();
+                            let e = (rounded[k] - a).abs();
                             let (dcols, dmm) = dd.entries(i, p, on);
                             cost += match dcols.iter().position(|x| *x as usize == c) {
                                 Some(t) => {
                                     door_terms += 1;
                                     let b = dmm[t] as f64 * 0.001;
-                                    (e + po as f64).min((rays[k] as f64 - b).abs() + pc as f64)
+                                    (e + po).min((rounded[k] - b).abs() + pc)
                                 }
                                 None => e,
                             };
