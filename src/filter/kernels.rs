@@ -683,7 +683,7 @@ pub struct RowSums {
 /// maxima and the rotation's taps stay in registers across orientations.
 #[inline(always)]
 #[allow(clippy::too_many_arguments)]
-fn rotate_posterior_impl<const FMA: bool>(
+fn rotate_posterior_impl<const FMA: bool, const W: usize>(
     ybuf: &[f32],
     taps: &[f32],
     back: &[usize],
@@ -712,8 +712,8 @@ fn rotate_posterior_impl<const FMA: bool>(
     assert!((on - 1) * stride + n <= out.len());
     assert!(marg.len() >= n && maxv.len() >= n && argo.len() >= n);
     assert!(back[..m].iter().all(|b| *b < on));
-    let ones = [1f32; LANES];
-    if n < LANES {
+    let ones = [1f32; W];
+    if n < W {
         // Narrow rows (a converged belief's window), column by column.
         for j in 0..n {
             let (mut sum, mut mx, mut ao) = (0f32, -1f32, 0u32);
@@ -745,25 +745,25 @@ fn rotate_posterior_impl<const FMA: bool>(
         return sums;
     }
     let mut j0 = 0;
-    while j0 + LANES <= n {
-        // SAFETY: j0 + LANES ≤ n; the sizes are asserted above.
+    while j0 + W <= n {
+        // SAFETY: j0 + W ≤ n; the sizes are asserted above.
         unsafe {
-            rotate_posterior_chunk::<FMA>(
+            rotate_posterior_chunk::<FMA, W>(
                 ybuf, n, on, taps, back, m, lik, mask, thr, out, stride, j0, &ones, marg, maxv,
                 argo, &mut sums,
             )
         };
-        j0 += LANES;
+        j0 += W;
     }
     if j0 < n {
-        // The last LANES columns again: the stored values and planes are
+        // The last W columns again: the stored values and planes are
         // recomputed identically, the columns done already are not counted
         // in the sums again.
-        let mut tail = [0f32; LANES];
-        tail[LANES - (n - j0)..].fill(1.0);
-        // SAFETY: n − LANES + LANES = n; the sizes are asserted above.
+        let mut tail = [0f32; W];
+        tail[W - (n - j0)..].fill(1.0);
+        // SAFETY: n − W + W = n; the sizes are asserted above.
         unsafe {
-            rotate_posterior_chunk::<FMA>(
+            rotate_posterior_chunk::<FMA, W>(
                 ybuf,
                 n,
                 on,
@@ -775,7 +775,7 @@ fn rotate_posterior_impl<const FMA: bool>(
                 thr,
                 out,
                 stride,
-                n - LANES,
+                n - W,
                 &tail,
                 marg,
                 maxv,
@@ -787,17 +787,20 @@ fn rotate_posterior_impl<const FMA: bool>(
     sums
 }
 
-/// One LANES-wide chunk of `rotate_posterior_impl` at columns `j0..j0 + LANES`
+/// One W-wide chunk of `rotate_posterior_impl` at columns `j0..j0 + W`
 /// (`ybuf` and `lik`: `on` planes of `n` columns); `counted[l]` weighs lane
-/// `l` in the sums.
+/// `l` in the sums. Five W-wide accumulators live across the orientation
+/// loop (mask, predicted Σ, posterior Σ, maximum and its orientation): W is
+/// chosen so that they stay in registers (16 lanes on AVX2's 16 registers,
+/// 32 on AVX-512's 32).
 ///
 /// # Safety
-/// `j0 + LANES ≤ n`, `ybuf` and `lik` at least `on · n` long, `out` at least
-/// `(on − 1) · stride + j0 + LANES`, the planes at least `j0 + LANES`,
+/// `j0 + W ≤ n`, `ybuf` and `lik` at least `on · n` long, `out` at least
+/// `(on − 1) · stride + j0 + W`, the planes at least `j0 + W`,
 /// `back[t] < on` and `m ≤ taps.len(), back.len()`.
 #[inline(always)]
 #[allow(clippy::too_many_arguments)]
-unsafe fn rotate_posterior_chunk<const FMA: bool>(
+unsafe fn rotate_posterior_chunk<const FMA: bool, const W: usize>(
     ybuf: &[f32],
     n: usize,
     on: usize,
@@ -810,57 +813,56 @@ unsafe fn rotate_posterior_chunk<const FMA: bool>(
     out: &mut [f32],
     stride: usize,
     j0: usize,
-    counted: &[f32; LANES],
+    counted: &[f32; W],
     marg: &mut [f32],
     maxv: &mut [f32],
     argo: &mut [u32],
     sums: &mut RowSums,
 ) {
-    let mut mk = [0f32; LANES];
-    mk.copy_from_slice(unsafe { mask.get_unchecked(j0..j0 + LANES) });
-    let (mut ps, mut qs) = ([0f32; LANES], [0f32; LANES]);
-    let (mut sum, mut mx, mut ao) = ([0f32; LANES], [-1f32; LANES], [0u32; LANES]);
-    let mut any = [0u32; LANES];
+    let mut mk = [0f32; W];
+    mk.copy_from_slice(unsafe { mask.get_unchecked(j0..j0 + W) });
+    let mut ps = [0f32; W];
+    let (mut sum, mut mx, mut ao) = ([0f32; W], [-1f32; W], [0u32; W]);
     for o in 0..on {
-        let mut acc = [0f32; LANES];
+        let mut acc = [0f32; W];
         for t in 0..m {
             let (wt, b) = unsafe { (*taps.get_unchecked(t), *back.get_unchecked(t)) };
             let so = o + b;
             let so = if so >= on { so - on } else { so };
-            let y = unsafe { ybuf.get_unchecked(so * n + j0..so * n + j0 + LANES) };
-            for l in 0..LANES {
+            let y = unsafe { ybuf.get_unchecked(so * n + j0..so * n + j0 + W) };
+            for l in 0..W {
                 acc[l] = fmadd::<FMA>(wt, y[l], acc[l]);
             }
         }
-        let lk = unsafe { lik.get_unchecked(o * n + j0..o * n + j0 + LANES) };
-        let dst = unsafe { out.get_unchecked_mut(o * stride + j0..o * stride + j0 + LANES) };
+        let lk = unsafe { lik.get_unchecked(o * n + j0..o * n + j0 + W) };
+        let dst = unsafe { out.get_unchecked_mut(o * stride + j0..o * stride + j0 + W) };
         let ov = o as u32;
-        for l in 0..LANES {
+        for l in 0..W {
             let p = acc[l] * mk[l];
             let q = p * lk[l];
-            let keep = q >= thr;
-            let q = if keep { q } else { 0.0 };
+            let q = if q >= thr { q } else { 0.0 };
             dst[l] = q;
-            ps[l] = fmadd::<FMA>(p, counted[l], ps[l]);
-            qs[l] = fmadd::<FMA>(q, counted[l], qs[l]);
+            ps[l] += p;
             sum[l] += q;
             // The maximum as a `max`, not a select: a select compiles to a
             // masked store, which the next orientation's load cannot forward.
             let gt = q > mx[l];
             mx[l] = mx[l].max(q);
             ao[l] = if gt { ov } else { ao[l] };
-            any[l] |= keep as u32;
         }
     }
     unsafe {
-        marg.get_unchecked_mut(j0..j0 + LANES).copy_from_slice(&sum);
-        maxv.get_unchecked_mut(j0..j0 + LANES).copy_from_slice(&mx);
-        argo.get_unchecked_mut(j0..j0 + LANES).copy_from_slice(&ao);
+        marg.get_unchecked_mut(j0..j0 + W).copy_from_slice(&sum);
+        maxv.get_unchecked_mut(j0..j0 + W).copy_from_slice(&mx);
+        argo.get_unchecked_mut(j0..j0 + W).copy_from_slice(&ao);
     }
-    sums.predicted += ps.iter().map(|v| *v as f64).sum::<f64>();
-    sums.posterior += qs.iter().map(|v| *v as f64).sum::<f64>();
-    if let Some(l) = any.iter().position(|a| *a != 0) {
-        let r = any.iter().rposition(|a| *a != 0).unwrap_or(l);
+    // Σ over the orientations per lane, then over the counted lanes.
+    sums.predicted += (0..W).map(|l| (ps[l] * counted[l]) as f64).sum::<f64>();
+    sums.posterior += (0..W).map(|l| (sum[l] * counted[l]) as f64).sum::<f64>();
+    // A column holds a stored value ≥ thr in some orientation iff its
+    // maximum does (the others are stored as 0 < thr, or thr ≤ 0 keeps all).
+    if let Some(l) = (0..W).position(|l| mx[l] >= thr) {
+        let r = (0..W).rposition(|l| mx[l] >= thr).unwrap_or(l);
         sums.lo = sums.lo.min(j0 + l);
         sums.hi = sums.hi.max(j0 + r + 1);
     }
@@ -1088,10 +1090,85 @@ dispatch! {
     pub fn mm_to_m(src: &[u16], dst: &mut [f32]) => mm_to_m_impl;
 }
 
-dispatch! {
-    /// The rotation, mask, observation and per-cell planes of one grid row for
-    /// every orientation (see `rotate_posterior_impl`).
-    pub fn rotate_posterior(ybuf: &[f32], taps: &[f32], back: &[usize], lik: &[f32], mask: &[f32], thr: f32, out: &mut [f32], stride: usize, marg: &mut [f32], maxv: &mut [f32], argo: &mut [u32]) -> RowSums => rotate_posterior_impl;
+/// The rotation, mask, observation and per-cell planes of one grid row for
+/// every orientation (see `rotate_posterior_impl`), in chunks of 32 columns
+/// with AVX-512 and 16 otherwise (the chunk's accumulators stay in registers).
+#[allow(clippy::too_many_arguments)]
+#[inline]
+pub fn rotate_posterior(
+    ybuf: &[f32],
+    taps: &[f32],
+    back: &[usize],
+    lik: &[f32],
+    mask: &[f32],
+    thr: f32,
+    out: &mut [f32],
+    stride: usize,
+    marg: &mut [f32],
+    maxv: &mut [f32],
+    argo: &mut [u32],
+) -> RowSums {
+    #[cfg(target_arch = "x86_64")]
+    {
+        #[target_feature(enable = "avx512f,avx512vl,avx512bw,avx512dq,avx2,fma")]
+        #[allow(clippy::too_many_arguments)]
+        unsafe fn avx512(
+            ybuf: &[f32],
+            taps: &[f32],
+            back: &[usize],
+            lik: &[f32],
+            mask: &[f32],
+            thr: f32,
+            out: &mut [f32],
+            stride: usize,
+            marg: &mut [f32],
+            maxv: &mut [f32],
+            argo: &mut [u32],
+        ) -> RowSums {
+            rotate_posterior_impl::<true, 32>(
+                ybuf, taps, back, lik, mask, thr, out, stride, marg, maxv, argo,
+            )
+        }
+        #[target_feature(enable = "avx2,fma")]
+        #[allow(clippy::too_many_arguments)]
+        unsafe fn avx2(
+            ybuf: &[f32],
+            taps: &[f32],
+            back: &[usize],
+            lik: &[f32],
+            mask: &[f32],
+            thr: f32,
+            out: &mut [f32],
+            stride: usize,
+            marg: &mut [f32],
+            maxv: &mut [f32],
+            argo: &mut [u32],
+        ) -> RowSums {
+            rotate_posterior_impl::<true, 16>(
+                ybuf, taps, back, lik, mask, thr, out, stride, marg, maxv, argo,
+            )
+        }
+        if has_avx512() {
+            // SAFETY: the CPU supports the features `avx512` was compiled for.
+            return unsafe {
+                avx512(
+                    ybuf, taps, back, lik, mask, thr, out, stride, marg, maxv, argo,
+                )
+            };
+        }
+        if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma")
+        {
+            // SAFETY: the CPU supports the features `avx2` was compiled for.
+            return unsafe {
+                avx2(
+                    ybuf, taps, back, lik, mask, thr, out, stride, marg, maxv, argo,
+                )
+            };
+        }
+    }
+    rotate_posterior_impl::<PORTABLE_FMA, 16>(
+        ybuf, taps, back, lik, mask, thr, out, stride, marg, maxv, argo,
+    )
 }
 
 dispatch! {
