@@ -239,75 +239,123 @@ fn mm_row<const FMA: bool, const DOORS: bool, const PEN: bool>(
     // exp(scale · x) = 2^(x · scale · log₂e), x ≥ 0 and scale < 0.
     let s2 = scale * std::f32::consts::LOG2_E;
     let b2 = rays.offset_mm as f32 * s2;
-    // One ray's term; every operand within [0, MM_RAYS_MAX_RANGE], so the
-    // differences fit an i16, and each term is at most the maximum range (the
-    // penalties are clamped to it, and one of them is 0), so a group's sum of
-    // at most ⌊65535 / max⌋ terms fits a u16.
-    let [po, pc] = pen;
-    let term = |r: i16, a: u16, dl: i16| -> u16 {
-        let e = r.wrapping_sub(a as i16);
-        if !DOORS {
-            return e.unsigned_abs();
-        }
-        let f = e.wrapping_sub(dl);
-        if PEN {
-            (e.unsigned_abs() + po).min(f.unsigned_abs() + pc)
-        } else {
-            e.unsigned_abs().min(f.unsigned_abs())
-        }
-    };
     let door_of = |k: usize| if DOORS { dstarts[k] } else { usize::MAX };
-    if n < MM_LANES {
+    if n < MM_NARROW {
         for j in 0..n {
             let mut a = 0u32;
             for k in 0..v {
                 let ds = door_of(k);
                 let dl = if ds != usize::MAX { delta[ds + j] } else { 0 };
-                a += term(rays.rays[k] as i16, d[starts[k] + j], dl) as u32;
+                a += mm_term::<DOORS, PEN>(rays.rays[k] as i16, d[starts[k] + j], dl, pen) as u32;
             }
             out[j] = exp2_nonpositive::<FMA>(fmadd::<FMA>(a as f32, s2, b2));
         }
         return;
     }
-    // Full chunks; the last one overlaps the one before when n is not a
-    // multiple of MM_LANES (the values are written, not accumulated).
+    // Full chunks (of MM_LANES columns, or MM_NARROW for a narrow row such
+    // as a converged belief's window); the last one overlaps the one before
+    // when n is not a multiple of the chunk (the values are written, not
+    // accumulated).
     let mut j0 = 0;
     loop {
-        let mut total = [0f32; MM_LANES];
-        let mut k0 = 0;
-        while k0 < v {
-            let k1 = (k0 + g).min(v);
-            let mut acc = [0u16; MM_LANES];
-            for k in k0..k1 {
-                let r = rays.rays[k] as i16;
-                // SAFETY: starts[k] + n ≤ d.len() (asserted above) and j0 + MM_LANES ≤ n.
-                let p = unsafe { d.get_unchecked(starts[k] + j0..starts[k] + j0 + MM_LANES) };
-                let ds = door_of(k);
-                if DOORS && ds != usize::MAX {
-                    // SAFETY: ds + n ≤ delta.len() (asserted above).
-                    let q = unsafe { delta.get_unchecked(ds + j0..ds + j0 + MM_LANES) };
-                    for l in 0..MM_LANES {
-                        acc[l] = acc[l].wrapping_add(term(r, p[l], q[l]));
-                    }
-                } else {
-                    for l in 0..MM_LANES {
-                        acc[l] = acc[l].wrapping_add(r.wrapping_sub(p[l] as i16).unsigned_abs());
-                    }
-                }
+        let w = if n >= MM_LANES { MM_LANES } else { MM_NARROW };
+        // SAFETY: j0 + w ≤ n, and the slices' lengths are asserted above.
+        unsafe {
+            if w == MM_LANES {
+                mm_chunk::<FMA, DOORS, PEN, MM_LANES>(
+                    d, starts, delta, dstarts, rays, v, g, pen, s2, b2, j0, out,
+                );
+            } else {
+                mm_chunk::<FMA, DOORS, PEN, MM_NARROW>(
+                    d, starts, delta, dstarts, rays, v, g, pen, s2, b2, j0, out,
+                );
             }
-            for l in 0..MM_LANES {
-                total[l] += acc[l] as f32;
-            }
-            k0 = k1;
         }
-        let o = &mut out[j0..j0 + MM_LANES];
-        for l in 0..MM_LANES {
-            o[l] = exp2_nonpositive::<FMA>(fmadd::<FMA>(total[l], s2, b2));
-        }
-        if j0 + MM_LANES == n {
+        if j0 + w == n {
             break;
         }
-        j0 = (j0 + MM_LANES).min(n - MM_LANES);
+        j0 = (j0 + w).min(n - w);
+    }
+}
+
+/// Columns per chunk of the integer likelihood on rows narrower than
+/// [`MM_LANES`] (below it, column by column).
+const MM_NARROW: usize = 16;
+
+/// One ray's term of [`mm_row`]. Every operand lies within
+/// `[0, MM_RAYS_MAX_RANGE]`, so the differences fit an i16, and each term is
+/// at most the maximum range (the penalties are clamped to it and one of
+/// them is 0), so a group's sum of at most ⌊65535 / max⌋ terms fits a u16.
+#[inline(always)]
+fn mm_term<const DOORS: bool, const PEN: bool>(r: i16, a: u16, dl: i16, pen: [u16; 2]) -> u16 {
+    let e = r.wrapping_sub(a as i16);
+    if !DOORS {
+        return e.unsigned_abs();
+    }
+    let f = e.wrapping_sub(dl);
+    if PEN {
+        (e.unsigned_abs() + pen[0]).min(f.unsigned_abs() + pen[1])
+    } else {
+        e.unsigned_abs().min(f.unsigned_abs())
+    }
+}
+
+/// Columns `j0..j0 + W` of [`mm_row`].
+///
+/// # Safety
+/// `j0 + W ≤ out.len()`, `starts[k] + out.len() ≤ d.len()` for `k < v`, and
+/// with `DOORS`, `dstarts[k] + out.len() ≤ delta.len()` where
+/// `dstarts[k] ≠ usize::MAX`.
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+unsafe fn mm_chunk<const FMA: bool, const DOORS: bool, const PEN: bool, const W: usize>(
+    d: &[u16],
+    starts: &[usize],
+    delta: &[i16],
+    dstarts: &[usize],
+    rays: &MmRays,
+    v: usize,
+    g: usize,
+    pen: [u16; 2],
+    s2: f32,
+    b2: f32,
+    j0: usize,
+    out: &mut [f32],
+) {
+    let mut total = [0f32; W];
+    let mut k0 = 0;
+    while k0 < v {
+        let k1 = (k0 + g).min(v);
+        let mut acc = [0u16; W];
+        for k in k0..k1 {
+            let (r, s) = unsafe { (*rays.rays.get_unchecked(k) as i16, *starts.get_unchecked(k)) };
+            // SAFETY: the function's precondition.
+            let p = unsafe { d.get_unchecked(s + j0..s + j0 + W) };
+            let ds = if DOORS {
+                unsafe { *dstarts.get_unchecked(k) }
+            } else {
+                usize::MAX
+            };
+            if DOORS && ds != usize::MAX {
+                // SAFETY: the function's precondition.
+                let q = unsafe { delta.get_unchecked(ds + j0..ds + j0 + W) };
+                for l in 0..W {
+                    acc[l] = acc[l].wrapping_add(mm_term::<DOORS, PEN>(r, p[l], q[l], pen));
+                }
+            } else {
+                for l in 0..W {
+                    acc[l] = acc[l].wrapping_add(r.wrapping_sub(p[l] as i16).unsigned_abs());
+                }
+            }
+        }
+        for l in 0..W {
+            total[l] += acc[l] as f32;
+        }
+        k0 = k1;
+    }
+    let o = unsafe { out.get_unchecked_mut(j0..j0 + W) };
+    for l in 0..W {
+        o[l] = exp2_nonpositive::<FMA>(fmadd::<FMA>(total[l], s2, b2));
     }
 }
 
@@ -1224,7 +1272,7 @@ mod tests {
     #[test]
     fn likelihood_row_mm_matches_the_cost_written_out() {
         for max_mm in [10_000u16, 30_000, 32_767] {
-            for n in [1usize, 13, 63, 64, 65, 100, 200] {
+            for n in [1usize, 13, 16, 17, 40, 63, 64, 65, 100, 200] {
                 let v = 11;
                 let d: Vec<u16> = (0..v * n)
                     .map(|k| ((k * 7919 + 13) % (max_mm as usize + 1)) as u16)
