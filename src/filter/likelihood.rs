@@ -83,8 +83,7 @@ impl<'a> Scan<'a> {
         let mut starts = [0usize; 64];
         let v = self.offs.len();
         let doors = self.doors.filter(|d| d.row_has_entries(i, on));
-        let mut has = [false; MAX_ORIENTATIONS];
-        let mut spans = [(0u32, 0u32); MAX_ORIENTATIONS];
+        let mut has = PlaneSet::default();
         if let (Some(mm), DesdfData::Millimetres(d)) = (&self.mm, self.desdf.data()) {
             // The integer kernel reads the DESDF in place.
             let next_row = d.get((i + 1) * block..(i + 2) * block).unwrap_or(&[]);
@@ -97,7 +96,7 @@ impl<'a> Scan<'a> {
             if let Some(dd) = doors {
                 let lease = door_lease.insert(pool.lease_zeroed(on * n));
                 let delta = as_i16(&mut lease.buf[..on * n]);
-                door_planes(dd, i, on, c0, c1, &mut has, &mut spans, |p, c, closed| {
+                door_planes(dd, i, on, c0, c1, &mut has, |p, c, closed| {
                     let open = d[(i * on + p) * cols + c];
                     delta[p * n + c - c0] = (closed as i32 - open as i32) as i16;
                 });
@@ -114,7 +113,7 @@ impl<'a> Scan<'a> {
                     // (o + off) mod O, both below O (no division in this loop).
                     let p = if o + off >= on { o + off - on } else { o + off };
                     starts[k] = (i * on + p) * cols + c0;
-                    if has[p] {
+                    if has.get(p) {
                         dst[k] = p * n;
                     }
                 }
@@ -138,7 +137,7 @@ impl<'a> Scan<'a> {
             }
             if let (Some(dd), Some(lease)) = (doors, door_lease.as_mut()) {
                 let delta = as_i16(&mut lease.buf[..on * n]);
-                clear_door_planes(dd, i, on, &has, &spans, |p, c| delta[p * n + c - c0] = 0);
+                clear_door_planes(dd, i, on, c0, c1, &has, |p, c| delta[p * n + c - c0] = 0);
             }
             return;
         }
@@ -163,7 +162,7 @@ impl<'a> Scan<'a> {
         let mut door_lease = None;
         if let Some(dd) = doors {
             let delta = &mut door_lease.insert(pool.lease_zeroed(on * n)).buf[..on * n];
-            door_planes(dd, i, on, c0, c1, &mut has, &mut spans, |p, c, closed| {
+            door_planes(dd, i, on, c0, c1, &mut has, |p, c, closed| {
                 let j = c - c0;
                 delta[p * n + j] = closed as f32 * 0.001 - src[p * stride + j];
             });
@@ -177,7 +176,7 @@ impl<'a> Scan<'a> {
             for (k, off) in self.offs.iter().enumerate() {
                 let p = if o + off >= on { o + off - on } else { o + off };
                 starts[k] = p * stride;
-                if has[p] {
+                if has.get(p) {
                     dst[k] = p * n;
                 }
             }
@@ -198,7 +197,7 @@ impl<'a> Scan<'a> {
             }
         }
         if let (Some(dd), Some(lease)) = (doors, door_lease.as_mut()) {
-            clear_door_planes(dd, i, on, &has, &spans, |p, c| {
+            clear_door_planes(dd, i, on, c0, c1, &has, |p, c| {
                 lease.buf[p * n + c - c0] = 0.0
             });
         }
@@ -213,47 +212,64 @@ fn as_i16(buf: &mut [f32]) -> &mut [i16] {
     unsafe { std::slice::from_raw_parts_mut(buf.as_mut_ptr().cast::<i16>(), buf.len() * 2) }
 }
 
+/// A set of orientation planes (below [`MAX_ORIENTATIONS`]), as bits.
+#[derive(Default)]
+struct PlaneSet([u64; MAX_ORIENTATIONS.div_ceil(64)]);
+
+impl PlaneSet {
+    fn insert(&mut self, p: usize) {
+        self.0[p / 64] |= 1 << (p % 64);
+    }
+    fn get(&self, p: usize) -> bool {
+        self.0[p / 64] & (1 << (p % 64)) != 0
+    }
+}
+
+/// The index range of plane `p`'s door entries of grid row `i` in columns `c0..c1`.
+fn door_span(dcols: &[u32], c0: usize, c1: usize) -> std::ops::Range<usize> {
+    let first = dcols.partition_point(|c| (*c as usize) < c0);
+    let last = dcols.partition_point(|c| (*c as usize) < c1);
+    first..last
+}
+
 /// Marks the orientation planes of grid row `i` that hold door entries in
-/// columns `c0..c1` (`has[p]`, their entries' index range `spans[p]`) and
-/// calls `put(p, column, closed distance in millimetres)` for each entry.
-#[allow(clippy::too_many_arguments)]
+/// columns `c0..c1` and calls `put(p, column, closed distance in
+/// millimetres)` for each entry.
 fn door_planes(
     dd: &DoorDistances,
     i: usize,
     on: usize,
     c0: usize,
     c1: usize,
-    has: &mut [bool],
-    spans: &mut [(u32, u32)],
+    has: &mut PlaneSet,
     mut put: impl FnMut(usize, usize, u16),
 ) {
     for p in 0..on {
         let (dcols, dmm) = dd.entries(i, p, on);
-        let first = dcols.partition_point(|c| (*c as usize) < c0);
-        let last = dcols.partition_point(|c| (*c as usize) < c1);
-        if first == last {
+        let span = door_span(dcols, c0, c1);
+        if span.is_empty() {
             continue;
         }
-        has[p] = true;
-        spans[p] = (first as u32, last as u32);
-        for (c, mm) in dcols[first..last].iter().zip(&dmm[first..last]) {
+        has.insert(p);
+        for (c, mm) in dcols[span.clone()].iter().zip(&dmm[span]) {
             put(p, *c as usize, *mm);
         }
     }
 }
 
-/// Calls `clear(p, column)` for each entry [`door_planes`] marked.
+/// Calls `clear(p, column)` for each entry [`door_planes`] passed to `put`.
 fn clear_door_planes(
     dd: &DoorDistances,
     i: usize,
     on: usize,
-    has: &[bool],
-    spans: &[(u32, u32)],
+    c0: usize,
+    c1: usize,
+    has: &PlaneSet,
     mut clear: impl FnMut(usize, usize),
 ) {
-    for p in (0..on).filter(|p| has[*p]) {
-        let (first, last) = (spans[p].0 as usize, spans[p].1 as usize);
-        for c in &dd.entries(i, p, on).0[first..last] {
+    for p in (0..on).filter(|p| has.get(*p)) {
+        let dcols = dd.entries(i, p, on).0;
+        for c in &dcols[door_span(dcols, c0, c1)] {
             clear(p, *c as usize);
         }
     }

@@ -182,15 +182,33 @@ fn cell_integrated(n: i64, mu: f64, sigma: f64) -> f64 {
     if sigma < 0.02 {
         return (1.0 - (n as f64 - mu).abs()).max(0.0);
     }
-    let g = |z: f64| {
-        let phi = (-0.5 * z * z).exp() / (2.0 * std::f64::consts::PI).sqrt();
-        let cdf = 0.5 * (1.0 + libm::erf(z / std::f64::consts::SQRT_2));
-        z * cdf + phi
-    };
     let n = n as f64;
-    let v =
-        sigma * (g((n + 1.0 - mu) / sigma) - 2.0 * g((n - mu) / sigma) + g((n - 1.0 - mu) / sigma));
+    let v = sigma
+        * (integrated_cdf((n + 1.0 - mu) / sigma) - 2.0 * integrated_cdf((n - mu) / sigma)
+            + integrated_cdf((n - 1.0 - mu) / sigma));
     v.max(0.0)
+}
+
+/// `G(z) = z Φ(z) + φ(z)`, the standard normal's integrated CDF.
+fn integrated_cdf(z: f64) -> f64 {
+    let phi = (-0.5 * z * z).exp() / (2.0 * std::f64::consts::PI).sqrt();
+    let cdf = 0.5 * (1.0 + libm::erf(z / std::f64::consts::SQRT_2));
+    z * cdf + phi
+}
+
+/// [`cell_integrated`] for `n` in `lo..=hi`, evaluating `G` once per
+/// integer offset instead of three times per tap (the same values).
+fn cells_integrated(lo: i64, hi: i64, mu: f64, sigma: f64) -> Vec<f64> {
+    if sigma < 0.02 {
+        return (lo..=hi).map(|n| cell_integrated(n, mu, sigma)).collect();
+    }
+    // gs[k] = G((lo − 1 + k − μ)/σ), k = 0 ..= hi − lo + 2.
+    let gs: Vec<f64> = (lo - 1..=hi + 1)
+        .map(|m| integrated_cdf((m as f64 - mu) / sigma))
+        .collect();
+    (0..=(hi - lo) as usize)
+        .map(|k| (sigma * (gs[k + 2] - 2.0 * gs[k + 1] + gs[k])).max(0.0))
+        .collect()
 }
 
 /// Kernel taps below this weight are dropped (and the rest renormalised): the
@@ -200,7 +218,7 @@ const TRIM: f64 = 1e-5;
 fn exact_kernel(mu: f64, sigma: f64) -> Kernel {
     let lo = (mu - 1.0 - 4.0 * sigma).floor() as i64;
     let hi = (mu + 1.0 + 4.0 * sigma).ceil() as i64;
-    let mut taps: Vec<f64> = (lo..=hi).map(|n| cell_integrated(n, mu, sigma)).collect();
+    let mut taps = cells_integrated(lo, hi, mu, sigma);
     // Trim negligible ends.
     let mut start = lo;
     while taps.len() > 1 && taps[0] < TRIM {
@@ -294,6 +312,27 @@ pub fn build(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn cells_integrated_equals_cell_integrated_bit_for_bit() {
+        for (mu, sigma) in [
+            (0.0, 0.5),
+            (2.7, 1.3),
+            (-3.2, 0.01),
+            (0.4, 0.021),
+            (-11.5, 4.0),
+        ] {
+            let (lo, hi) = (-20, 20);
+            let many = cells_integrated(lo, hi, mu, sigma);
+            for (k, n) in (lo..=hi).enumerate() {
+                assert_eq!(
+                    many[k].to_bits(),
+                    cell_integrated(n, mu, sigma).to_bits(),
+                    "{mu} {sigma} {n}"
+                );
+            }
+        }
+    }
 
     #[test]
     fn cell_integrated_kernel_preserves_mass_and_mean() {
