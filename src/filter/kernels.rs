@@ -181,9 +181,9 @@ impl MmRays {
 }
 
 /// `2^y` for `y ≤ 0` (inputs below −126 give 2⁻¹²⁶), relative error below
-/// 2.5·10⁻⁷ (2⁰ = 1 exactly), branch-free: `y = n + f` with `n` the nearest integer, a degree-5
-/// minimax polynomial for `2^f` on `[−½, ½]`, and `n` added to its exponent
-/// bits. Twelve vector operations, against nineteen for [`fast_exp`]'s
+/// 2.5·10⁻⁷ (2⁰ = 1 exactly), branch-free: `y = n + f` with `n` the nearest
+/// integer, a degree-5 minimax polynomial for `2^f` on `[−½, ½]`, and `n`
+/// added to its exponent bits. Twelve vector operations, against nineteen for [`fast_exp`]'s
 /// Cephes reduction: the likelihood's `exp` is most of its cost.
 #[inline(always)]
 fn exp2_nonpositive<const FMA: bool>(y: f32) -> f32 {

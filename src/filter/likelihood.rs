@@ -225,7 +225,8 @@ impl PlaneSet {
     }
 }
 
-/// The index range of plane `p`'s door entries of grid row `i` in columns `c0..c1`.
+/// The index range of the door entries at columns `c0..c1` of one plane's
+/// row, `dcols` being its entries' columns in increasing order.
 fn door_span(dcols: &[u32], c0: usize, c1: usize) -> std::ops::Range<usize> {
     let first = dcols.partition_point(|c| (*c as usize) < c0);
     let last = dcols.partition_point(|c| (*c as usize) < c1);
