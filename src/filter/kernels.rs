@@ -972,8 +972,12 @@ fn has_avx512() -> bool {
         && std::arch::is_x86_feature_detected!("fma")
 }
 
+/// A public kernel `$name` calling `$imp::<[T,] FMA [, W]>` compiled for
+/// AVX-512, AVX2 + FMA or the portable target, chosen at run time; the
+/// optional `[w512, w2, wp]` after `$imp` is a last const argument (a chunk
+/// width) per target.
 macro_rules! dispatch {
-    ($(#[$m:meta])* $vis:vis fn $name:ident $(<$g:ident : $b:ident>)? ($($a:ident : $t:ty),*) $(-> $r:ty)? => $imp:ident;) => {
+    ($(#[$m:meta])* $vis:vis fn $name:ident $(<$g:ident : $b:ident>)? ($($a:ident : $t:ty),*) $(-> $r:ty)? => $imp:ident $([$w512:literal, $w2:literal, $wp:literal])?;) => {
         $(#[$m])*
         #[inline]
         #[allow(clippy::too_many_arguments)]
@@ -982,20 +986,20 @@ macro_rules! dispatch {
             {
                 #[target_feature(enable = "avx512f,avx512vl,avx512bw,avx512dq,avx2,fma")]
                 #[allow(clippy::too_many_arguments)]
-                unsafe fn avx512 $(<$g: $b>)? ($($a: $t),*) $(-> $r)? { $imp::<$($g,)? true>($($a),*) }
+                unsafe fn avx512 $(<$g: $b>)? ($($a: $t),*) $(-> $r)? { $imp::<$($g,)? true $(, $w512)?>($($a),*) }
                 if has_avx512() {
                     // SAFETY: the CPU supports the features `avx512` was compiled for.
                     unsafe { return avx512($($a),*) }
                 }
                 #[target_feature(enable = "avx2,fma")]
                 #[allow(clippy::too_many_arguments)]
-                unsafe fn avx2 $(<$g: $b>)? ($($a: $t),*) $(-> $r)? { $imp::<$($g,)? true>($($a),*) }
+                unsafe fn avx2 $(<$g: $b>)? ($($a: $t),*) $(-> $r)? { $imp::<$($g,)? true $(, $w2)?>($($a),*) }
                 if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma") {
                     // SAFETY: the CPU supports the features `avx2` was compiled for.
                     unsafe { return avx2($($a),*) }
                 }
             }
-            $imp::<$($g,)? PORTABLE_FMA>($($a),*)
+            $imp::<$($g,)? PORTABLE_FMA $(, $wp)?>($($a),*)
         }
     };
 }
@@ -1138,85 +1142,11 @@ dispatch! {
     pub fn mm_to_m(src: &[u16], dst: &mut [f32]) => mm_to_m_impl;
 }
 
-/// The rotation, mask, observation and per-cell planes of one grid row for
-/// every orientation (see `rotate_posterior_impl`), in chunks of 32 columns
-/// with AVX-512 and 16 otherwise (the chunk's accumulators stay in registers).
-#[allow(clippy::too_many_arguments)]
-#[inline]
-pub fn rotate_posterior(
-    ybuf: &[f32],
-    taps: &[f32],
-    back: &[usize],
-    lik: &[f32],
-    mask: &[f32],
-    thr: f32,
-    out: &mut [f32],
-    stride: usize,
-    marg: &mut [f32],
-    maxv: &mut [f32],
-    argo: &mut [u32],
-) -> RowSums {
-    #[cfg(target_arch = "x86_64")]
-    {
-        #[target_feature(enable = "avx512f,avx512vl,avx512bw,avx512dq,avx2,fma")]
-        #[allow(clippy::too_many_arguments)]
-        unsafe fn avx512(
-            ybuf: &[f32],
-            taps: &[f32],
-            back: &[usize],
-            lik: &[f32],
-            mask: &[f32],
-            thr: f32,
-            out: &mut [f32],
-            stride: usize,
-            marg: &mut [f32],
-            maxv: &mut [f32],
-            argo: &mut [u32],
-        ) -> RowSums {
-            rotate_posterior_impl::<true, 32>(
-                ybuf, taps, back, lik, mask, thr, out, stride, marg, maxv, argo,
-            )
-        }
-        #[target_feature(enable = "avx2,fma")]
-        #[allow(clippy::too_many_arguments)]
-        unsafe fn avx2(
-            ybuf: &[f32],
-            taps: &[f32],
-            back: &[usize],
-            lik: &[f32],
-            mask: &[f32],
-            thr: f32,
-            out: &mut [f32],
-            stride: usize,
-            marg: &mut [f32],
-            maxv: &mut [f32],
-            argo: &mut [u32],
-        ) -> RowSums {
-            rotate_posterior_impl::<true, 16>(
-                ybuf, taps, back, lik, mask, thr, out, stride, marg, maxv, argo,
-            )
-        }
-        if has_avx512() {
-            // SAFETY: the CPU supports the features `avx512` was compiled for.
-            return unsafe {
-                avx512(
-                    ybuf, taps, back, lik, mask, thr, out, stride, marg, maxv, argo,
-                )
-            };
-        }
-        if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma")
-        {
-            // SAFETY: the CPU supports the features `avx2` was compiled for.
-            return unsafe {
-                avx2(
-                    ybuf, taps, back, lik, mask, thr, out, stride, marg, maxv, argo,
-                )
-            };
-        }
-    }
-    rotate_posterior_impl::<PORTABLE_FMA, 16>(
-        ybuf, taps, back, lik, mask, thr, out, stride, marg, maxv, argo,
-    )
+dispatch! {
+    /// The rotation, mask, observation and per-cell planes of one grid row for
+    /// every orientation (see `rotate_posterior_impl`), in chunks of 32 columns
+    /// with AVX-512 and 16 otherwise (the chunk's accumulators stay in registers).
+    pub fn rotate_posterior(ybuf: &[f32], taps: &[f32], back: &[usize], lik: &[f32], mask: &[f32], thr: f32, out: &mut [f32], stride: usize, marg: &mut [f32], maxv: &mut [f32], argo: &mut [u32]) -> RowSums => rotate_posterior_impl [32, 16, 16];
 }
 
 dispatch! {
