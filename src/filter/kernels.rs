@@ -136,6 +136,11 @@ pub struct MmRays {
 /// must fit an `i16`.
 pub const MM_RAYS_MAX_RANGE: u16 = i16::MAX as u16;
 
+/// Metres to millimetres, rounded to the nearest (in `f64`).
+fn round_mm(m: f32) -> f64 {
+    (m as f64 * 1000.0).round()
+}
+
 impl MmRays {
     /// The rays `rays_m` (metres) for distances within `[0, max_mm]`
     /// millimetres; `None` when `max_mm` is 0 or over [`MM_RAYS_MAX_RANGE`].
@@ -148,7 +153,7 @@ impl MmRays {
             .iter()
             .map(|r| {
                 // Rays are validated finite and ≥ 0; the clamp keeps the sum exact.
-                let q = (*r as f64 * 1000.0).round().clamp(0.0, 4.0e9) as u32;
+                let q = round_mm(*r).clamp(0.0, 4.0e9) as u32;
                 let c = q.min(max_mm as u32);
                 offset_mm = offset_mm.saturating_add(q - c);
                 c as u16
@@ -167,7 +172,7 @@ impl MmRays {
     /// (one penalty is 0, and a penalty of at least the range never wins, so
     /// the clamp changes nothing).
     pub fn penalties(pen_m: [f32; 2], max_mm: u16) -> [u16; 2] {
-        pen_m.map(|p| (p as f64 * 1000.0).round().clamp(0.0, max_mm as f64) as u16)
+        pen_m.map(|p| round_mm(p).clamp(0.0, max_mm as f64) as u16)
     }
 
     /// The rounded rays in metres (before the clamp), for the paths that
@@ -175,7 +180,7 @@ impl MmRays {
     pub fn metres(&self, rays_m: &[f32]) -> Vec<f32> {
         rays_m
             .iter()
-            .map(|r| ((*r as f64 * 1000.0).round() * 0.001) as f32)
+            .map(|r| (round_mm(*r) * 0.001) as f32)
             .collect()
     }
 }
@@ -183,8 +188,9 @@ impl MmRays {
 /// `2^y` for `y ≤ 0` (inputs below −126 give 2⁻¹²⁶), relative error below
 /// 2.5·10⁻⁷ (2⁰ = 1 exactly), branch-free: `y = n + f` with `n` the nearest
 /// integer, a degree-5 minimax polynomial for `2^f` on `[−½, ½]`, and `n`
-/// added to its exponent bits. Twelve vector operations, against nineteen for [`fast_exp`]'s
-/// Cephes reduction: the likelihood's `exp` is most of its cost.
+/// added to its exponent bits. Twelve vector operations, against nineteen
+/// for [`fast_exp`]'s Cephes reduction: the likelihood's `exp` is most of its
+/// cost.
 #[inline(always)]
 fn exp2_nonpositive<const FMA: bool>(y: f32) -> f32 {
     const ROUND: f32 = 12_582_912.0; // 1.5 · 2^23: adding it rounds to an integer.
@@ -344,7 +350,7 @@ unsafe fn mm_chunk<const FMA: bool, const DOORS: bool, const PEN: bool, const W:
                 }
             } else {
                 for l in 0..W {
-                    acc[l] = acc[l].wrapping_add(r.wrapping_sub(p[l] as i16).unsigned_abs());
+                    acc[l] = acc[l].wrapping_add(mm_term::<false, false>(r, p[l], 0, pen));
                 }
             }
         }

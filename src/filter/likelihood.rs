@@ -67,6 +67,31 @@ impl<'a> Scan<'a> {
         })
     }
 
+    /// For orientation `o`, where each ray's plane row starts (`base + p ·
+    /// stride` for its plane `p`) and, for the planes in `has`, where its
+    /// door row of `n` columns starts (`p · n`; `usize::MAX` for the others).
+    #[allow(clippy::too_many_arguments)]
+    fn ray_planes(
+        &self,
+        o: usize,
+        base: usize,
+        stride: usize,
+        n: usize,
+        has: &PlaneSet,
+        starts: &mut [usize],
+        dst: &mut [usize],
+    ) {
+        let on = self.desdf.geometry().orientations;
+        for (k, off) in self.offs.iter().enumerate() {
+            // (o + off) mod O, both below O (no division in this loop).
+            let p = if o + off >= on { o + off - on } else { o + off };
+            starts[k] = base + p * stride;
+            if has.get(p) {
+                dst[k] = p * n;
+            }
+        }
+    }
+
     /// Floats of pool scratch that [`Scan::row`] leases for `n` columns.
     fn scratch_len(&self, n: usize) -> usize {
         self.desdf.geometry().orientations * n
@@ -109,14 +134,7 @@ impl<'a> Scan<'a> {
                     kernels::prefetch(&next_row[o * cols + c0..o * cols + c1]);
                 }
                 let mut dst = [usize::MAX; 64];
-                for (k, off) in self.offs.iter().enumerate() {
-                    // (o + off) mod O, both below O (no division in this loop).
-                    let p = if o + off >= on { o + off - on } else { o + off };
-                    starts[k] = (i * on + p) * cols + c0;
-                    if has.get(p) {
-                        dst[k] = p * n;
-                    }
-                }
+                self.ray_planes(o, i * block + c0, cols, n, &has, &mut starts, &mut dst);
                 let lik = &mut out[o * n..(o + 1) * n];
                 match door_lease.as_mut() {
                     Some(lease) if dst[..v].iter().any(|c| *c != usize::MAX) => {
@@ -173,13 +191,7 @@ impl<'a> Scan<'a> {
             }
             let lik = &mut out[o * n..(o + 1) * n];
             let mut dst = [usize::MAX; 64];
-            for (k, off) in self.offs.iter().enumerate() {
-                let p = if o + off >= on { o + off - on } else { o + off };
-                starts[k] = p * stride;
-                if has.get(p) {
-                    dst[k] = p * n;
-                }
-            }
+            self.ray_planes(o, 0, stride, n, &has, &mut starts, &mut dst);
             match &door_lease {
                 Some(delta) if dst[..v].iter().any(|c| *c != usize::MAX) => {
                     kernels::likelihood_row_doors(
