@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # Regenerates the uniffi bindings in bindings/kotlin and bindings/swift from
-# the release cdylib. tests/bindings.rs fails when the checked-in files differ
+# the release cdylib. tests/it/bindings.rs fails when the checked-in files differ
 # from what this writes.
 #   tools/generate-bindings.sh [OUT_DIR]   (default: bindings/)
 set -euo pipefail
@@ -8,10 +8,10 @@ root=$(cd "$(dirname "$0")/.." && pwd)
 out=${1:-$root/bindings}
 cd "$root"
 cargo build --release --locked --lib
-cargo build --release --locked -p uniffi-bindgen
+cargo build --profile tool --locked -p uniffi-bindgen
 lib=target/release/libf3loc.so
 for lang in kotlin swift; do
   rm -rf "$out/$lang"
-  target/release/uniffi-bindgen generate --library "$lib" --language "$lang" --out-dir "$out/$lang" --no-format >/dev/null
+  target/tool/uniffi-bindgen generate --library "$lib" --language "$lang" --out-dir "$out/$lang" --no-format >/dev/null
 done
 echo "bindings written to $out"

@@ -6,5 +6,5 @@ set -euo pipefail
 cd "$(dirname "$0")/.."
 tools/fetch-onnxruntime.sh >/dev/null
 cargo build --release --locked
-cargo build --release --locked -p uniffi-bindgen
+cargo build --profile tool --locked -p uniffi-bindgen
 cargo test --release --locked "$@"

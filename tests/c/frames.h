@@ -1,4 +1,4 @@
-/* Reads the raw frame file tests/c_api.rs writes from a recording (so the C
+/* Reads the raw frame file tests/it/c_api.rs writes from a recording (so the C
  * programs need no JSON or JPEG decoder):
  *   "F3LF" u32 count u32 width u32 height f64 fx fy cx cy
  *   per frame: f64 t, gravity[3], translation[3], rotation[4], truth[3]

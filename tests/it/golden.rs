@@ -8,7 +8,7 @@ use f3loc::desdf::DesdfData;
 use f3loc::filter::likelihood_volume;
 use f3loc::*;
 
-mod common;
+use crate::common;
 
 fn golden(name: &str) -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR"))

@@ -1,7 +1,7 @@
 //! `bindings/kotlin` and `bindings/swift` are what uniffi generates from
 //! today's library. Needs `cargo build --release` and
-//! `cargo build --release -p uniffi-bindgen`; `tools/generate-bindings.sh`
-//! rewrites them.
+//! `cargo build --profile tool -p uniffi-bindgen` (uniffi's generator, in
+//! `target/tool/`); `tools/generate-bindings.sh` rewrites them.
 
 use std::path::{Path, PathBuf};
 use std::process::Command;
@@ -32,13 +32,13 @@ fn files(dir: &Path) -> Vec<(PathBuf, Vec<u8>)> {
 
 #[test]
 fn uniffi_bindings_are_fresh() {
-    let bindgen = root().join("target/release/uniffi-bindgen");
+    let bindgen = root().join("target/tool/uniffi-bindgen");
     if !bindgen.is_file() {
         assert!(
             std::env::var_os("CI").is_none(),
-            "CI must build uniffi-bindgen (cargo build --release -p uniffi-bindgen)"
+            "CI must build uniffi-bindgen (cargo build --profile tool -p uniffi-bindgen)"
         );
-        eprintln!("target/release/uniffi-bindgen missing: skipped");
+        eprintln!("target/tool/uniffi-bindgen missing: skipped");
         return;
     }
     let lib = root().join("target/release/libf3loc.so");

@@ -1,5 +1,5 @@
 //! `include/f3loc.h` is what cbindgen generates from `src/capi.rs` today.
-//! `F3LOC_BLESS=1 cargo test --test header` rewrites it.
+//! `F3LOC_BLESS=1 cargo test --release --test it header::` rewrites it.
 
 use std::path::Path;
 
@@ -22,6 +22,6 @@ fn c_header_is_fresh() {
     let have = std::fs::read_to_string(&path).unwrap_or_default();
     assert!(
         have == want,
-        "include/f3loc.h is stale: run `F3LOC_BLESS=1 cargo test --release --test header`"
+        "include/f3loc.h is stale: run `F3LOC_BLESS=1 cargo test --release --test it header::`"
     );
 }

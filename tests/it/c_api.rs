@@ -9,7 +9,7 @@
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
-mod common;
+use crate::common;
 use common::write_frames;
 
 fn root() -> PathBuf {
@@ -146,7 +146,7 @@ fn c_program_is_clean_under_valgrind() {
         .arg(&exe)
         .arg(map())
         .arg(&frames)
-        .arg("1"));
+        .arg("0"));
     // 0 or 2 (too few frames to converge); 99 would be a memory error or leak.
     assert!(code == 0 || code == 2, "valgrind: exit {code}\n{text}");
     assert!(

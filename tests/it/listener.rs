@@ -12,7 +12,7 @@ use std::time::{Duration, Instant};
 use f3loc::recording::Recording;
 use f3loc::uniffi_api::*;
 
-mod common;
+use crate::common;
 use common::recorded_frames;
 
 fn demo() -> PathBuf {

@@ -9,7 +9,7 @@ use f3loc::gravity::{AlignedImage, Aligner, Tilt};
 use f3loc::recording::Recording;
 use f3loc::*;
 
-mod common;
+use crate::common;
 use common::{push_recorded, recorded_frames};
 
 fn root() -> PathBuf {

@@ -10,7 +10,7 @@ use f3loc::recording::{Recording, RgbImage};
 use f3loc::replay::{replay, ReplayOptions};
 use f3loc::*;
 
-mod common;
+use crate::common;
 
 fn root() -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR"))
