@@ -38,7 +38,7 @@ int main(int argc, char **argv) {
   F3locStatus s;
   uint32_t i, within = 0, fused = 0, early_fused = 0, alone_fused = 0, differ = 0;
   int loops = argc > 3 ? atoi(argv[3]) : 0;
-  CHECK(argc >= 3, "usage: localize MAP_YAML FRAMES_FILE [LOOPS]");
+  CHECK(argc >= 3, "usage: localize MAP_YAML FRAMES_FILE [LOOPS [DESDF_CACHE]]");
   CHECK(read_frames(argv[2], &frames) == 0, "cannot read %s", argv[2]);
   printf("f3loc %s, %u frames of %u x %u\n", f3loc_version(), frames.count, frames.width, frames.height);
 
@@ -57,6 +57,10 @@ int main(int argc, char **argv) {
 
   CHECK(f3loc_config_default(&config) == F3LOC_STATUS_OK, "config");
   config.threads = 1;
+  /* With a cache file the first localizer below writes the DESDF there and
+   * the others read it back instead of casting it again. */
+  if (argc > 4)
+    config.desdf_cache_path = argv[4];
   CHECK(config.motion_noise.trans_floor_m > 0.0 && config.multi_view.fuse == 1, "defaults");
   /* A negative motion noise is refused. */
   bad_config = config;

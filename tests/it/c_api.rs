@@ -120,7 +120,9 @@ fn c_program_is_clean_under_valgrind() {
     let lib = lib_dir();
     let dir = tempfile::tempdir().unwrap();
     let frames = dir.path().join("frames.bin");
-    // A short stretch: valgrind runs the network ~50x slower.
+    // A short stretch: under valgrind each frame takes about 35 s here
+    // (ONNX Runtime's kernels, for both localizers), against 10 ms natively.
+    // The multi-view model first runs at the sixth frame; 8 leave a margin.
     write_frames(&root().join("tests/data/demo_small"), 8, &frames);
     let exe = dir.path().join("localize");
     let rpath = format!("-Wl,-rpath,{}", lib.display());
@@ -146,7 +148,11 @@ fn c_program_is_clean_under_valgrind() {
         .arg(&exe)
         .arg(map())
         .arg(&frames)
-        .arg("0"));
+        .arg("0")
+        // A DESDF cache: the first localizer casts the DESDF and writes it,
+        // the later ones read it back, so the cache's write and read paths
+        // run under valgrind too.
+        .arg(dir.path().join("map.f3desdf")));
     // 0 or 2 (too few frames to converge); 99 would be a memory error or leak.
     assert!(code == 0 || code == 2, "valgrind: exit {code}\n{text}");
     assert!(
@@ -203,7 +209,8 @@ fn c_program_is_clean_under_address_sanitizer() {
         .env("ASAN_OPTIONS", "detect_leaks=1:exitcode=99")
         .arg(map())
         .arg(&frames)
-        .arg(&loops));
+        .arg(&loops)
+        .arg(dir.path().join("map.f3desdf")));
     println!(
         "{loops} create/destroy loops under ASan in {:?}",
         t.elapsed()
