@@ -1,5 +1,5 @@
 //! Times each phase of a filter step on a map, single-threaded, from a spread
-//! belief (a development aid): `phase_times [MAP] [REPS]`.
+//! belief (a development aid): `phase_times [MAP] [REPS] [localizer]`.
 use f3loc::*;
 use std::sync::Arc;
 use std::time::Instant;
@@ -21,7 +21,13 @@ fn main() {
         .num_threads(1)
         .build()
         .unwrap();
-    let mut f = HistogramFilter::new(d.clone(), mask, FilterConfig::default()).unwrap();
+    // `localizer` as the third argument: the filter settings a `Localizer`
+    // runs (its λ and motion noise) instead of `FilterConfig::default()`.
+    let config = match std::env::args().nth(3).as_deref() {
+        Some("localizer") => LocalizerConfig::default().filter,
+        _ => FilterConfig::default(),
+    };
+    let mut f = HistogramFilter::new(d.clone(), mask, config).unwrap();
     let rays = vec![2.0f32; 11];
     let m = GridMotion::new(0.3, 0.0, 0.1);
     let mut best = [f64::INFINITY; 4];
