@@ -3,12 +3,9 @@
 //! `cargo build --profile tool -p uniffi-bindgen` (uniffi's generator, in
 //! `target/tool/`); `tools/generate-bindings.sh` rewrites them.
 
+use crate::common::root;
 use std::path::{Path, PathBuf};
 use std::process::Command;
-
-fn root() -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
-}
 
 fn files(dir: &Path) -> Vec<(PathBuf, Vec<u8>)> {
     let mut out = Vec::new();

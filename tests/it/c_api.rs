@@ -9,12 +9,7 @@
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
-use crate::common;
-use common::write_frames;
-
-fn root() -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
-}
+use crate::common::{root, write_frames};
 
 fn lib_dir() -> PathBuf {
     let d = root().join("target/release");

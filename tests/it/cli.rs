@@ -1,16 +1,11 @@
 //! The `f3loc` binary on real files.
 
-use std::path::PathBuf;
 use std::process::Command;
 
-use crate::common;
+use crate::common::{self, root};
 
 fn bin() -> Command {
     Command::new(env!("CARGO_BIN_EXE_f3loc"))
-}
-
-fn root() -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
 }
 
 #[test]

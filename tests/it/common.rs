@@ -2,10 +2,16 @@
 //! Helpers shared by the integration tests.
 
 use std::io::Write;
-use std::path::Path;
+use std::path::{Path, PathBuf};
 
 use f3loc::recording::{Recording, RgbImage};
 use f3loc::{CameraFrame, Localizer, Location, Result, VioDelta};
+
+/// The repository's root (the crate's manifest directory), where `tests/`,
+/// `models/` and `target/` are.
+pub fn root() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+}
 
 /// Reads a NumPy `.npy` file of float32 or float64 values: (shape, values as f64).
 pub fn read_npy(path: &Path) -> (Vec<u64>, Vec<f64>) {

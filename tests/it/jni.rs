@@ -5,15 +5,11 @@
 //! Needs javac/java, `cargo build --release` and ONNX Runtime.
 
 use std::io::Write;
-use std::path::PathBuf;
 use std::process::Command;
 
+use crate::common::root;
 use f3loc::recording::Recording;
 use f3loc::VioDelta;
-
-fn root() -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
-}
 
 #[test]
 fn jni_camera_path_localizes_nv21_planes() {

@@ -9,11 +9,7 @@
 use std::path::PathBuf;
 use std::process::Command;
 
-use crate::common;
-
-fn root() -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
-}
+use crate::common::{self, root};
 
 fn kotlinc() -> Option<PathBuf> {
     if let Some(p) = std::env::var_os("KOTLINC") {

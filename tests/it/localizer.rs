@@ -10,11 +10,7 @@ use f3loc::recording::{Recording, RgbImage};
 use f3loc::replay::{replay, ReplayOptions};
 use f3loc::*;
 
-use crate::common;
-
-fn root() -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
-}
+use crate::common::{self, root};
 
 fn demo() -> PathBuf {
     root().join("tests/data/demo_small")

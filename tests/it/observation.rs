@@ -9,12 +9,7 @@ use f3loc::gravity::{AlignedImage, Aligner, Tilt};
 use f3loc::recording::Recording;
 use f3loc::*;
 
-use crate::common;
-use common::{push_recorded, recorded_frames};
-
-fn root() -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
-}
+use crate::common::{push_recorded, recorded_frames, root};
 
 fn models() -> PathBuf {
     root().join("models")
