@@ -3,7 +3,7 @@
 //! `cargo build --profile tool -p uniffi-bindgen` (uniffi's generator, in
 //! `target/tool/`); `tools/generate-bindings.sh` rewrites them.
 
-use crate::common::root;
+use crate::common::{lib_dir, root};
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
@@ -38,11 +38,7 @@ fn uniffi_bindings_are_fresh() {
         eprintln!("target/tool/uniffi-bindgen missing: skipped");
         return;
     }
-    let lib = root().join("target/release/libf3loc.so");
-    assert!(
-        lib.is_file(),
-        "run `cargo build --release` before the tests"
-    );
+    let lib = lib_dir().join("libf3loc.so");
     let dir = tempfile::tempdir().unwrap();
     for lang in ["kotlin", "swift"] {
         let out = dir.path().join(lang);

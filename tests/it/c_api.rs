@@ -9,16 +9,7 @@
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
-use crate::common::{root, write_frames};
-
-fn lib_dir() -> PathBuf {
-    let d = root().join("target/release");
-    assert!(
-        d.join("libf3loc.so").is_file() && d.join("libf3loc.a").is_file(),
-        "target/release/libf3loc.so and libf3loc.a are missing: run `cargo build --release` before the tests"
-    );
-    d
-}
+use crate::common::{lib_dir, root, run, write_frames};
 
 fn compile(compiler: &str, src: &str, out: &Path, link: &[&str], extra: &[&str]) {
     let mut c = Command::new(compiler);
@@ -39,17 +30,6 @@ fn compile(compiler: &str, src: &str, out: &Path, link: &[&str], extra: &[&str])
         "{compiler} {src}: {}",
         String::from_utf8_lossy(&o.stderr)
     );
-}
-
-fn run(cmd: &mut Command) -> (i32, String) {
-    let o = cmd.output().unwrap();
-    let text = format!(
-        "{}{}",
-        String::from_utf8_lossy(&o.stdout),
-        String::from_utf8_lossy(&o.stderr)
-    );
-    println!("{text}");
-    (o.status.code().unwrap_or(-1), text)
 }
 
 fn map() -> PathBuf {

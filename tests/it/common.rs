@@ -13,6 +13,31 @@ pub fn root() -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR"))
 }
 
+/// `target/release`, asserting that `cargo build --release` has put the
+/// shared and the static library there (the C, JNI, Kotlin and bindings tests
+/// load them; `cargo test` does not build them).
+pub fn lib_dir() -> PathBuf {
+    let d = root().join("target/release");
+    assert!(
+        d.join("libf3loc.so").is_file() && d.join("libf3loc.a").is_file(),
+        "target/release/libf3loc.so and libf3loc.a are missing: run `cargo build --release` before the tests"
+    );
+    d
+}
+
+/// Runs `cmd` and prints its output: (exit code, −1 for a signal; stdout
+/// then stderr).
+pub fn run(cmd: &mut std::process::Command) -> (i32, String) {
+    let o = cmd.output().unwrap();
+    let text = format!(
+        "{}{}",
+        String::from_utf8_lossy(&o.stdout),
+        String::from_utf8_lossy(&o.stderr)
+    );
+    println!("{text}");
+    (o.status.code().unwrap_or(-1), text)
+}
+
 /// Reads a NumPy `.npy` file of float32 or float64 values: (shape, values as f64).
 pub fn read_npy(path: &Path) -> (Vec<u64>, Vec<f64>) {
     let bytes = std::fs::read(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));

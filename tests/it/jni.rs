@@ -7,7 +7,7 @@
 use std::io::Write;
 use std::process::Command;
 
-use crate::common::root;
+use crate::common::{lib_dir, root, run};
 use f3loc::recording::Recording;
 use f3loc::VioDelta;
 
@@ -18,11 +18,7 @@ fn jni_camera_path_localizes_nv21_planes() {
         eprintln!("javac not installed: skipped");
         return;
     }
-    let lib = root().join("target/release/libf3loc.so");
-    assert!(
-        lib.is_file(),
-        "run `cargo build --release` before the tests"
-    );
+    let lib = lib_dir().join("libf3loc.so");
     let dir = tempfile::tempdir().unwrap();
     // The recording as NV21 (full-range BT.601).
     let rec = Recording::open(root().join("tests/data/demo_small")).unwrap();
@@ -97,20 +93,12 @@ fn jni_camera_path_localizes_nv21_planes() {
         "javac: {}",
         String::from_utf8_lossy(&o.stderr)
     );
-    let o = Command::new("java")
+    let (code, text) = run(Command::new("java")
         .arg("-cp")
         .arg(&classes)
         .arg("LocalizeJni")
         .arg(&lib)
         .arg(root().join("tests/data/demo_small/map/map.yaml"))
-        .arg(&path)
-        .output()
-        .unwrap();
-    let text = format!(
-        "{}{}",
-        String::from_utf8_lossy(&o.stdout),
-        String::from_utf8_lossy(&o.stderr)
-    );
-    println!("{text}");
-    assert!(o.status.success(), "{text}");
+        .arg(&path));
+    assert_eq!(code, 0, "{text}");
 }

@@ -44,11 +44,7 @@ fn kotlin_bindings_localize_a_recording() {
         "JNA not found at {} (apt-get install libjna-java, or set JNA_JAR)",
         jna.display()
     );
-    let lib_dir = root().join("target/release");
-    assert!(
-        lib_dir.join("libf3loc.so").is_file(),
-        "run `cargo build --release` before the tests"
-    );
+    let lib_dir = common::lib_dir();
     let dir = tempfile::tempdir().unwrap();
     let frames = dir.path().join("frames.bin");
     common::write_frames(&root().join("tests/data/demo_small"), 200, &frames);
@@ -71,20 +67,14 @@ fn kotlin_bindings_localize_a_recording() {
         String::from_utf8_lossy(&o.stderr)
     );
     let cp = format!("{}:{}", jar.display(), jna.display());
-    let o = Command::new("java")
-        .arg(format!("-Djna.library.path={}", lib_dir.display()))
-        .arg("-cp")
-        .arg(cp)
-        .arg("LocalizeTestKt")
-        .arg(root().join("tests/data/demo_small/map/map.yaml"))
-        .arg(&frames)
-        .output()
-        .unwrap();
-    let text = format!(
-        "{}{}",
-        String::from_utf8_lossy(&o.stdout),
-        String::from_utf8_lossy(&o.stderr)
+    let (code, text) = common::run(
+        Command::new("java")
+            .arg(format!("-Djna.library.path={}", lib_dir.display()))
+            .arg("-cp")
+            .arg(cp)
+            .arg("LocalizeTestKt")
+            .arg(root().join("tests/data/demo_small/map/map.yaml"))
+            .arg(&frames),
     );
-    println!("{text}");
-    assert!(o.status.success(), "{text}");
+    assert_eq!(code, 0, "{text}");
 }
