@@ -247,13 +247,14 @@ pub(crate) fn compute(f: &mut HistogramFilter) -> GridEstimate {
     let scale = s.scale;
     let ncols = w.c1 - w.c0;
     let ncells = w.cells();
-    // Argmax cell: first maximum in row-major order.
-    let mut best = 0usize;
-    let mut bestv = f32::NEG_INFINITY;
-    for (k, v) in s.maxv[..ncells].iter().enumerate() {
-        if *v > bestv {
-            bestv = *v;
-            best = k;
+    // Per row, its largest `maxv` and that cell (the first on ties); the
+    // argmax cell is the first of the rows' best in row-major order.
+    row_bests(&s.maxv[..ncells], ncols, &mut s.row_best);
+    let (mut best, mut bestv) = (0usize, f32::NEG_INFINITY);
+    for (ri, &(v, j)) in s.row_best.iter().enumerate() {
+        if v > bestv {
+            bestv = v;
+            best = ri * ncols + j;
         }
     }
     let (ar, ac) = (w.r0 + best / ncols, w.c0 + best % ncols);
@@ -264,16 +265,7 @@ pub(crate) fn compute(f: &mut HistogramFilter) -> GridEstimate {
     for ri in 0..(w.r1 - w.r0) {
         let y = (w.r0 + ri) as f64 * cs;
         let row = &s.marg[ri * ncols..(ri + 1) * ncols];
-        let (mut a0, mut ax, mut axx) = (0f64, 0f64, 0f64);
-        for (j, v) in row.iter().enumerate() {
-            let v = *v as f64;
-            if v > 0.0 {
-                let x = (w.c0 + j) as f64 * cs;
-                a0 += v;
-                ax += v * x;
-                axx += v * x * x;
-            }
-        }
+        let [a0, ax, axx] = super::kernels::row_moments(row, w.c0 as f64 * cs, cs);
         m0 += a0;
         mx += ax;
         mxx += axx;
@@ -412,6 +404,13 @@ pub(crate) fn compute(f: &mut HistogramFilter) -> GridEstimate {
     }
 }
 
+/// Per row of `maxv` (`ncols` cells wide, row-major), its largest value and
+/// the column of its first occurrence (see [`super::kernels::first_max`]).
+fn row_bests(maxv: &[f32], ncols: usize, out: &mut Vec<(f32, usize)>) {
+    out.clear();
+    out.extend(maxv.chunks(ncols.max(1)).map(super::kernels::first_max));
+}
+
 /// Up to `count` separated modes of the planes `maxv` / `marg` (a window
 /// `ncols` cells wide, row-major): repeatedly the unclaimed cell with the
 /// largest positive `maxv` (the first in row-major order on ties), which
@@ -419,7 +418,7 @@ pub(crate) fn compute(f: &mut HistogramFilter) -> GridEstimate {
 /// `sep.1`) and their `marg`. Returns (cell index, claimed mass in stored
 /// units) in order. Each row keeps its best unclaimed cell, so that a pick
 /// costs a pass over the rows and a rescan of the rows it claimed in, not a
-/// pass over every cell.
+/// pass over every cell. `row_best` holds [`row_bests`] of `maxv` on entry.
 fn separated_modes(
     maxv: &[f32],
     marg: &[f32],
@@ -441,8 +440,13 @@ fn separated_modes(
         }
         b
     };
-    row_best.clear();
-    row_best.extend((0..nrows).map(|ri| best_of(ri, claimed)));
+    debug_assert_eq!(row_best.len(), nrows);
+    // Nothing claimed yet: a row's best is its maximum where that is positive.
+    for b in row_best.iter_mut() {
+        if b.0 <= 0.0 {
+            *b = (0.0, usize::MAX);
+        }
+    }
     let mut modes = Vec::with_capacity(count);
     for _ in 0..count {
         let mut pick = None;
@@ -498,8 +502,16 @@ mod tests {
             let marg: Vec<f32> = maxv.iter().map(|v| v * 3.0 + 0.25).collect();
             for (sep_cells, count) in [(0.0f64, 3), (2.5, 5), (10.0, 8)] {
                 let sep = (sep_cells.ceil() as i64, sep_cells.powi(2));
-                let got =
-                    separated_modes(&maxv, &marg, ncols, sep, count, (&mut vec![], &mut vec![]));
+                let mut row_best = vec![];
+                row_bests(&maxv, ncols, &mut row_best);
+                let got = separated_modes(
+                    &maxv,
+                    &marg,
+                    ncols,
+                    sep,
+                    count,
+                    (&mut vec![], &mut row_best),
+                );
                 // The search written out.
                 let mut claimed = vec![false; n];
                 let mut want = vec![];

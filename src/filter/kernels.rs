@@ -516,12 +516,14 @@ fn likelihood_row_doors_impl<const FMA: bool>(
     }
 }
 
-/// One LANES-wide chunk of `weighted_sum_impl` at `j0`.
+/// One `W`-wide chunk of `weighted_sum_impl` at `j0`: `W / 16` (AVX-512)
+/// or `W / 8` (AVX2) independent accumulators, so that the taps' chains of
+/// fused multiply-adds (4 cycles each) overlap instead of waiting on each other.
 ///
 /// # Safety
-/// `m ≤ srcs.len()`, every `srcs[t]` for `t < m` at least `j0 + LANES` long.
+/// `m ≤ srcs.len()`, every `srcs[t]` for `t < m` at least `j0 + W` long.
 #[inline(always)]
-unsafe fn weighted_chunk<const FMA: bool>(
+unsafe fn weighted_chunk<const FMA: bool, const W: usize>(
     dst: &mut [f32],
     srcs: &[&[f32]],
     weights: &[f32],
@@ -529,24 +531,26 @@ unsafe fn weighted_chunk<const FMA: bool>(
     j0: usize,
     accumulate: bool,
 ) {
-    let mut acc = [0f32; LANES];
+    let mut acc = [0f32; W];
     if accumulate {
-        acc.copy_from_slice(&dst[j0..j0 + LANES]);
+        acc.copy_from_slice(&dst[j0..j0 + W]);
     }
     for t in 0..m {
         let w = weights[t];
         // SAFETY: the function's precondition.
-        let s = unsafe { srcs.get_unchecked(t).get_unchecked(j0..j0 + LANES) };
-        for l in 0..LANES {
+        let s = unsafe { srcs.get_unchecked(t).get_unchecked(j0..j0 + W) };
+        for l in 0..W {
             acc[l] = fmadd::<FMA>(w, s[l], acc[l]);
         }
     }
-    dst[j0..j0 + LANES].copy_from_slice(&acc);
+    dst[j0..j0 + W].copy_from_slice(&acc);
 }
 
-/// `dst[j] (+)= Σ_t weights[t] · srcs[t][j]`; every source at least `dst.len()` long.
+/// `dst[j] (+)= Σ_t weights[t] · srcs[t][j]`; every source at least `dst.len()`
+/// long. Chunks of `W` columns, then of `LANES`, then the tail; every output
+/// sums its taps in the same order, so the chunking changes no value.
 #[inline(always)]
-fn weighted_sum_impl<const FMA: bool>(
+fn weighted_sum_impl<const FMA: bool, const W: usize>(
     dst: &mut [f32],
     srcs: &[&[f32]],
     weights: &[f32],
@@ -558,9 +562,14 @@ fn weighted_sum_impl<const FMA: bool>(
         assert!(s.len() >= n);
     }
     let mut j0 = 0;
+    while j0 + W <= n {
+        // SAFETY: every srcs[t], t < m, is at least n ≥ j0 + W long (asserted above).
+        unsafe { weighted_chunk::<FMA, W>(dst, srcs, weights, m, j0, accumulate) };
+        j0 += W;
+    }
     while j0 + LANES <= n {
-        // SAFETY: every srcs[t], t < m, is at least n ≥ j0 + LANES long (asserted above).
-        unsafe { weighted_chunk::<FMA>(dst, srcs, weights, m, j0, accumulate) };
+        // SAFETY: as above, with j0 + LANES ≤ n.
+        unsafe { weighted_chunk::<FMA, LANES>(dst, srcs, weights, m, j0, accumulate) };
         j0 += LANES;
     }
     if j0 < n {
@@ -568,7 +577,7 @@ fn weighted_sum_impl<const FMA: bool>(
             // Overlap the last full chunk: the sources do not alias `dst`, so
             // recomputing a few outputs gives the same values.
             // SAFETY: as above, with j0 = n − LANES.
-            unsafe { weighted_chunk::<FMA>(dst, srcs, weights, m, n - LANES, false) };
+            unsafe { weighted_chunk::<FMA, LANES>(dst, srcs, weights, m, n - LANES, false) };
         } else {
             for j in j0..n {
                 let mut a = if accumulate { dst[j] } else { 0.0 };
@@ -666,6 +675,90 @@ fn lane_sum(v: &[f32]) -> f32 {
     }
     acc.iter().sum()
 }
+
+/// The largest value of `v` and the index of its first occurrence; NaNs are
+/// skipped, and `(−∞, 0)` when there is no other value (as a scan keeping the
+/// first `v[j] > best` from `best = −∞` finds). A lane-wise maximum, then
+/// the first chunk holding it, so that both passes vectorise.
+#[inline(always)]
+fn first_max_impl<const FMA: bool>(v: &[f32]) -> (f32, usize) {
+    let mut acc = [f32::NEG_INFINITY; LANES];
+    let mut chunks = v.chunks_exact(LANES);
+    for c in &mut chunks {
+        for l in 0..LANES {
+            acc[l] = acc[l].max(c[l]);
+        }
+    }
+    let mut m = chunks
+        .remainder()
+        .iter()
+        .fold(f32::NEG_INFINITY, |a, &x| a.max(x));
+    for a in acc {
+        m = m.max(a);
+    }
+    if m == f32::NEG_INFINITY {
+        return (f32::NEG_INFINITY, 0);
+    }
+    for (ci, c) in v.chunks(LANES).enumerate() {
+        let mut hit = false;
+        for x in c {
+            hit |= *x == m;
+        }
+        if hit {
+            let j = c.iter().position(|x| *x == m).expect("the chunk holds it");
+            return (m, ci * LANES + j);
+        }
+    }
+    unreachable!("the maximum is one of the values")
+}
+
+/// Moments of one row of non-negative weights `v` at positions
+/// `x_j = x0 + j · dx`: `(Σ v, Σ v·x, Σ v·x²)` in `f64`, summed in
+/// [`MOMENT_LANES`] interleaved partial sums (so that they vectorise).
+#[inline(always)]
+fn row_moments_impl<const FMA: bool>(v: &[f32], x0: f64, dx: f64) -> [f64; 3] {
+    const L: usize = MOMENT_LANES;
+    // In column-index space (Σ w, Σ w·j, Σ w·j²), then shifted and scaled.
+    let mut acc = [[0f64; L]; 3];
+    let mut chunks = v.chunks_exact(L);
+    let mut base = 0f64;
+    for c in &mut chunks {
+        for l in 0..L {
+            let w = c[l] as f64;
+            let j = base + l as f64;
+            acc[0][l] += w;
+            acc[1][l] = fmadd_f64::<FMA>(w, j, acc[1][l]);
+            acc[2][l] = fmadd_f64::<FMA>(w * j, j, acc[2][l]);
+        }
+        base += L as f64;
+    }
+    for (l, w) in chunks.remainder().iter().enumerate() {
+        let w = *w as f64;
+        let j = base + l as f64;
+        acc[0][l] += w;
+        acc[1][l] = fmadd_f64::<FMA>(w, j, acc[1][l]);
+        acc[2][l] = fmadd_f64::<FMA>(w * j, j, acc[2][l]);
+    }
+    let [s0, s1, s2] = acc.map(|a| a.iter().sum::<f64>());
+    [
+        s0,
+        x0 * s0 + dx * s1,
+        x0 * x0 * s0 + 2.0 * x0 * dx * s1 + dx * dx * s2,
+    ]
+}
+
+/// `a · b + c`, fused where the target has FMA.
+#[inline(always)]
+fn fmadd_f64<const FMA: bool>(a: f64, b: f64, c: f64) -> f64 {
+    if FMA {
+        a.mul_add(b, c)
+    } else {
+        a * b + c
+    }
+}
+
+/// Partial sums of [`row_moments`].
+const MOMENT_LANES: usize = 8;
 
 /// `b[j] *= lik[j] · scale · mask[j]`, returning Σ b and the first/last
 /// column with `b ≥ thr`.
@@ -1127,7 +1220,7 @@ unsafe fn best_of_row_avx512(
 
 dispatch! {
     /// `dst[j] = Σ_t weights[t] · srcs[t][j]` (added to `dst` when `accumulate`).
-    pub fn weighted_sum(dst: &mut [f32], srcs: &[&[f32]], weights: &[f32], accumulate: bool) => weighted_sum_impl;
+    pub fn weighted_sum(dst: &mut [f32], srcs: &[&[f32]], weights: &[f32], accumulate: bool) => weighted_sum_impl [128, 64, 32];
 }
 
 dispatch! {
@@ -1141,6 +1234,18 @@ fn mm_to_m_impl<const FMA: bool>(src: &[u16], dst: &mut [f32]) {
     for (d, s) in dst.iter_mut().zip(src) {
         *d = *s as f32 * 0.001;
     }
+}
+
+dispatch! {
+    /// The largest value of `v` and the index of its first occurrence
+    /// (`(−∞, 0)` for an empty or all-NaN `v`).
+    pub fn first_max(v: &[f32]) -> (f32, usize) => first_max_impl;
+}
+
+dispatch! {
+    /// `(Σ v, Σ v·x, Σ v·x²)` of a row of weights at `x_j = x0 + j·dx` (any
+    /// unit), in `f64`.
+    pub fn row_moments(v: &[f32], x0: f64, dx: f64) -> [f64; 3] => row_moments_impl;
 }
 
 dispatch! {
@@ -1260,6 +1365,102 @@ mod tests {
         }
         weighted_sum(&mut dst, &[&a[..]], &[1.0], false);
         assert_eq!(dst[36], 36.0);
+    }
+
+    /// Rows long enough for the wide chunks, the 32-column ones and the tail
+    /// together, written and accumulated, against the sum written out.
+    #[test]
+    fn weighted_sum_matches_scalar_on_long_rows() {
+        for n in [31, 32, 127, 128, 129, 200, 300, 811] {
+            let srcs: Vec<Vec<f32>> = (0..7)
+                .map(|t| {
+                    (0..n + 3)
+                        .map(|k| ((k * 7 + t * 13) % 29) as f32 * 0.1)
+                        .collect()
+                })
+                .collect();
+            let refs: Vec<&[f32]> = srcs.iter().enumerate().map(|(t, v)| &v[t % 3..]).collect();
+            let w = [0.01f32, 0.2, 0.5, 0.2, 0.01, 0.02, 0.03];
+            for accumulate in [false, true] {
+                let mut dst: Vec<f32> = (0..n).map(|j| j as f32 * 0.5).collect();
+                let before = dst.clone();
+                weighted_sum(&mut dst, &refs, &w, accumulate);
+                for j in 0..n {
+                    let mut want = if accumulate { before[j] as f64 } else { 0.0 };
+                    for t in 0..7 {
+                        want += w[t] as f64 * refs[t][j] as f64;
+                    }
+                    assert!(
+                        (dst[j] as f64 - want).abs() <= 1e-5 * want.abs().max(1.0),
+                        "n {n}, accumulate {accumulate}, column {j}: {} against {want}",
+                        dst[j]
+                    );
+                }
+            }
+        }
+    }
+
+    /// `first_max` finds what a scan keeping the first `v > best` finds,
+    /// with ties, NaNs, the maximum in the tail and empty rows.
+    #[test]
+    fn first_max_matches_the_scan() {
+        let scan = |v: &[f32]| {
+            let (mut b, mut k) = (f32::NEG_INFINITY, 0);
+            for (j, x) in v.iter().enumerate() {
+                if *x > b {
+                    (b, k) = (*x, j);
+                }
+            }
+            (b, k)
+        };
+        let mut x = 7u64;
+        for n in [0usize, 1, 5, 31, 32, 33, 64, 100, 810] {
+            for round in 0..20 {
+                let mut v: Vec<f32> = (0..n)
+                    .map(|_| {
+                        x = x
+                            .wrapping_mul(6364136223846793005)
+                            .wrapping_add(1442695040888963407);
+                        ((x >> 33) % 9) as f32 * 0.25
+                    })
+                    .collect();
+                if round % 4 == 1 && n > 0 {
+                    v[n / 2] = f32::NAN;
+                }
+                if round % 4 == 2 && n > 0 {
+                    v[n - 1] = 10.0;
+                }
+                let (got, want) = (first_max(&v), scan(&v));
+                assert_eq!(got.1, want.1, "n {n}, round {round}");
+                assert_eq!(got.0.to_bits(), want.0.to_bits(), "n {n}, round {round}");
+            }
+        }
+        assert_eq!(first_max(&[f32::NAN, f32::NAN]), (f32::NEG_INFINITY, 0));
+    }
+
+    /// `row_moments` against the sums written out.
+    #[test]
+    fn row_moments_match_the_sums() {
+        for n in [0usize, 1, 7, 8, 9, 100, 811] {
+            let v: Vec<f32> = (0..n).map(|j| ((j * 31) % 17) as f32 * 1e-3).collect();
+            let (x0, dx) = (12.3, 0.1);
+            let got = row_moments(&v, x0, dx);
+            let mut want = [0f64; 3];
+            for (j, w) in v.iter().enumerate() {
+                let x = x0 + j as f64 * dx;
+                want[0] += *w as f64;
+                want[1] += *w as f64 * x;
+                want[2] += *w as f64 * x * x;
+            }
+            for k in 0..3 {
+                assert!(
+                    (got[k] - want[k]).abs() <= 1e-12 * want[k].abs().max(1.0),
+                    "n {n}, moment {k}: {} against {}",
+                    got[k],
+                    want[k]
+                );
+            }
+        }
     }
 
     /// `rotate_posterior` against the computation written out, for rows
