@@ -139,8 +139,8 @@ typedef struct F3locMultiViewPolicy {
 // `f3loc_config_default` of the library it is passed to, then change fields.
 typedef struct F3locConfig {
   // The models (UTF-8 path): a directory with `mono.json` (and `mv.json`
-  // + `fusion.json` for the full observation model), or one mono manifest
-  // (the mono model alone); NULL for the bundled models.
+  // and `fusion.json` for the full observation model), or one mono
+  // manifest (the mono model alone); NULL for the bundled models.
   const char *model_path;
   // The ONNX Runtime library (UTF-8 path), or NULL: `ORT_DYLIB_PATH`, then
   // beside the executable.

@@ -300,8 +300,8 @@ impl From<F3locMultiViewPolicy> for crate::MultiViewPolicy {
 #[derive(Debug, Clone, Copy)]
 pub struct F3locConfig {
     /// The models (UTF-8 path): a directory with `mono.json` (and `mv.json`
-    /// + `fusion.json` for the full observation model), or one mono manifest
-    /// (the mono model alone); NULL for the bundled models.
+    /// and `fusion.json` for the full observation model), or one mono
+    /// manifest (the mono model alone); NULL for the bundled models.
     pub model_path: *const c_char,
     /// The ONNX Runtime library (UTF-8 path), or NULL: `ORT_DYLIB_PATH`, then
     /// beside the executable.

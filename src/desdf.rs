@@ -744,7 +744,7 @@ fn tick(
 ) {
     let d = done.fetch_add(1, Ordering::Relaxed) + 1;
     if let Some(p) = progress {
-        if d % every == 0 || d == total {
+        if d.is_multiple_of(every) || d == total {
             p(Progress { done: d, total });
         }
     }

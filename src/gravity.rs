@@ -374,8 +374,8 @@ mod tests {
             // R_cg maps the gravity frame's down axis onto gravity in the camera.
             let m = t.camera_from_gravity();
             let d = [m[0][1], m[1][1], m[2][1]];
-            for k in 0..3 {
-                assert!((d[k] - t.gravity()[k]).abs() < 1e-12);
+            for (dk, gk) in d.iter().zip(t.gravity()) {
+                assert!((dk - gk).abs() < 1e-12);
             }
         }
         assert!(Tilt::from_gravity([f64::NAN, 9.8, 0.0]).is_err());

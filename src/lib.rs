@@ -44,6 +44,9 @@
 //! ```
 
 #![warn(missing_docs)]
+// `!(x > 0.0)` is how this crate rejects NaN together with the values out of
+// range, on purpose.
+#![allow(clippy::neg_cmp_op_on_partial_ord)]
 
 /// `From` both ways between a core struct and its FFI mirror with the same
 /// field names and types: `mirror_from!(crate::MotionNoise, F3locMotionNoise,

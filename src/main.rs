@@ -495,7 +495,7 @@ fn run(cli: Cli) -> Result<(), String> {
             };
             let t = std::time::Instant::now();
             let progress = |p: f3loc::Progress| {
-                if p.done == p.total || p.done % (p.total / 10).max(1) == 0 {
+                if p.done == p.total || p.done.is_multiple_of((p.total / 10).max(1)) {
                     log::info!("DESDF {:.0} %", 100.0 * p.done as f64 / p.total as f64);
                 }
             };

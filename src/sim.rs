@@ -232,6 +232,8 @@ impl Scene {
 
     /// The smallest of 12 wall distances (every 30°, up to 3 m) from world
     /// (x, y), metres: how far a walker standing there is from a wall.
+    // 0.5236 rather than π/6: the walks a seed gives depend on it.
+    #[allow(clippy::approx_constant)]
     fn clearance(&self, x: f64, y: f64) -> f64 {
         (0..12)
             .map(|i| self.wall_distance(x, y, i as f64 * 0.5236, 3.0))
@@ -535,7 +537,6 @@ pub fn motion_blur_horizontal(img: &mut RgbImage, px: usize) {
 }
 
 /// Headings in the per-frame wall-distance table.
-
 const HEADINGS: usize = 8192;
 /// Heading sectors of the per-frame furniture lists.
 const BOX_BINS: usize = 360;
@@ -925,7 +926,7 @@ pub const PHONE_CAMERAS: [(&str, f64, u32, u32); 5] = [
 /// One of [`PHONE_CAMERAS`], chosen by `seed` (so that a set of recordings
 /// made with consecutive seeds mixes them): (name, hfov degrees, width, height).
 pub fn phone_camera(seed: u64) -> (&'static str, f64, u32, u32) {
-    PHONE_CAMERAS[(hash(seed ^ 0xca3e_7a) % PHONE_CAMERAS.len() as u64) as usize]
+    PHONE_CAMERAS[(hash(seed ^ 0x00ca_3e7a) % PHONE_CAMERAS.len() as u64) as usize]
 }
 
 /// What [`record`] wrote.
@@ -1052,6 +1053,9 @@ impl Walker {
 /// noise, the ground truth, and per frame the labels `depth40` (floorplan depth
 /// of 40 columns of the gravity-aligned image, metres) and `rays` (11 floorplan
 /// ray lengths 10° apart, left to right, metres).
+// The ranges ±3.14 and 0..6.28 rather than ±π and 0..2π: the recordings a
+// seed gives depend on them.
+#[allow(clippy::approx_constant)]
 pub fn record(
     map: &Floorplan,
     cfg: &SimConfig,

@@ -38,7 +38,8 @@ fn fast_exp_impl<const FMA: bool>(x: f32) -> f32 {
     p = fmadd::<FMA>(p, r, 8.333_452e-3);
     p = fmadd::<FMA>(p, r, 4.166_579_6e-2);
     p = fmadd::<FMA>(p, r, 1.666_666_5e-1);
-    p = fmadd::<FMA>(p, r, 5.000_000_1e-1);
+    // Cephes's 5.000 000 1e-1, which is 0.5 in f32.
+    p = fmadd::<FMA>(p, r, 0.5);
     let e = fmadd::<FMA>(p, r * r, r + 1.0);
     // SAFETY: n is integral and within [−126, 127] after the clamp.
     let ni: i32 = unsafe { n.to_int_unchecked() };
@@ -535,8 +536,7 @@ unsafe fn weighted_chunk<const FMA: bool, const W: usize>(
     if accumulate {
         acc.copy_from_slice(&dst[j0..j0 + W]);
     }
-    for t in 0..m {
-        let w = weights[t];
+    for (t, &w) in weights[..m].iter().enumerate() {
         // SAFETY: the function's precondition.
         let s = unsafe { srcs.get_unchecked(t).get_unchecked(j0..j0 + W) };
         for l in 0..W {

@@ -292,7 +292,7 @@ fn clear_door_planes(
 /// the DESDF plane it is compared with; validates the rays.
 pub(crate) fn ray_offsets(rays: &[f32], on: usize, step: usize) -> Result<Vec<usize>> {
     let v = rays.len();
-    if v == 0 || v % 2 == 0 || v > 63 || (v - 1) * step >= on {
+    if v == 0 || v.is_multiple_of(2) || v > 63 || (v - 1) * step >= on {
         return Err(Error::invalid(
             "rays",
             format!("{v} rays: expected an odd number (at most 63) whose span (V − 1) × {step} bins is under {on} orientations"),

@@ -582,8 +582,8 @@ impl HistogramFilter {
         }
         self.belief.fill(0.0);
         for (r, c, wp) in cells {
-            for o in 0..on {
-                self.belief[(r * on + o) * cols + c] = (wp * ow[o]) as f32;
+            for (o, w) in ow.iter().enumerate() {
+                self.belief[(r * on + o) * cols + c] = (wp * w) as f32;
             }
         }
         self.adopt_belief(total);

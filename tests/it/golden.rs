@@ -115,7 +115,8 @@ fn golden_localize_likelihood() {
     let desdf = reference_desdf_from_golden(&map, "tiny_desdf_raw.npy");
     assert!(matches!(desdf.data(), DesdfData::Metres(_)));
     let cases = manifest()["localize_cases"].as_array().unwrap().clone();
-    for k in 0..4 {
+    assert!(cases.len() >= 4);
+    for (k, c) in cases.iter().enumerate().take(4) {
         let (_, rays) = npy_f64(&format!("localize_{k}_rays.npy"));
         let rays: Vec<f32> = rays.iter().map(|v| *v as f32).collect();
         let (_, want) = npy_f64(&format!("localize_{k}_prob_vol.npy"));
@@ -133,7 +134,6 @@ fn golden_localize_likelihood() {
         .unwrap();
         f.update(&rays).unwrap();
         let e = f.estimate();
-        let c = &cases[k];
         let n = c["n_maxima"].as_u64().unwrap() as usize;
         let pred: Vec<f64> = c["pred_x_y_theta"]
             .as_array()
@@ -266,10 +266,11 @@ fn golden_rel_pose() {
     }
 }
 
+/// Per step of a run: our argmax (row, col, orientation) and the reference's (x, y, θ).
+type RunArgmax = ((usize, usize, usize), (f64, f64, f64));
+
 /// Runs the reference's 40-step run; returns, per step, our argmax and the reference's.
-fn run_reference(
-    mask: impl Fn(&Floorplan, &Desdf) -> MassMask,
-) -> Vec<((usize, usize, usize), (f64, f64, f64))> {
+fn run_reference(mask: impl Fn(&Floorplan, &Desdf) -> MassMask) -> Vec<RunArgmax> {
     let map = small_map();
     let desdf = Arc::new(reference_desdf_from_golden(&map, "small_desdf_raw.npy"));
     let (_, rays) = npy_f64("run_rays.npy");
