@@ -823,8 +823,8 @@ pub struct RowSums {
 /// One grid row of the fused motion + observation pass after the y-pass, for
 /// every orientation at once, a chunk of columns at a time: per orientation
 /// `o` the rotation `r = Σ_t taps[t] · y[(o + back[t]) mod on]` (`y` =
-/// `ybuf`, `on` planes of `n` columns), the predicted value `p = r · mask`,
-/// the posterior `q = p · lik[o]` stored in `out[o * stride..][..n]` as zero
+/// `ybuf`, `on` planes of `n = mask.len()` columns `rs` apart, as are `lik`'s),
+/// the predicted value `p = r · mask`, the posterior `q = p · lik[o]` stored in `out[o * stride..][..n]` as zero
 /// below `thr`, and the row's per-cell planes (`marg` = Σ_o q, `maxv`/`argo`
 /// the largest q and its orientation, the first on ties). The running sums,
 /// maxima and the rotation's taps stay in registers across orientations.
@@ -832,6 +832,7 @@ pub struct RowSums {
 #[allow(clippy::too_many_arguments)]
 fn rotate_posterior_impl<const FMA: bool, const W: usize>(
     ybuf: &[f32],
+    rs: usize,
     taps: &[f32],
     back: &[usize],
     lik: &[f32],
@@ -844,7 +845,7 @@ fn rotate_posterior_impl<const FMA: bool, const W: usize>(
     argo: &mut [u32],
 ) -> RowSums {
     let n = mask.len();
-    let on = ybuf.len() / n.max(1);
+    let on = ybuf.len() / rs.max(1);
     let m = taps.len().min(back.len());
     let mut sums = RowSums {
         predicted: 0.0,
@@ -855,7 +856,7 @@ fn rotate_posterior_impl<const FMA: bool, const W: usize>(
     if n == 0 || on == 0 {
         return sums;
     }
-    assert!(ybuf.len() == on * n && lik.len() >= on * n);
+    assert!(rs >= n && ybuf.len() == on * rs && lik.len() >= (on - 1) * rs + n);
     assert!((on - 1) * stride + n <= out.len());
     assert!(marg.len() >= n && maxv.len() >= n && argo.len() >= n);
     assert!(back[..m].iter().all(|b| *b < on));
@@ -869,10 +870,10 @@ fn rotate_posterior_impl<const FMA: bool, const W: usize>(
                 for t in 0..m {
                     let so = o + back[t];
                     let so = if so >= on { so - on } else { so };
-                    acc = fmadd::<FMA>(taps[t], ybuf[so * n + j], acc);
+                    acc = fmadd::<FMA>(taps[t], ybuf[so * rs + j], acc);
                 }
                 let p = acc * mask[j];
-                let q = p * lik[o * n + j];
+                let q = p * lik[o * rs + j];
                 let keep = q >= thr;
                 let q = if keep { q } else { 0.0 };
                 out[o * stride + j] = q;
@@ -896,7 +897,7 @@ fn rotate_posterior_impl<const FMA: bool, const W: usize>(
         // SAFETY: j0 + W ≤ n; the sizes are asserted above.
         unsafe {
             rotate_posterior_chunk::<FMA, W>(
-                ybuf, n, on, taps, back, m, lik, mask, thr, out, stride, j0, &ones, marg, maxv,
+                ybuf, rs, on, taps, back, m, lik, mask, thr, out, stride, j0, &ones, marg, maxv,
                 argo, &mut sums,
             )
         };
@@ -912,7 +913,7 @@ fn rotate_posterior_impl<const FMA: bool, const W: usize>(
         unsafe {
             rotate_posterior_chunk::<FMA, W>(
                 ybuf,
-                n,
+                rs,
                 on,
                 taps,
                 back,
@@ -949,7 +950,7 @@ fn rotate_posterior_impl<const FMA: bool, const W: usize>(
 #[allow(clippy::too_many_arguments)]
 unsafe fn rotate_posterior_chunk<const FMA: bool, const W: usize>(
     ybuf: &[f32],
-    n: usize,
+    rs: usize,
     on: usize,
     taps: &[f32],
     back: &[usize],
@@ -976,12 +977,12 @@ unsafe fn rotate_posterior_chunk<const FMA: bool, const W: usize>(
             let (wt, b) = unsafe { (*taps.get_unchecked(t), *back.get_unchecked(t)) };
             let so = o + b;
             let so = if so >= on { so - on } else { so };
-            let y = unsafe { ybuf.get_unchecked(so * n + j0..so * n + j0 + W) };
+            let y = unsafe { ybuf.get_unchecked(so * rs + j0..so * rs + j0 + W) };
             for l in 0..W {
                 acc[l] = fmadd::<FMA>(wt, y[l], acc[l]);
             }
         }
-        let lk = unsafe { lik.get_unchecked(o * n + j0..o * n + j0 + W) };
+        let lk = unsafe { lik.get_unchecked(o * rs + j0..o * rs + j0 + W) };
         let dst = unsafe { out.get_unchecked_mut(o * stride + j0..o * stride + j0 + W) };
         let ov = o as u32;
         for l in 0..W {
@@ -1257,7 +1258,7 @@ dispatch! {
     /// The rotation, mask, observation and per-cell planes of one grid row for
     /// every orientation (see `rotate_posterior_impl`), in chunks of 32 columns
     /// with AVX-512 and 16 otherwise (the chunk's accumulators stay in registers).
-    pub fn rotate_posterior(ybuf: &[f32], taps: &[f32], back: &[usize], lik: &[f32], mask: &[f32], thr: f32, out: &mut [f32], stride: usize, marg: &mut [f32], maxv: &mut [f32], argo: &mut [u32]) -> RowSums => rotate_posterior_impl [32, 16, 16];
+    pub fn rotate_posterior(ybuf: &[f32], rs: usize, taps: &[f32], back: &[usize], lik: &[f32], mask: &[f32], thr: f32, out: &mut [f32], stride: usize, marg: &mut [f32], maxv: &mut [f32], argo: &mut [u32]) -> RowSums => rotate_posterior_impl [32, 16, 16];
 }
 
 dispatch! {
@@ -1473,33 +1474,42 @@ mod tests {
         let taps = [0.2f32, 0.5, 0.3];
         let back = [6usize, 0, 1]; // shifts +1, 0, −1 (mod 7)
         for n in [1, 5, 31, 32, 45, 64, 100] {
-            let y: Vec<f32> = (0..on * n)
+            // Rows `rs` apart, the gaps NaN (never read).
+            let rs = n + 5;
+            let gap = |k: usize, v: f32| if k % rs < n { v } else { f32::NAN };
+            let y: Vec<f32> = (0..on * rs)
                 .map(|k| {
-                    if k % 13 == 0 {
-                        0.0
-                    } else {
-                        ((k * 37) % 17) as f32 * 0.1
-                    }
+                    let k2 = (k / rs) * n + k % rs;
+                    gap(
+                        k,
+                        if k2 % 13 == 0 {
+                            0.0
+                        } else {
+                            ((k2 * 37) % 17) as f32 * 0.1
+                        },
+                    )
                 })
                 .collect();
-            let lik: Vec<f32> = (0..on * n).map(|k| ((k * 11) % 5) as f32 * 0.25).collect();
+            let lik: Vec<f32> = (0..on * rs)
+                .map(|k| gap(k, (((k / rs) * n + k % rs) * 11 % 5) as f32 * 0.25))
+                .collect();
             let mask: Vec<f32> = (0..n).map(|j| if j % 9 == 4 { 0.0 } else { 1.0 }).collect();
             let thr = 0.3;
             let stride = n + 3;
             let mut out = vec![f32::NAN; (on - 1) * stride + n];
             let (mut mg, mut mx, mut ao) = (vec![f32::NAN; n], vec![f32::NAN; n], vec![9u32; n]);
             let got = rotate_posterior(
-                &y, &taps, &back, &lik, &mask, thr, &mut out, stride, &mut mg, &mut mx, &mut ao,
+                &y, rs, &taps, &back, &lik, &mask, thr, &mut out, stride, &mut mg, &mut mx, &mut ao,
             );
             let (mut ps, mut qs, mut lo, mut hi) = (0f64, 0f64, n, 0);
             for j in 0..n {
                 let (mut sum, mut best) = (0f32, -1f32);
                 for o in 0..on {
                     let r: f32 = (0..3)
-                        .map(|t| taps[t] * y[((o + back[t]) % on) * n + j])
+                        .map(|t| taps[t] * y[((o + back[t]) % on) * rs + j])
                         .sum();
                     let p = r * mask[j];
-                    let q = p * lik[o * n + j];
+                    let q = p * lik[o * rs + j];
                     let q = if q >= thr { q } else { 0.0 };
                     assert!(
                         (out[o * stride + j] - q).abs() <= 1e-6,

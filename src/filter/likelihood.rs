@@ -98,12 +98,22 @@ impl<'a> Scan<'a> {
     }
 
     /// The likelihood of grid row `i` over columns `c0..c1` for every
-    /// orientation: `out[o * n + j]` for column `c0 + j`, `n = c1 − c0`
-    /// (`out` at least O·n long).
-    pub(crate) fn row(&self, i: usize, c0: usize, c1: usize, pool: &Pool, out: &mut [f32]) {
+    /// orientation: `out[o * out_stride + j]` for column `c0 + j`,
+    /// `j < n = c1 − c0` (`out_stride ≥ n`, `out` at least
+    /// (O − 1)·out_stride + n long; the gaps are left as they were).
+    pub(crate) fn row(
+        &self,
+        i: usize,
+        c0: usize,
+        c1: usize,
+        pool: &Pool,
+        out: &mut [f32],
+        out_stride: usize,
+    ) {
         let g = self.desdf.geometry();
         let (cols, on) = (g.cols, g.orientations);
         let n = c1 - c0;
+        assert!(out_stride >= n && out.len() >= (on - 1) * out_stride + n);
         let block = on * cols;
         let mut starts = [0usize; 64];
         let v = self.offs.len();
@@ -135,7 +145,7 @@ impl<'a> Scan<'a> {
                 }
                 let mut dst = [usize::MAX; 64];
                 self.ray_planes(o, i * block + c0, cols, n, &has, &mut starts, &mut dst);
-                let lik = &mut out[o * n..(o + 1) * n];
+                let lik = &mut out[o * out_stride..o * out_stride + n];
                 match door_lease.as_mut() {
                     Some(lease) if dst[..v].iter().any(|c| *c != usize::MAX) => {
                         let delta = as_i16(&mut lease.buf[..on * n]);
@@ -189,7 +199,7 @@ impl<'a> Scan<'a> {
             if !next_row.is_empty() {
                 kernels::prefetch(&next_row[o * cols + c0..o * cols + c1]);
             }
-            let lik = &mut out[o * n..(o + 1) * n];
+            let lik = &mut out[o * out_stride..o * out_stride + n];
             let mut dst = [usize::MAX; 64];
             self.ray_planes(o, 0, stride, n, &has, &mut starts, &mut dst);
             match &door_lease {
@@ -359,13 +369,15 @@ mod tests {
             let mm = |p: f32| (p as f64 * 1000.0).round() * 0.001;
             let (po, pc) = (mm(po), mm(pc));
             let pool = Pool::default();
-            let mut out = vec![0f32; on * cols];
+            let mut out = vec![0f32; on * (cols + 5)];
             let (mut door_terms, mut checked) = (0usize, 0usize);
             for i in 0..rows {
-                // A window that starts inside the row, to exercise the column offset.
+                // A window that starts inside the row, to exercise the column
+                // offset, and every other row with gaps between the planes.
                 let c0 = (i % 3).min(cols - 1);
                 let n = cols - c0;
-                scan.row(i, c0, cols, &pool, &mut out[..on * n]);
+                let stride = n + (i % 2) * 5;
+                scan.row(i, c0, cols, &pool, &mut out[..on * stride], stride);
                 for z in pool.shelf(true).iter() {
                     assert!(
                         z.iter().all(|v| *v == 0.0),
@@ -391,7 +403,7 @@ mod tests {
                             };
                         }
                         let want = (-cost / config.lambda).exp();
-                        let got = out[o * n + j] as f64;
+                        let got = out[o * stride + j] as f64;
                         assert!(
                             (got - want).abs() <= 2e-5 * want + 1e-30,
                             "{doors:?} row {i} col {c} o {o}: {got} against {want}"

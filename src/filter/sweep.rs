@@ -91,10 +91,18 @@ struct Lane {
 }
 
 impl Lane {
-    /// Where input row `r` sits in the ring buffer.
-    fn at(&self, r: usize, ncols: usize) -> usize {
-        self.off + (r % self.slots) * ncols
+    /// Where input row `r` sits in the ring buffer (rows `rs` floats apart).
+    fn at(&self, r: usize, rs: usize) -> usize {
+        self.off + (r % self.slots) * rs
     }
+}
+
+/// Floats per row of the band's scratch (the rings, the y-passed and the
+/// likelihood rows): `ncols` rounded up to 64 bytes, so that with the
+/// scratch's start aligned every row starts on a cache line and the y-pass
+/// and the rotation load whole lines instead of straddling two.
+fn row_stride(ncols: usize) -> usize {
+    ncols.next_multiple_of(16)
 }
 
 /// One band's share of the pass: its output rows, the belief rows it owns
@@ -126,6 +134,7 @@ impl HistogramFilter {
         let ry = self.kernels.y.iter().map(|k| k.reach()).max().unwrap_or(0) as usize;
         let wout = win.grow(ry, rx, rows, cols);
         let ncols = wout.c1 - wout.c0;
+        let rs = row_stride(ncols);
         let block = on * cols;
         let ring_rows = 2 * ry + 1;
         let xp = XPass {
@@ -251,16 +260,18 @@ impl HistogramFilter {
                                 lead: (-s0).max(0) as usize,
                                 next: first,
                             };
-                            off += slots * ncols;
+                            off += slots * rs;
                             lane
                         })
                         .collect()
                 };
-                let len_ring = lanes.last().map_or(0, |l| l.off + l.slots * ncols);
-                let mut lease = pool.lease(len_ring + 2 * on * ncols + ncols + xp.padded_len());
-                let (ring, rest) = lease.buf.split_at_mut(len_ring);
-                let (ybuf, rest) = rest.split_at_mut(on * ncols);
-                let (lik, rest) = rest.split_at_mut(on * ncols);
+                let len_ring = lanes.last().map_or(0, |l| l.off + l.slots * rs);
+                // 15 floats more, to start the scratch on a 64-byte boundary.
+                let mut lease = pool.lease(15 + len_ring + 2 * on * rs + ncols + xp.padded_len());
+                let skip = lease.buf.as_ptr().align_offset(64).min(15);
+                let (ring, rest) = lease.buf[skip..].split_at_mut(len_ring);
+                let (ybuf, rest) = rest.split_at_mut(on * rs);
+                let (lik, rest) = rest.split_at_mut(on * rs);
                 let (rotated, padded) = rest.split_at_mut(ncols);
                 padded.fill(0.0);
                 // Input row r of orientation o into its ring slot.
@@ -269,7 +280,7 @@ impl HistogramFilter {
                                   lane: &Lane,
                                   mine: &[f32],
                                   ring: &mut [f32]| {
-                    let at = lane.at(r, ncols);
+                    let at = lane.at(r, rs);
                     let dst = &mut ring[at..at + ncols];
                     if r >= a && r < b {
                         let src = &mine[((r - a) * on + o) * cols..((r - a) * on + o + 1) * cols];
@@ -303,7 +314,7 @@ impl HistogramFilter {
                             kernels::prefetch(&mine[at + win.c0..at + win.c1]);
                         }
                         let k = &ky[o];
-                        let dst = &mut ybuf[o * ncols..(o + 1) * ncols];
+                        let dst = &mut ybuf[o * rs..o * rs + ncols];
                         let mut s_buf: [&[f32]; MAX_TAPS] = [&[]; MAX_TAPS];
                         let mut m = 0;
                         let mut first = true;
@@ -312,7 +323,7 @@ impl HistogramFilter {
                             if r < win.r0 as i64 || r >= win.r1 as i64 {
                                 continue;
                             }
-                            let at = lanes[o].at(r as usize, ncols);
+                            let at = lanes[o].at(r as usize, rs);
                             yw[m] = wt;
                             s_buf[m] = &ring[at..at + ncols];
                             m += 1;
@@ -327,7 +338,7 @@ impl HistogramFilter {
                         }
                     }
                     if let Some(scan) = scan {
-                        scan.row(i, wout.c0, wout.c1, pool, lik);
+                        scan.row(i, wout.c0, wout.c1, pool, lik, rs);
                     }
                     // Rotation along orientations, mask, and the observation.
                     let arow = &allowed[i * cols + wout.c0..i * cols + wout.c1];
@@ -341,6 +352,7 @@ impl HistogramFilter {
                             let at = (i - a) * ncols;
                             let s = kernels::rotate_posterior(
                                 ybuf,
+                                rs,
                                 &rot.taps,
                                 rot_back,
                                 lik,
@@ -364,7 +376,7 @@ impl HistogramFilter {
                                         let src_o = o + rot_back[chunk_i * MAX_TAPS + t];
                                         let src_o = if src_o >= on { src_o - on } else { src_o };
                                         rw[t] = wt;
-                                        s_buf[t] = &ybuf[src_o * ncols..(src_o + 1) * ncols];
+                                        s_buf[t] = &ybuf[src_o * rs..src_o * rs + ncols];
                                     }
                                     kernels::weighted_sum(
                                         rotated,
