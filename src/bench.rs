@@ -40,6 +40,9 @@ pub struct Figure {
     /// For filter steps: the time the step's minimum memory traffic takes at the
     /// measured single-core bandwidth, milliseconds.
     pub memory_bound_ms: Option<f64>,
+    /// The filter kernels that ran: `avx512`, `avx2` or `portable` (see
+    /// `F3LOC_SIMD` in the README).
+    pub simd: &'static str,
 }
 
 /// Reference figures on this project's machines, from METHOD.md: (width, height)
@@ -117,6 +120,7 @@ impl Figure {
             speedup: reference_ms.map(|r| r / median_ms),
             voxels,
             memory_bound_ms,
+            simd: crate::filter::kernels::simd_path(),
         }
     }
 }

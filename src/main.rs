@@ -639,6 +639,10 @@ fn run(cli: Cli) -> Result<(), String> {
             }
             if !json {
                 println!(
+                    "filter kernels: {} (F3LOC_SIMD=avx2|portable caps them)",
+                    f3loc::filter::kernels::simd_path()
+                );
+                println!(
                     "{:<12} {:<15} {:>7} {:>11} {:>10} {:>9} {:>12} {:>9}",
                     "map",
                     "what",

@@ -8,3 +8,12 @@ tools/fetch-onnxruntime.sh >/dev/null
 cargo build --release --locked
 cargo build --profile tool --locked -p uniffi-bindgen
 cargo test --release --locked "$@"
+# The kernels' other x86-64 paths on this CPU (F3LOC_SIMD caps the runtime
+# switch): their unit tests and the golden conformance, a few seconds each.
+if [ "$#" -eq 0 ] && [ "$(uname -m)" = x86_64 ]; then
+  for simd in avx2 portable; do
+    echo "== F3LOC_SIMD=$simd"
+    F3LOC_SIMD=$simd cargo test --release --locked --lib filter::
+    F3LOC_SIMD=$simd cargo test --release --locked --test it -- golden:: filter::
+  done
+fi

@@ -1,6 +1,8 @@
 //! Inner loops of the histogram filter, written so that the compiler
-//! vectorises them, with a runtime switch to AVX2 + FMA on x86-64 (other
-//! targets, e.g. aarch64 with NEON, use the portable build).
+//! vectorises them, with a runtime switch on x86-64 to AVX-512 or AVX2 + FMA
+//! builds of the same code (other targets, e.g. aarch64 with NEON, use the
+//! portable build). [`simd_path`] says which runs; `F3LOC_SIMD=avx2` or
+//! `portable` caps it, so that the tests can check every path on one CPU.
 
 /// `a · b + c`, fused where the target has FMA (`FMA` is a compile-time switch
 /// so that the portable build never calls a software `fmaf`).
@@ -1060,16 +1062,70 @@ pub fn prefetch<T>(v: &[T]) {
     }
 }
 
-/// Whether the CPU has what the AVX-512 kernels are compiled for
-/// (`avx512f,avx512vl,avx512bw,avx512dq` and FMA).
+/// The x86-64 kernels that run: [`SIMD_AVX512`] where the CPU has what they
+/// are compiled for (`avx512f,avx512vl,avx512bw,avx512dq` and FMA),
+/// [`SIMD_AVX2`] (AVX2 and FMA), else [`SIMD_PORTABLE`]. Detected once; the
+/// environment variable `F3LOC_SIMD=avx2` or `portable`, read then, caps it,
+/// so that the other paths can be tested on a newer CPU (it never raises
+/// the level above what the CPU has).
 #[cfg(target_arch = "x86_64")]
 #[inline]
-fn has_avx512() -> bool {
-    std::arch::is_x86_feature_detected!("avx512f")
-        && std::arch::is_x86_feature_detected!("avx512vl")
-        && std::arch::is_x86_feature_detected!("avx512bw")
-        && std::arch::is_x86_feature_detected!("avx512dq")
-        && std::arch::is_x86_feature_detected!("fma")
+fn simd_level() -> u8 {
+    use std::sync::atomic::{AtomicU8, Ordering};
+    static LEVEL: AtomicU8 = AtomicU8::new(0);
+    match LEVEL.load(Ordering::Relaxed) {
+        0 => {
+            let level = detect_simd_level();
+            LEVEL.store(level, Ordering::Relaxed);
+            level
+        }
+        level => level,
+    }
+}
+
+#[cfg(target_arch = "x86_64")]
+const SIMD_PORTABLE: u8 = 1;
+#[cfg(target_arch = "x86_64")]
+const SIMD_AVX2: u8 = 2;
+#[cfg(target_arch = "x86_64")]
+const SIMD_AVX512: u8 = 3;
+
+#[cfg(target_arch = "x86_64")]
+#[cold]
+fn detect_simd_level() -> u8 {
+    use std::arch::is_x86_feature_detected as has;
+    let cpu = if has!("avx512f")
+        && has!("avx512vl")
+        && has!("avx512bw")
+        && has!("avx512dq")
+        && has!("fma")
+    {
+        SIMD_AVX512
+    } else if has!("avx2") && has!("fma") {
+        SIMD_AVX2
+    } else {
+        SIMD_PORTABLE
+    };
+    let cap = match std::env::var("F3LOC_SIMD").as_deref() {
+        Ok("avx2") => SIMD_AVX2,
+        Ok("portable") => SIMD_PORTABLE,
+        _ => SIMD_AVX512,
+    };
+    cpu.min(cap)
+}
+
+/// The kernels [`simd_level`] picked: `"avx512"`, `"avx2"` or `"portable"`
+/// (`"portable"` on every target but x86-64).
+pub fn simd_path() -> &'static str {
+    #[cfg(target_arch = "x86_64")]
+    {
+        match simd_level() {
+            SIMD_AVX512 => return "avx512",
+            SIMD_AVX2 => return "avx2",
+            _ => {}
+        }
+    }
+    "portable"
 }
 
 /// A public kernel `$name` calling `$imp::<[T,] FMA [, W]>` compiled for
@@ -1087,14 +1143,15 @@ macro_rules! dispatch {
                 #[target_feature(enable = "avx512f,avx512vl,avx512bw,avx512dq,avx2,fma")]
                 #[allow(clippy::too_many_arguments)]
                 unsafe fn avx512 $(<$g: $b>)? ($($a: $t),*) $(-> $r)? { $imp::<$($g,)? true $(, $w512)?>($($a),*) }
-                if has_avx512() {
+                let level = simd_level();
+                if level >= SIMD_AVX512 {
                     // SAFETY: the CPU supports the features `avx512` was compiled for.
                     unsafe { return avx512($($a),*) }
                 }
                 #[target_feature(enable = "avx2,fma")]
                 #[allow(clippy::too_many_arguments)]
                 unsafe fn avx2 $(<$g: $b>)? ($($a: $t),*) $(-> $r)? { $imp::<$($g,)? true $(, $w2)?>($($a),*) }
-                if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma") {
+                if level >= SIMD_AVX2 {
                     // SAFETY: the CPU supports the features `avx2` was compiled for.
                     unsafe { return avx2($($a),*) }
                 }
@@ -1151,7 +1208,7 @@ pub fn likelihood_row_doors(
     out: &mut [f32],
 ) {
     #[cfg(target_arch = "x86_64")]
-    if pen == [0.0, 0.0] && out.len() >= LANES && has_avx512() {
+    if pen == [0.0, 0.0] && out.len() >= LANES && simd_level() >= SIMD_AVX512 {
         // SAFETY: the CPU supports the features the function is compiled for.
         unsafe { best_of_row_avx512(d, starts, delta, dstarts, rays, inv_lambda, out) };
         return;
@@ -1399,6 +1456,29 @@ mod tests {
                 }
             }
         }
+    }
+
+    /// The kernels that run are the ones `F3LOC_SIMD` allows (tools/test.sh
+    /// runs the kernel tests again under `avx2` and `portable`), and never
+    /// more than the CPU has.
+    #[test]
+    fn simd_path_honours_the_cap() {
+        let path = simd_path();
+        match std::env::var("F3LOC_SIMD").as_deref() {
+            Ok("portable") => assert_eq!(path, "portable"),
+            Ok("avx2") => assert!(path == "avx2" || path == "portable", "{path}"),
+            _ => {}
+        }
+        #[cfg(target_arch = "x86_64")]
+        {
+            if path == "avx512" {
+                assert!(std::arch::is_x86_feature_detected!("avx512bw"));
+            }
+            if path == "avx2" {
+                assert!(std::arch::is_x86_feature_detected!("avx2"));
+            }
+        }
+        eprintln!("filter kernels: {path}");
     }
 
     /// `first_max` finds what a scan keeping the first `v > best` finds,
