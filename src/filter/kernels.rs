@@ -520,8 +520,9 @@ fn likelihood_row_doors_impl<const FMA: bool>(
 }
 
 /// One `W`-wide chunk of `weighted_sum_impl` at `j0`: `W / 16` (AVX-512)
-/// or `W / 8` (AVX2) independent accumulators, so that the taps' chains of
-/// fused multiply-adds (4 cycles each) overlap instead of waiting on each other.
+/// or `W / 8` (AVX2) independent accumulators, more fused multiply-add chains
+/// in flight per tap (128 columns on AVX-512: about 5 % off the motion update,
+/// measured; see the README).
 ///
 /// # Safety
 /// `m ≤ srcs.len()`, every `srcs[t]` for `t < m` at least `j0 + W` long.
@@ -826,7 +827,8 @@ pub struct RowSums {
 /// every orientation at once, a chunk of columns at a time: per orientation
 /// `o` the rotation `r = Σ_t taps[t] · y[(o + back[t]) mod on]` (`y` =
 /// `ybuf`, `on` planes of `n = mask.len()` columns `rs` apart, as are `lik`'s),
-/// the predicted value `p = r · mask`, the posterior `q = p · lik[o]` stored in `out[o * stride..][..n]` as zero
+/// the predicted value `p = r · mask`, the posterior `q = p · lik[o]` stored
+/// in `out[o * stride..][..n]` as zero
 /// below `thr`, and the row's per-cell planes (`marg` = Σ_o q, `maxv`/`argo`
 /// the largest q and its orientation, the first on ties). The running sums,
 /// maxima and the rotation's taps stay in registers across orientations.
