@@ -101,6 +101,8 @@ impl<'a> Scan<'a> {
     /// orientation: `out[o * out_stride + j]` for column `c0 + j`,
     /// `j < n = c1 − c0` (`out_stride ≥ n`, `out` at least
     /// (O − 1)·out_stride + n long; the gaps are left as they were).
+    /// `between` runs before each orientation's row (a caller's prefetches,
+    /// spread over the work).
     pub(crate) fn row(
         &self,
         i: usize,
@@ -109,6 +111,7 @@ impl<'a> Scan<'a> {
         pool: &Pool,
         out: &mut [f32],
         out_stride: usize,
+        between: &mut dyn FnMut(),
     ) {
         let g = self.desdf.geometry();
         let (cols, on) = (g.cols, g.orientations);
@@ -143,6 +146,7 @@ impl<'a> Scan<'a> {
                 if !next_row.is_empty() {
                     kernels::prefetch(&next_row[o * cols + c0..o * cols + c1]);
                 }
+                between();
                 let mut dst = [usize::MAX; 64];
                 self.ray_planes(o, i * block + c0, cols, n, &has, &mut starts, &mut dst);
                 let lik = &mut out[o * out_stride..o * out_stride + n];
@@ -196,6 +200,7 @@ impl<'a> Scan<'a> {
             });
         }
         for o in 0..on {
+            between();
             if !next_row.is_empty() {
                 kernels::prefetch(&next_row[o * cols + c0..o * cols + c1]);
             }
@@ -377,7 +382,15 @@ mod tests {
                 let c0 = (i % 3).min(cols - 1);
                 let n = cols - c0;
                 let stride = n + (i % 2) * 5;
-                scan.row(i, c0, cols, &pool, &mut out[..on * stride], stride);
+                scan.row(
+                    i,
+                    c0,
+                    cols,
+                    &pool,
+                    &mut out[..on * stride],
+                    stride,
+                    &mut || {},
+                );
                 for z in pool.shelf(true).iter() {
                     assert!(
                         z.iter().all(|v| *v == 0.0),

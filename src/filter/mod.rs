@@ -807,7 +807,7 @@ impl HistogramFilter {
                 let i = w.r0 + ri;
                 let mut lease = pool.lease(on * n);
                 let lik = &mut lease.buf[..on * n];
-                scan.row(i, w.c0, w.c1, pool, lik, n);
+                scan.row(i, w.c0, w.c1, pool, lik, n, &mut || {});
                 let mut st = RowStat::empty();
                 let arow = &allowed[i * cols + w.c0..i * cols + w.c1];
                 for o in 0..on {

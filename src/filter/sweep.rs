@@ -77,6 +77,60 @@ impl XPass<'_> {
     }
 }
 
+/// The belief rows the next output row will x-pass, prefetched a few cache
+/// lines at a time between the pieces of this row's work (after each
+/// orientation's x-pass, y-pass and likelihood) rather than a whole
+/// orientation's row at once: a burst of prefetches fills the core's line
+/// fill buffers and stalls it until they drain, while a trickle keeps the
+/// memory streaming under the computation. Measured on the large map
+/// (AVX-512 Xeon, `tools/compare-phase-times.sh`, fastest of 40 steps): the
+/// fused step 44.0–44.7 → 38.7–41.1 ms, the motion alone 29.0 → 25.3–26.5 ms.
+#[derive(Default)]
+struct RowPrefetch {
+    /// Float ranges of the band's rows, in the order they are fetched.
+    ranges: Vec<(usize, usize)>,
+    /// The range being fetched and how far into it (floats).
+    at: (usize, usize),
+    /// Cache lines per call of [`RowPrefetch::issue`].
+    per_call: usize,
+}
+
+impl RowPrefetch {
+    /// Floats per cache line.
+    const LINE: usize = 16;
+
+    /// Starts over with `ranges`, spread over `calls` calls of `issue`.
+    fn start(&mut self, ranges: impl Iterator<Item = (usize, usize)>, calls: usize) {
+        self.ranges.clear();
+        self.ranges.extend(ranges);
+        self.at = (0, 0);
+        let lines: usize = self
+            .ranges
+            .iter()
+            .map(|(s, e)| (e - s).div_ceil(Self::LINE))
+            .sum();
+        self.per_call = lines.div_ceil(calls.max(1));
+    }
+
+    /// Prefetches the next `per_call` lines of `rows` (all that is left with
+    /// `all`).
+    fn issue(&mut self, rows: &[f32], all: bool) {
+        let mut lines = if all { usize::MAX } else { self.per_call };
+        while lines > 0 && self.at.0 < self.ranges.len() {
+            let (s, e) = self.ranges[self.at.0];
+            let p = s + self.at.1;
+            let q = p.saturating_add(lines.saturating_mul(Self::LINE)).min(e);
+            kernels::prefetch(&rows[p..q]);
+            lines = lines.saturating_sub((q - p).div_ceil(Self::LINE));
+            self.at = if q >= e {
+                (self.at.0 + 1, 0)
+            } else {
+                (self.at.0, q - s)
+            };
+        }
+    }
+}
+
 /// One orientation's ring of x-passed rows in a band (see the band loop).
 struct Lane {
     /// Offset of its first slot in the band's ring buffer.
@@ -295,24 +349,29 @@ impl HistogramFilter {
                 let mut out = Vec::with_capacity(b - a);
                 let mut yw = [0f32; MAX_TAPS];
                 let mut rw = [0f32; MAX_TAPS];
+                let mut ahead = RowPrefetch::default();
                 for i in a..b {
+                    // Per orientation, the input row it x-passes next (its
+                    // part of the band's rows), fetched from memory while this
+                    // row computes, over three calls per orientation (the
+                    // DESDF's next row is fetched by `Scan::row`).
+                    let next = lanes.iter().enumerate().filter_map(|(o, lane)| {
+                        let r = i + 1 + lane.lead;
+                        let at = ((r - a) * on + o) * cols;
+                        (r < b && r < win.r1).then_some((at + win.c0, at + win.c1))
+                    });
+                    ahead.start(next, 3 * on);
                     for (o, lane) in lanes.iter_mut().enumerate() {
                         let last = (i + lane.lead).min(win.r1.saturating_sub(1));
                         while lane.next <= last {
                             x_pass(lane.next, o, lane, mine, ring);
                             lane.next += 1;
                         }
+                        ahead.issue(mine, false);
                     }
                     // y-pass: the predicted row i of every orientation, before the rotation.
                     for o in 0..on {
-                        // The input row this orientation x-passes next, fetched
-                        // from memory while this row computes (the DESDF's
-                        // next row is fetched by `Scan::row`).
-                        let ahead = i + 1 + lanes[o].lead;
-                        if ahead < b && ahead < win.r1 {
-                            let at = ((ahead - a) * on + o) * cols;
-                            kernels::prefetch(&mine[at + win.c0..at + win.c1]);
-                        }
+                        ahead.issue(mine, false);
                         let k = &ky[o];
                         let dst = &mut ybuf[o * rs..o * rs + ncols];
                         let mut s_buf: [&[f32]; MAX_TAPS] = [&[]; MAX_TAPS];
@@ -338,8 +397,11 @@ impl HistogramFilter {
                         }
                     }
                     if let Some(scan) = scan {
-                        scan.row(i, wout.c0, wout.c1, pool, lik, rs);
+                        scan.row(i, wout.c0, wout.c1, pool, lik, rs, &mut || {
+                            ahead.issue(mine, false)
+                        });
                     }
+                    ahead.issue(mine, true);
                     // Rotation along orientations, mask, and the observation.
                     let arow = &allowed[i * cols + wout.c0..i * cols + wout.c1];
                     let brow = &mut mine[(i - a) * block..(i - a + 1) * block];
