@@ -103,6 +103,7 @@ impl<'a> Scan<'a> {
     /// (O − 1)·out_stride + n long; the gaps are left as they were).
     /// `between` runs before each orientation's row (a caller's prefetches,
     /// spread over the work).
+    #[allow(clippy::too_many_arguments)]
     pub(crate) fn row(
         &self,
         i: usize,

@@ -109,12 +109,21 @@ impl RowPrefetch {
             .iter()
             .map(|(s, e)| (e - s).div_ceil(Self::LINE))
             .sum();
-        self.per_call = lines.div_ceil(calls.max(1));
+        // At least 8 lines a call: on narrow rows fewer, larger pieces.
+        self.per_call = lines.div_ceil(calls.max(1)).max(8);
     }
 
     /// Prefetches the next `per_call` lines of `rows` (all that is left with
     /// `all`).
+    #[inline]
     fn issue(&mut self, rows: &[f32], all: bool) {
+        if self.at.0 < self.ranges.len() {
+            self.issue_more(rows, all);
+        }
+    }
+
+    #[inline(never)]
+    fn issue_more(&mut self, rows: &[f32], all: bool) {
         let mut lines = if all { usize::MAX } else { self.per_call };
         while lines > 0 && self.at.0 < self.ranges.len() {
             let (s, e) = self.ranges[self.at.0];
@@ -468,6 +477,38 @@ impl HistogramFilter {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// `RowPrefetch` walks every range to its end, `per_call` lines a call
+    /// (a range's partial last line counting as one), and `issue(.., true)`
+    /// finishes whatever is left; ranges reaching the slice's end are fine.
+    #[test]
+    fn row_prefetch_covers_every_range_in_its_calls() {
+        let rows = vec![0f32; 1000];
+        // Lines: 3 (35 floats), 1, 4, 7 (100 floats up to the end): 15.
+        let ranges = [(5, 40), (100, 101), (200, 264), (900, 1000)];
+        let mut p = RowPrefetch::default();
+        for calls in [1, 2, 3, 100] {
+            p.start(ranges.iter().copied(), calls);
+            let per = 15usize.div_ceil(calls).max(8);
+            assert_eq!(p.per_call, per);
+            let mut n = 0;
+            while p.at.0 < p.ranges.len() {
+                p.issue(&rows, false);
+                n += 1;
+                assert!(n <= 15, "no progress");
+            }
+            // Ranges end where lines do not, so a call may take a little
+            // less than `per` lines, never more.
+            assert!(n >= 15usize.div_ceil(per) && n <= 15usize.div_ceil(per) + ranges.len());
+            p.start(ranges.iter().copied(), calls);
+            p.issue(&rows, false);
+            p.issue(&rows, true);
+            assert_eq!(p.at.0, ranges.len());
+        }
+        p.start(std::iter::empty(), 9);
+        p.issue(&rows, false);
+        assert_eq!(p.at, (0, 0));
+    }
 
     /// `XPass::run` against the convolution written out: every kernel
     /// placement (shifts left and right of zero, all on one side, one tap),
