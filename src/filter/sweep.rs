@@ -79,12 +79,13 @@ impl XPass<'_> {
 
 /// The belief rows the next output row will x-pass, prefetched a few cache
 /// lines at a time between the pieces of this row's work (after each
-/// orientation's x-pass, y-pass and likelihood) rather than a whole
-/// orientation's row at once: a burst of prefetches fills the core's line
-/// fill buffers and stalls it until they drain, while a trickle keeps the
-/// memory streaming under the computation. Measured on the large map
-/// (AVX-512 Xeon, `tools/compare-phase-times.sh`, fastest of 40 steps): the
-/// fused step 44.0–44.7 → 38.7–41.1 ms, the motion alone 29.0 → 25.3–26.5 ms.
+/// orientation's x-pass, before its y-pass, before its likelihood row)
+/// rather than a whole orientation's row at once: a burst of prefetches
+/// fills the core's line fill buffers and stalls it until they drain, while
+/// a trickle keeps the memory streaming under the computation. Measured on
+/// the large map (AVX-512 Xeon, `tools/compare-phase-times.sh`, fastest of
+/// 40 steps): the fused step 44.0–47.3 → 37.5–41.1 ms, the motion alone
+/// 28.1–31.0 → 24.7–26.5 ms.
 #[derive(Default)]
 struct RowPrefetch {
     /// Float ranges of the band's rows, in the order they are fetched.
