@@ -144,10 +144,10 @@ impl<'a> Scan<'a> {
             for o in 0..on {
                 // The next row's plane, which a pass over the rows reads next,
                 // fetched from memory while this row computes.
+                between();
                 if !next_row.is_empty() {
                     kernels::prefetch(&next_row[o * cols + c0..o * cols + c1]);
                 }
-                between();
                 let mut dst = [usize::MAX; 64];
                 self.ray_planes(o, i * block + c0, cols, n, &has, &mut starts, &mut dst);
                 let lik = &mut out[o * out_stride..o * out_stride + n];

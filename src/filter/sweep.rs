@@ -123,6 +123,8 @@ impl RowPrefetch {
         }
     }
 
+    /// [`RowPrefetch::issue`] with lines left to fetch (kept out of line:
+    /// most calls on a narrow row find none).
     #[inline(never)]
     fn issue_more(&mut self, rows: &[f32], all: bool) {
         let mut lines = if all { usize::MAX } else { self.per_call };
