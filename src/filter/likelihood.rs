@@ -24,6 +24,9 @@ pub(crate) struct Scan<'a> {
     mm: Option<kernels::MmRays>,
     /// Per ray k (left to right), the orientation offset of its DESDF plane.
     offs: Vec<usize>,
+    /// Per orientation o and ray k, its DESDF plane `(o + offs[k]) mod O`
+    /// (at `o · V + k`).
+    planes: Vec<usize>,
     inv_lambda: f32,
     doors: Option<&'a DoorDistances>,
     /// Extra cost in metres of the (open, closed) hypothesis.
@@ -56,11 +59,15 @@ impl<'a> Scan<'a> {
             Some(m) => std::borrow::Cow::Owned(m.metres(rays)),
             None => std::borrow::Cow::Borrowed(rays),
         };
+        let planes = (0..on)
+            .flat_map(|o| offs.iter().map(move |off| (o + off) % on))
+            .collect();
         Ok(Scan {
             desdf,
             rays,
             mm,
             offs,
+            planes,
             inv_lambda: (1.0 / config.lambda) as f32,
             doors,
             penalties: [po, pc],
@@ -68,8 +75,9 @@ impl<'a> Scan<'a> {
     }
 
     /// For orientation `o`, where each ray's plane row starts (`base + p ·
-    /// stride` for its plane `p`) and, for the planes in `has`, where its
-    /// door row of `n` columns starts (`p · n`; `usize::MAX` for the others).
+    /// stride` for its plane `p`) and, on a door row, for the planes in
+    /// `has`, where its door row of `n` columns starts (`p · n`; `dst` left
+    /// as it is for the others).
     #[allow(clippy::too_many_arguments)]
     fn ray_planes(
         &self,
@@ -77,17 +85,20 @@ impl<'a> Scan<'a> {
         base: usize,
         stride: usize,
         n: usize,
-        has: &PlaneSet,
+        has: Option<&PlaneSet>,
         starts: &mut [usize],
         dst: &mut [usize],
     ) {
-        let on = self.desdf.geometry().orientations;
-        for (k, off) in self.offs.iter().enumerate() {
-            // (o + off) mod O, both below O (no division in this loop).
-            let p = if o + off >= on { o + off - on } else { o + off };
-            starts[k] = base + p * stride;
-            if has.get(p) {
-                dst[k] = p * n;
+        let v = self.offs.len();
+        let planes = &self.planes[o * v..(o + 1) * v];
+        for (s, &p) in starts[..v].iter_mut().zip(planes) {
+            *s = base + p * stride;
+        }
+        if let Some(has) = has {
+            for (k, &p) in planes.iter().enumerate() {
+                if has.get(p) {
+                    dst[k] = p * n;
+                }
             }
         }
     }
@@ -149,7 +160,8 @@ impl<'a> Scan<'a> {
                     kernels::prefetch(&next_row[o * cols + c0..o * cols + c1]);
                 }
                 let mut dst = [usize::MAX; 64];
-                self.ray_planes(o, i * block + c0, cols, n, &has, &mut starts, &mut dst);
+                let has = doors.map(|_| &has);
+                self.ray_planes(o, i * block + c0, cols, n, has, &mut starts, &mut dst);
                 let lik = &mut out[o * out_stride..o * out_stride + n];
                 match door_lease.as_mut() {
                     Some(lease) if dst[..v].iter().any(|c| *c != usize::MAX) => {
@@ -207,7 +219,8 @@ impl<'a> Scan<'a> {
             }
             let lik = &mut out[o * out_stride..o * out_stride + n];
             let mut dst = [usize::MAX; 64];
-            self.ray_planes(o, 0, stride, n, &has, &mut starts, &mut dst);
+            let has = doors.map(|_| &has);
+            self.ray_planes(o, 0, stride, n, has, &mut starts, &mut dst);
             match &door_lease {
                 Some(delta) if dst[..v].iter().any(|c| *c != usize::MAX) => {
                     kernels::likelihood_row_doors(

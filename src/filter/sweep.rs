@@ -389,12 +389,36 @@ impl HistogramFilter {
                         let mut s_buf: [&[f32]; MAX_TAPS] = [&[]; MAX_TAPS];
                         let mut m = 0;
                         let mut first = true;
+                        let lane = &lanes[o];
+                        // Tap t reads input row i − start − t: its ring slot
+                        // steps down by one per tap (one division per row
+                        // and orientation, not per tap).
+                        let r0 = i as i64 - k.start;
+                        let mut slot = r0.rem_euclid(lane.slots as i64) as usize;
+                        let nt = k.taps.len();
+                        if nt <= MAX_TAPS
+                            && r0 - (nt as i64 - 1) >= win.r0 as i64
+                            && r0 < win.r1 as i64
+                        {
+                            // Every tap's row inside the window (all but the
+                            // window's first and last rows): the kernel's
+                            // weights as they are.
+                            for src in &mut s_buf[..nt] {
+                                let at = lane.off + slot * rs;
+                                *src = &ring[at..at + ncols];
+                                slot = if slot == 0 { lane.slots - 1 } else { slot - 1 };
+                            }
+                            kernels::weighted_sum(dst, &s_buf[..nt], &k.taps, false);
+                            continue;
+                        }
                         for (t, &wt) in k.taps.iter().enumerate() {
-                            let r = i as i64 - (k.start + t as i64);
+                            let r = r0 - t as i64;
+                            let at = lane.off + slot * rs;
+                            slot = if slot == 0 { lane.slots - 1 } else { slot - 1 };
                             if r < win.r0 as i64 || r >= win.r1 as i64 {
                                 continue;
                             }
-                            let at = lanes[o].at(r as usize, rs);
+                            debug_assert_eq!(at, lane.at(r as usize, rs));
                             yw[m] = wt;
                             s_buf[m] = &ring[at..at + ncols];
                             m += 1;
