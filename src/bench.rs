@@ -239,19 +239,22 @@ pub fn run(
         let mut times = Vec::new();
         reset_peak_memory();
         let mut voxels = 0;
-        for k in 0..opts.step_runs + 2 {
-            f.reset_uniform();
-            let t = Instant::now();
-            voxels = f.active_window().cells() * g.orientations;
-            p.install(|| -> Result<()> {
+        // The whole loop runs on the pool's thread (as on an app's worker
+        // thread), so that a step's time does not include handing it to the
+        // pool and waking its thread.
+        p.install(|| -> Result<()> {
+            for k in 0..opts.step_runs + 2 {
+                f.reset_uniform();
+                let t = Instant::now();
+                voxels = f.active_window().cells() * g.orientations;
                 f.step(&motion, &rays)?;
                 std::hint::black_box(f.estimate());
-                Ok(())
-            })?;
-            if k >= 2 {
-                times.push(t.elapsed().as_secs_f64() * 1e3);
+                if k >= 2 {
+                    times.push(t.elapsed().as_secs_f64() * 1e3);
+                }
             }
-        }
+            Ok(())
+        })?;
         let bound = Some(voxels as f64 * bytes_per_voxel / bw * 1e3);
         push(
             Figure::from_times(
@@ -280,23 +283,24 @@ pub fn run(
             theta: 0.0,
         };
         f.set_gaussian(&center, 0.3, 10f64.to_radians())?;
-        for k in 0..opts.step_runs + 2 {
-            let o = k % g.orientations;
-            let r = desdf.rays_at(r0, c0, o, 11);
-            let m = GridMotion::new(0.0, 0.0, g.orientation_step());
-            let t = Instant::now();
-            let active = f.active_window().cells() * g.orientations;
-            let e = p.install(|| -> Result<_> {
+        p.install(|| -> Result<()> {
+            for k in 0..opts.step_runs + 2 {
+                let o = k % g.orientations;
+                let r = desdf.rays_at(r0, c0, o, 11);
+                let m = GridMotion::new(0.0, 0.0, g.orientation_step());
+                let t = Instant::now();
+                let active = f.active_window().cells() * g.orientations;
                 f.step(&m, &r)?;
-                Ok(f.estimate())
-            })?;
-            let dt = t.elapsed().as_secs_f64() * 1e3;
-            if k >= 2 {
-                debug_assert!(e.mass_near_mode > 0.9);
-                times.push(dt);
-                voxels = active;
+                let e = f.estimate();
+                let dt = t.elapsed().as_secs_f64() * 1e3;
+                if k >= 2 {
+                    debug_assert!(e.mass_near_mode > 0.9);
+                    times.push(dt);
+                    voxels = active;
+                }
             }
-        }
+            Ok(())
+        })?;
 
         let bound = Some(voxels as f64 * bytes_per_voxel / bw * 1e3);
         push(
