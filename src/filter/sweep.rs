@@ -359,7 +359,6 @@ impl HistogramFilter {
                     }
                 };
                 let mut out = Vec::with_capacity(b - a);
-                let mut yw = [0f32; MAX_TAPS];
                 let mut rw = [0f32; MAX_TAPS];
                 let mut ahead = RowPrefetch::default();
                 for i in a..b {
@@ -387,49 +386,30 @@ impl HistogramFilter {
                         let k = &ky[o];
                         let dst = &mut ybuf[o * rs..o * rs + ncols];
                         let mut s_buf: [&[f32]; MAX_TAPS] = [&[]; MAX_TAPS];
-                        let mut m = 0;
-                        let mut first = true;
                         let lane = &lanes[o];
-                        // Tap t reads input row i − start − t: its ring slot
-                        // steps down by one per tap (one division per row
-                        // and orientation, not per tap).
+                        // Tap t reads input row r0 − t; the taps whose rows
+                        // lie inside the window are one run, t_lo..t_hi (all
+                        // of them but on the window's first and last rows).
                         let r0 = i as i64 - k.start;
-                        let mut slot = r0.rem_euclid(lane.slots as i64) as usize;
-                        let nt = k.taps.len();
-                        if nt <= MAX_TAPS
-                            && r0 - (nt as i64 - 1) >= win.r0 as i64
-                            && r0 < win.r1 as i64
-                        {
-                            // Every tap's row inside the window (all but the
-                            // window's first and last rows): the kernel's
-                            // weights as they are.
-                            for src in &mut s_buf[..nt] {
+                        let nt = k.taps.len() as i64;
+                        let t_lo = (r0 - win.r1 as i64 + 1).clamp(0, nt) as usize;
+                        let t_hi = ((r0 - win.r0 as i64 + 1).clamp(0, nt) as usize).max(t_lo);
+                        // Tap t_lo's ring slot, then one slot down per tap (one
+                        // division per row and orientation, not per tap).
+                        let mut slot = (r0 - t_lo as i64).rem_euclid(lane.slots as i64) as usize;
+                        let mut first = true;
+                        for chunk in k.taps[t_lo..t_hi].chunks(MAX_TAPS) {
+                            for src in &mut s_buf[..chunk.len()] {
                                 let at = lane.off + slot * rs;
                                 *src = &ring[at..at + ncols];
                                 slot = if slot == 0 { lane.slots - 1 } else { slot - 1 };
                             }
-                            kernels::weighted_sum(dst, &s_buf[..nt], &k.taps, false);
-                            continue;
+                            kernels::weighted_sum(dst, &s_buf[..chunk.len()], chunk, !first);
+                            first = false;
                         }
-                        for (t, &wt) in k.taps.iter().enumerate() {
-                            let r = r0 - t as i64;
-                            let at = lane.off + slot * rs;
-                            slot = if slot == 0 { lane.slots - 1 } else { slot - 1 };
-                            if r < win.r0 as i64 || r >= win.r1 as i64 {
-                                continue;
-                            }
-                            debug_assert_eq!(at, lane.at(r as usize, rs));
-                            yw[m] = wt;
-                            s_buf[m] = &ring[at..at + ncols];
-                            m += 1;
-                            if m == MAX_TAPS {
-                                kernels::weighted_sum(dst, &s_buf[..m], &yw[..m], !first);
-                                first = false;
-                                m = 0;
-                            }
-                        }
-                        if m > 0 || first {
-                            kernels::weighted_sum(dst, &s_buf[..m], &yw[..m], !first);
+                        if first {
+                            // No tap inside the window: zeros.
+                            kernels::weighted_sum(dst, &[], &[], false);
                         }
                     }
                     if let Some(scan) = scan {
