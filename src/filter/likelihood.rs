@@ -152,6 +152,7 @@ impl<'a> Scan<'a> {
                 });
             }
             let pen = kernels::MmRays::penalties(self.penalties, mm.max_mm);
+            let door_set = doors.map(|_| &has);
             for o in 0..on {
                 // The next row's plane, which a pass over the rows reads next,
                 // fetched from memory while this row computes.
@@ -160,8 +161,7 @@ impl<'a> Scan<'a> {
                     kernels::prefetch(&next_row[o * cols + c0..o * cols + c1]);
                 }
                 let mut dst = [usize::MAX; 64];
-                let has = doors.map(|_| &has);
-                self.ray_planes(o, i * block + c0, cols, n, has, &mut starts, &mut dst);
+                self.ray_planes(o, i * block + c0, cols, n, door_set, &mut starts, &mut dst);
                 let lik = &mut out[o * out_stride..o * out_stride + n];
                 match door_lease.as_mut() {
                     Some(lease) if dst[..v].iter().any(|c| *c != usize::MAX) => {
@@ -212,6 +212,7 @@ impl<'a> Scan<'a> {
                 delta[p * n + j] = closed as f32 * 0.001 - src[p * stride + j];
             });
         }
+        let door_set = doors.map(|_| &has);
         for o in 0..on {
             between();
             if !next_row.is_empty() {
@@ -219,8 +220,7 @@ impl<'a> Scan<'a> {
             }
             let lik = &mut out[o * out_stride..o * out_stride + n];
             let mut dst = [usize::MAX; 64];
-            let has = doors.map(|_| &has);
-            self.ray_planes(o, 0, stride, n, has, &mut starts, &mut dst);
+            self.ray_planes(o, 0, stride, n, door_set, &mut starts, &mut dst);
             match &door_lease {
                 Some(delta) if dst[..v].iter().any(|c| *c != usize::MAX) => {
                     kernels::likelihood_row_doors(

@@ -159,7 +159,21 @@ struct Lane {
 impl Lane {
     /// Where input row `r` sits in the ring buffer (rows `rs` floats apart).
     fn at(&self, r: usize, rs: usize) -> usize {
-        self.off + (r % self.slots) * rs
+        self.slot_at(r % self.slots, rs)
+    }
+
+    /// Where ring slot `slot` starts in the ring buffer.
+    fn slot_at(&self, slot: usize, rs: usize) -> usize {
+        self.off + slot * rs
+    }
+
+    /// The slot of the row before the one in `slot`.
+    fn slot_before(&self, slot: usize) -> usize {
+        if slot == 0 {
+            self.slots - 1
+        } else {
+            slot - 1
+        }
     }
 }
 
@@ -364,14 +378,16 @@ impl HistogramFilter {
                 for i in a..b {
                     // Per orientation, the input row it x-passes next (its
                     // part of the band's rows), fetched from memory while this
-                    // row computes, over three calls per orientation (the
-                    // DESDF's next row is fetched by `Scan::row`).
+                    // row computes, over the calls per orientation: after its
+                    // x-pass, before its y-pass and, with an observation,
+                    // before its likelihood row (the DESDF's next row is
+                    // fetched by `Scan::row`).
                     let next = lanes.iter().enumerate().filter_map(|(o, lane)| {
                         let r = i + 1 + lane.lead;
                         let at = ((r - a) * on + o) * cols;
                         (r < b && r < win.r1).then_some((at + win.c0, at + win.c1))
                     });
-                    ahead.start(next, 3 * on);
+                    ahead.start(next, if scan.is_some() { 3 * on } else { 2 * on });
                     for (o, lane) in lanes.iter_mut().enumerate() {
                         let last = (i + lane.lead).min(win.r1.saturating_sub(1));
                         while lane.next <= last {
@@ -400,9 +416,9 @@ impl HistogramFilter {
                         let mut first = true;
                         for chunk in k.taps[t_lo..t_hi].chunks(MAX_TAPS) {
                             for src in &mut s_buf[..chunk.len()] {
-                                let at = lane.off + slot * rs;
+                                let at = lane.slot_at(slot, rs);
                                 *src = &ring[at..at + ncols];
-                                slot = if slot == 0 { lane.slots - 1 } else { slot - 1 };
+                                slot = lane.slot_before(slot);
                             }
                             kernels::weighted_sum(dst, &s_buf[..chunk.len()], chunk, !first);
                             first = false;
