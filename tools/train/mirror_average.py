@@ -17,7 +17,9 @@ second run of the network per keyframe.
 The graph keeps the model format's names and shapes (inputs image (1, 3, H, W)
 and mask (1, H, W), outputs depth (1, C) and prob (1, C, D)); the two runs share
 the weights, so the file grows by a few kB. `--check` compares ONNX Runtime's
-output with the mean of two runs of the original graph.
+output with the mean of two runs of the original graph. `--data DIR` (what
+make_dataset.sh wrote) measures the wrapped graph's column-depth error on the
+validation layouts and records it in the manifest (`test_time_val_*`).
 """
 import argparse
 import copy
@@ -90,11 +92,30 @@ def wrap(model, image, mask, depth, prob, columns):
     return out
 
 
+def validation_error(path, data):
+    """Mean and median of the per-frame mean absolute column-depth error (m) on
+    DATA/val, the images prepared as train_mono.py's evaluation prepares them."""
+    import onnxruntime as ort
+    import train_mono
+
+    images, depths, _, _ = train_mono.load_split(os.path.join(data, "val"))
+    opts = ort.SessionOptions()
+    opts.intra_op_num_threads = 1
+    sess = ort.InferenceSession(path, opts, providers=["CPUExecutionProvider"])
+    errs = []
+    for i in range(len(images)):
+        x, m, d = train_mono.augment(images[i:i + 1], depths[i:i + 1], None, None, False)
+        p = sess.run(["depth"], {"image": x.numpy(), "mask": m.numpy()})[0]
+        errs.append(float(np.abs(p - d.numpy()).mean()))
+    return float(np.mean(errs)), float(np.median(errs))
+
+
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("model", help="an exported mono.onnx, its mono.json beside it")
     ap.add_argument("--out", required=True, help="directory for the wrapped mono.onnx and mono.json")
     ap.add_argument("--check", action="store_true", help="compare with two runs of the original through ONNX Runtime")
+    ap.add_argument("--data", help="measure the wrapped graph on this dataset's validation layouts")
     args = ap.parse_args()
     src = os.path.dirname(os.path.abspath(args.model))
     with open(os.path.join(src, "mono.json")) as f:
@@ -108,6 +129,11 @@ def main():
     path = os.path.join(args.out, manifest["file"])
     onnx.save(wrapped, path)
     manifest.setdefault("training", {})["test_time"] = "mirror average"
+    if args.data:
+        mean, med = validation_error(path, args.data)
+        print(f"validation: mean abs depth error {mean:.3f} m, median {med:.3f} m")
+        manifest["training"]["test_time_val_mean_abs_depth_error_m"] = round(mean, 4)
+        manifest["training"]["test_time_val_median_abs_depth_error_m"] = round(med, 4)
     with open(os.path.join(args.out, "mono.json"), "w") as f:
         json.dump(manifest, f, indent=2)
         f.write("\n")
