@@ -28,7 +28,7 @@ import os
 
 import numpy as np
 import onnx
-from onnx import helper, numpy_helper, TensorProto
+from onnx import helper, numpy_helper
 
 
 def mirrored_copy(graph, prefix, rename_inputs):

@@ -191,14 +191,18 @@ def load_exported(net, path):
     bias (mean 0, variance 1 - eps, scale 1). Those statistics must stay
     frozen (`MonoNet.freeze_batch_norm`); their scale and shift keep training.
     The linear layers' weights are the transposed MatMul initialisers that feed
-    each `<name>.bias` Add. Checks that the result computes what the graph does."""
+    each `<name>.bias` Add. A graph wrapped by mirror_average.py holds the
+    network twice over the same weights: the unmirrored copy (nodes `a/…`) is
+    read. Checks that the result computes what the graph does."""
     import onnx
     from onnx import numpy_helper
 
     model = onnx.load(path)
+    mirrored = model.producer_name == "f3loc mirror_average"
+    nodes = [n for n in model.graph.node if not mirrored or n.name.startswith("a/")]
     init = {i.name: numpy_helper.to_array(i).copy() for i in model.graph.initializer}
     convs = [(init[n.input[1]], init[n.input[2]] if len(n.input) > 2 else None)
-             for n in model.graph.node if n.op_type == "Conv"]
+             for n in nodes if n.op_type == "Conv"]
     order = []
     hooks = [m.register_forward_hook(lambda m, i, o: order.append(m)) for m in net.modules()
              if isinstance(m, (nn.Conv2d, nn.BatchNorm2d))]
@@ -223,10 +227,10 @@ def load_exported(net, path):
             bn.weight.fill_(1.0)
             bn.bias.copy_(torch.from_numpy(b))
         consumers = {}
-        for n in model.graph.node:
+        for n in nodes:
             for i in n.input:
                 consumers.setdefault(i, []).append(n)
-        producer = {o: n for n in model.graph.node for o in n.output}
+        producer = {o: n for n in nodes for o in n.output}
         for name in ("q", "k", "head.0", "head.2"):
             lin = net.get_submodule(name)
             add = next(n for n in consumers[f"{name}.bias"] if n.op_type == "Add")
@@ -247,7 +251,10 @@ def load_exported(net, path):
     for i in range(2):  # the graph takes one image: a plain one and one masked as a tilted camera's
         want = sess.run(["depth"], {"image": x[i:i + 1].numpy(), "mask": m[i:i + 1].numpy()})[0]
         with torch.no_grad():
-            got = net(x[i:i + 1], m[i:i + 1])[0].numpy()
+            got = net(x[i:i + 1], m[i:i + 1])[0]
+            if mirrored:
+                got = 0.5 * (got + net(x[i:i + 1].flip(-1), m[i:i + 1].flip(-1))[0].flip(-1))
+            got = got.numpy()
         err = max(err, float(np.abs(got - want).max()))
     if err > 1e-3:
         raise SystemExit(f"{path}: the loaded network differs from the graph by {err:.2e} m")
