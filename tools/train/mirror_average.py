@@ -16,7 +16,8 @@ second run of the network per keyframe.
 
 The graph keeps the model format's names and shapes (inputs image (1, 3, H, W)
 and mask (1, H, W), outputs depth (1, C) and prob (1, C, D)); the two runs share
-the weights, so the file grows by a few kB. `--check` compares ONNX Runtime's
+the weights (initialisers), so the file grows only by the copied constant
+nodes: 83 kB for the shipped 4.4 MB graph. `--check` compares ONNX Runtime's
 output with the mean of two runs of the original graph. `--data DIR` (what
 make_dataset.sh wrote) measures the wrapped graph's column-depth error on the
 validation layouts and records it in the manifest (`test_time_val_*`).
