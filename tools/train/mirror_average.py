@@ -94,21 +94,18 @@ def wrap(model, image, mask, depth, prob, columns):
 
 
 def validation_error(path, data):
-    """Mean and median of the per-frame mean absolute column-depth error (m) on
-    DATA/val, the images prepared as train_mono.py's evaluation prepares them."""
+    """train_mono.depth_error of the graph at `path` (through ONNX Runtime, one
+    image at a time: the graph's batch is 1) on DATA/val."""
     import onnxruntime as ort
+    import torch
     import train_mono
 
     images, depths, _, _ = train_mono.load_split(os.path.join(data, "val"))
     opts = ort.SessionOptions()
     opts.intra_op_num_threads = 1
     sess = ort.InferenceSession(path, opts, providers=["CPUExecutionProvider"])
-    errs = []
-    for i in range(len(images)):
-        x, m, d = train_mono.augment(images[i:i + 1], depths[i:i + 1], None, None, False)
-        p = sess.run(["depth"], {"image": x.numpy(), "mask": m.numpy()})[0]
-        errs.append(float(np.abs(p - d.numpy()).mean()))
-    return float(np.mean(errs)), float(np.median(errs))
+    run = lambda x, m: torch.from_numpy(sess.run(["depth"], {"image": x.numpy(), "mask": m.numpy()})[0])
+    return train_mono.depth_error(run, images, depths, bs=1)
 
 
 def main():

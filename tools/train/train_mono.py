@@ -297,17 +297,24 @@ def losses(pred, gt):
     return l1, shape
 
 
-def evaluate(net, images, depths, bs=64):
-    net.eval()
+def depth_error(predict, images, depths, bs=64):
+    """Mean and median over frames of the mean absolute column-depth error (m):
+    `predict(x, mask)` gives the depths (B, C) of images prepared as for
+    training, without augmentation, `bs` at a time."""
     errs = []
     with torch.no_grad():
         for i in range(0, len(images), bs):
             x, m, d = augment(images[i:i + bs], depths[i:i + bs], None, None, False)
-            p, _ = net(x, m)
-            errs.append((p - d).abs().mean(1))
-    net.train()
+            errs.append((predict(x, m) - d).abs().mean(1))
     e = torch.cat(errs)
     return float(e.mean()), float(e.median())
+
+
+def evaluate(net, images, depths, bs=64):
+    net.eval()
+    err = depth_error(lambda x, m: net(x, m)[0], images, depths, bs)
+    net.train()
+    return err
 
 
 def export(net, out_dir, meta):
