@@ -1,6 +1,7 @@
 #!/usr/bin/env bash
-# Renders the door evaluation set of issue 8: 100-frame walks (320 x 240, the
-# reference's field of view, roll/pitch wobble ±2°) through procedural layouts
+# Renders the door evaluation set of issue 8: walks of FRAMES frames at 10 fps
+# (100 by default, 10 s; 300 gives the 30-s walks; 320 x 240, the reference's
+# field of view, roll/pitch wobble ±2°) through procedural layouts
 # whose seeds no training, validation or issue-5 evaluation run used (40000+),
 # each walked three times with the same seed: with 0 %, 50 % and 100 % of the
 # layout's doors closed. The floorplan each recording carries has every door
@@ -10,18 +11,20 @@
 # the walk does not pass closed (`f3loc sim --keep-path-doors-open`): the same
 # trajectory, sensors and exposure, only the doors differ.
 #
-#   tools/make_door_eval_set.sh OUT_DIR [LAYOUTS] [FIRST_SEED]
+#   tools/make_door_eval_set.sh OUT_DIR [LAYOUTS] [FIRST_SEED] [FRAMES]
 #
-# (FIRST_SEED 40000 by default; the door tuning set, on which the default door
-# model was chosen, is `tools/make_door_eval_set.sh /data/doors-tune 40 45000`.)
+# (FIRST_SEED 40000 and FRAMES 100 by default; the door tuning set, on which
+# the default door model was chosen, is `tools/make_door_eval_set.sh
+# /data/doors-tune 40 45000`.)
 #
 # then, for example:
 #   f3loc eval OUT_DIR/closed50 --doors best-of
 #   f3loc eval OUT_DIR/closed50 --doors open
 set -euo pipefail
-out=${1:?usage: make_door_eval_set.sh OUT_DIR [LAYOUTS] [FIRST_SEED]}
+out=${1:?usage: make_door_eval_set.sh OUT_DIR [LAYOUTS] [FIRST_SEED] [FRAMES]}
 n=${2:-40}
 first=${3:-40000}
+frames=${4:-100}
 root=$(cd "$(dirname "$0")/.." && pwd)
 bin="$root/target/release/f3loc"
 [ -x "$bin" ] || (cd "$root" && cargo build --release --locked)
@@ -34,11 +37,11 @@ for i in $(seq 0 $((n - 1))); do
   for pct in 0 50 100; do
     rec="$out/closed$pct/$seed"
     frac=$(awk "BEGIN { print $pct / 100 }")
-    [ -f "$rec/frames.jsonl" ] || "$bin" sim --map "$map/map.yaml" --seed "$seed" --frames 100 --fps 10 \
+    [ -f "$rec/frames.jsonl" ] || "$bin" sim --map "$map/map.yaml" --seed "$seed" --frames "$frames" --fps 10 \
       --roll-pitch 2 --image-size 320x240 --doors-closed "$frac" --out "$rec" > /dev/null 2>&1
     [ "$pct" = 0 ] && continue
     rec="$out/kept$pct/$seed"
-    [ -f "$rec/frames.jsonl" ] || "$bin" sim --map "$map/map.yaml" --seed "$seed" --frames 100 --fps 10 \
+    [ -f "$rec/frames.jsonl" ] || "$bin" sim --map "$map/map.yaml" --seed "$seed" --frames "$frames" --fps 10 \
       --roll-pitch 2 --image-size 320x240 --doors-closed "$frac" --keep-path-doors-open --out "$rec" > /dev/null 2>&1
   done
 done
