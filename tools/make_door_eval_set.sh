@@ -9,11 +9,14 @@
 # Closed doors confine those walks (the walker turns back at them), so the
 # sets keptN hold, besides, the very walks of closed0 with N % of the doors
 # the walk does not pass closed (`f3loc sim --keep-path-doors-open`): the same
-# trajectory, sensors and exposure, only the doors differ.
+# trajectory, sensors and exposure, only the doors differ. With
+# CHANGES_PER_MIN > 0 the set changing50 holds, besides, the walks of closed50
+# during which that many doors open or close per minute
+# (`f3loc sim --door-changes-per-min`).
 #
-#   tools/make_door_eval_set.sh OUT_DIR [LAYOUTS] [FIRST_SEED] [FRAMES]
+#   tools/make_door_eval_set.sh OUT_DIR [LAYOUTS] [FIRST_SEED] [FRAMES] [CHANGES_PER_MIN]
 #
-# (FIRST_SEED 40000 and FRAMES 100 by default; the door tuning set, on which
+# (FIRST_SEED 40000, FRAMES 100 and CHANGES_PER_MIN 0 by default; the door tuning set, on which
 # the default door model was chosen, is `tools/make_door_eval_set.sh
 # /data/doors-tune 40 45000`.)
 #
@@ -21,28 +24,35 @@
 #   f3loc eval OUT_DIR/closed50 --doors best-of
 #   f3loc eval OUT_DIR/closed50 --doors open
 set -euo pipefail
-out=${1:?usage: make_door_eval_set.sh OUT_DIR [LAYOUTS] [FIRST_SEED] [FRAMES]}
+out=${1:?usage: make_door_eval_set.sh OUT_DIR [LAYOUTS] [FIRST_SEED] [FRAMES] [CHANGES_PER_MIN]}
 n=${2:-40}
 first=${3:-40000}
 frames=${4:-100}
+changes=${5:-0}
 root=$(cd "$(dirname "$0")/.." && pwd)
 bin="$root/target/release/f3loc"
 [ -x "$bin" ] || (cd "$root" && cargo build --release --locked)
 sizes=(16x12 20x15 24x18 30x20 18x18 26x14)
+# render REC SIM_ARGS...: one walk of the layout $seed on $map, unless REC
+# holds one already.
+render() {
+  local rec=$1
+  shift
+  [ -f "$rec/frames.jsonl" ] || "$bin" sim --map "$map/map.yaml" --seed "$seed" --frames "$frames" --fps 10 \
+    --roll-pitch 2 --image-size 320x240 --out "$rec" "$@" > /dev/null 2>&1
+}
 for i in $(seq 0 $((n - 1))); do
   seed=$((first + i))
   size=${sizes[$((i % ${#sizes[@]}))]}
   map="$out/maps/$seed"
   [ -f "$map/map.yaml" ] || "$bin" sim-map --seed "$seed" --size "$size" --out "$map" > /dev/null
   for pct in 0 50 100; do
-    rec="$out/closed$pct/$seed"
     frac=$(awk "BEGIN { print $pct / 100 }")
-    [ -f "$rec/frames.jsonl" ] || "$bin" sim --map "$map/map.yaml" --seed "$seed" --frames "$frames" --fps 10 \
-      --roll-pitch 2 --image-size 320x240 --doors-closed "$frac" --out "$rec" > /dev/null 2>&1
-    [ "$pct" = 0 ] && continue
-    rec="$out/kept$pct/$seed"
-    [ -f "$rec/frames.jsonl" ] || "$bin" sim --map "$map/map.yaml" --seed "$seed" --frames "$frames" --fps 10 \
-      --roll-pitch 2 --image-size 320x240 --doors-closed "$frac" --keep-path-doors-open --out "$rec" > /dev/null 2>&1
+    render "$out/closed$pct/$seed" --doors-closed "$frac"
+    [ "$pct" = 0 ] || render "$out/kept$pct/$seed" --doors-closed "$frac" --keep-path-doors-open
   done
+  if awk "BEGIN { exit !($changes > 0) }"; then
+    render "$out/changing50/$seed" --doors-closed 0.5 --door-changes-per-min "$changes"
+  fi
 done
-echo "door evaluation set in $out: $n layouts, 0 / 50 / 100 % of doors closed (closedN), and the walks of closed0 with 50 / 100 % of the doors off their path closed (keptN)"
+echo "door evaluation set in $out: $n layouts, $frames frames each, 0 / 50 / 100 % of doors closed (closedN), and the walks of closed0 with 50 / 100 % of the doors off their path closed (keptN)"
