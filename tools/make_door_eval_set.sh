@@ -10,15 +10,15 @@
 # sets keptN hold, besides, the very walks of closed0 with N % of the doors
 # the walk does not pass closed (`f3loc sim --keep-path-doors-open`): the same
 # trajectory, sensors and exposure, only the doors differ. With
-# CHANGES_PER_MIN > 0 the set changing50 holds, besides, the walks of closed50
-# during which that many doors open or close per minute
-# (`f3loc sim --door-changes-per-min`).
+# CHANGES_PER_MIN > 0 the set changing50 holds, besides, walks that start as
+# those of closed50 (the same seed and doors) and during which that many
+# doors open or close per minute (`f3loc sim --door-changes-per-min`).
 #
 #   tools/make_door_eval_set.sh OUT_DIR [LAYOUTS] [FIRST_SEED] [FRAMES] [CHANGES_PER_MIN]
 #
-# (FIRST_SEED 40000, FRAMES 100 and CHANGES_PER_MIN 0 by default; the door tuning set, on which
-# the default door model was chosen, is `tools/make_door_eval_set.sh
-# /data/doors-tune 40 45000`.)
+# (FIRST_SEED 40000, FRAMES 100 and CHANGES_PER_MIN 0 by default; the door
+# tuning set, on which the default door model was chosen, is
+# `tools/make_door_eval_set.sh /data/doors-tune 40 45000`.)
 #
 # then, for example:
 #   f3loc eval OUT_DIR/closed50 --doors best-of
@@ -56,3 +56,6 @@ for i in $(seq 0 $((n - 1))); do
   fi
 done
 echo "door evaluation set in $out: $n layouts, $frames frames each, 0 / 50 / 100 % of doors closed (closedN), and the walks of closed0 with 50 / 100 % of the doors off their path closed (keptN)"
+if awk "BEGIN { exit !($changes > 0) }"; then
+  echo "and changing50: half the doors closed at the start, $changes doors opening or closing per minute"
+fi
