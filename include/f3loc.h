@@ -208,6 +208,10 @@ typedef struct F3locMultiViewPolicy {
   uint8_t fuse;
 } F3locMultiViewPolicy;
 
+// A DESDF build's progress: `(done, total, user)`, rows of the grid's
+// orientation planes; `done` reaches `total` at the end.
+typedef void (*F3locProgressCallback)(uint64_t done, uint64_t total, void *user);
+
 // Settings of a localizer: `f3loc_config_default(&config, sizeof config)`
 // fills the defaults, then change fields. Later versions append fields, and
 // `struct_size` tells the library how many the caller knows.
@@ -253,6 +257,17 @@ typedef struct F3locConfig {
   // (`f3loc_localizer_push_rays`) only, loads no network and needs no ONNX
   // Runtime, and refuses camera frames; 0 (the default): camera frames.
   uint8_t scans_only;
+  // A directory (UTF-8 path, created when missing) to cache DESDFs in, one
+  // file per floorplan named by its checksum (an app's cache directory);
+  // NULL for none. `desdf_cache_path`, when set, wins.
+  const char *desdf_cache_dir;
+  // Called while the DESDF is built (not when it is loaded from a cache),
+  // from the library's worker threads during `f3loc_localizer_create*`,
+  // with rows done and rows in all and `desdf_progress_user`; NULL for
+  // none. It must not call back into the library.
+  F3locProgressCallback desdf_progress;
+  // Passed to `desdf_progress` as is.
+  void *desdf_progress_user;
 } F3locConfig;
 
 // A read-only byte buffer: `len` bytes at `data` (NULL with `len` 0: none).

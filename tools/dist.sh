@@ -5,8 +5,9 @@
 #   lib/libf3loc.so.X.Y.Z   the C ABI, SONAME libf3loc.so.0.Y while 0.x (.X after)
 #   lib/libf3loc.so.0.Y, lib/libf3loc.so   symbolic links
 #   lib/libf3loc.a          the static library
-#   lib/libonnxruntime.so.1.31.1 (+ libonnxruntime.so)   ONNX Runtime, which
-#                           libf3loc finds beside itself at run time
+#   lib/libonnxruntime.so.1.31.1 (+ libonnxruntime.so, libonnxruntime.so.1,
+#                           its SONAME)   ONNX Runtime, which libf3loc finds
+#                           beside itself at run time
 #   lib/pkgconfig/f3loc.pc
 #   lib/cmake/f3loc/f3locConfig.cmake, f3locConfigVersion.cmake  (f3loc::f3loc,
 #                           f3loc::f3loc_static, F3LOC_MODELS_DIR, F3LOC_ONNXRUNTIME_LIBRARY)
@@ -31,7 +32,7 @@ version=$(sed -n 's/^version = "\(.*\)"/\1/p' Cargo.toml | head -1)
 IFS=. read -r major minor _ <<<"$version"
 if [ "$major" = 0 ]; then soname="libf3loc.so.$major.$minor"; else soname="libf3loc.so.$major"; fi
 file="libf3loc.so.$version"
-ort=$(cd target/onnxruntime && ls libonnxruntime.so.* | head -1)
+ort=$(cd target/onnxruntime && ls libonnxruntime.so.*.*.* | head -1)
 rm -rf "$out"
 mkdir -p "$out/include" "$out/lib/pkgconfig" "$out/lib/cmake/f3loc" "$out/share/f3loc/models" "$out/share/licenses/f3loc"
 cp include/f3loc.h "$out/include/"
@@ -43,6 +44,7 @@ ln -s "$soname" "$out/lib/libf3loc.so"
 strip --strip-debug -o "$out/lib/libf3loc.a" target/ship/libf3loc.a
 cp "target/onnxruntime/$ort" "$out/lib/"
 ln -s "$ort" "$out/lib/libonnxruntime.so"
+ln -s "$ort" "$out/lib/libonnxruntime.so.1"
 subst() { sed -e "s/@VERSION@/$version/g" -e "s/@MAJOR@/$major/g" -e "s/@MINOR@/$minor/g" \
   -e "s/@SONAME@/$soname/g" -e "s/@SONAME_FILE@/$file/g" -e "s/@ORT_FILE@/$ort/g" "$1"; }
 subst tools/dist/f3loc.pc.in > "$out/lib/pkgconfig/f3loc.pc"

@@ -6,7 +6,11 @@ set -euo pipefail
 root=$(cd "$(dirname "$0")/.." && pwd)
 dest="$root/target/onnxruntime"
 lib="$dest/libonnxruntime.so"
-if [ -f "$lib" ]; then echo "$lib"; exit 0; fi
+# Its SONAME too, for programs linked against it (feature onnxruntime-linked).
+if [ -f "$lib" ]; then
+  [ -e "$dest/libonnxruntime.so.1" ] || ln -sf "$(basename "$(readlink "$lib")")" "$dest/libonnxruntime.so.1"
+  echo "$lib"; exit 0
+fi
 mkdir -p "$dest"
 tmp=$(mktemp -d)
 trap 'rm -rf "$tmp"' EXIT
@@ -28,4 +32,5 @@ with zipfile.ZipFile(wheel) as z:
 PY
 real=$(ls "$dest"/libonnxruntime.so.* | head -1)
 ln -sf "$(basename "$real")" "$lib"
+ln -sf "$(basename "$real")" "$dest/libonnxruntime.so.1"
 echo "$lib"

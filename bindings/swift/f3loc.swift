@@ -662,6 +662,222 @@ fileprivate struct FfiConverterData: FfiConverterRustBuffer {
 
 
 /**
+ * Told how far a DESDF build has got ([`LocalizerSettings::desdf_progress`]).
+ */
+public protocol DesdfProgressListener: AnyObject, Sendable {
+    
+    /**
+     * `done` of `total` rows of the grid's orientation planes; `done`
+     * reaches `total` at the end. Called on the library's worker threads.
+     */
+    func onProgress(done: UInt64, total: UInt64) 
+    
+}
+/**
+ * Told how far a DESDF build has got ([`LocalizerSettings::desdf_progress`]).
+ */
+open class DesdfProgressListenerImpl: DesdfProgressListener, @unchecked Sendable {
+    fileprivate let handle: UInt64
+
+    /// Used to instantiate a [FFIObject] without an actual handle, for fakes in tests, mostly.
+#if swift(>=5.8)
+    @_documentation(visibility: private)
+#endif
+    public struct NoHandle {
+        public init() {}
+    }
+
+    // TODO: We'd like this to be `private` but for Swifty reasons,
+    // we can't implement `FfiConverter` without making this `required` and we can't
+    // make it `required` without making it `public`.
+#if swift(>=5.8)
+    @_documentation(visibility: private)
+#endif
+    required public init(unsafeFromHandle handle: UInt64) {
+        self.handle = handle
+    }
+
+    // This constructor can be used to instantiate a fake object.
+    // - Parameter noHandle: Placeholder value so we can have a constructor separate from the default empty one that may be implemented for classes extending [FFIObject].
+    //
+    // - Warning:
+    //     Any object instantiated with this constructor cannot be passed to an actual Rust-backed object. Since there isn't a backing handle the FFI lower functions will crash.
+#if swift(>=5.8)
+    @_documentation(visibility: private)
+#endif
+    public init(noHandle: NoHandle) {
+        self.handle = 0
+    }
+
+#if swift(>=5.8)
+    @_documentation(visibility: private)
+#endif
+    public func uniffiCloneHandle() -> UInt64 {
+        return try! rustCall { uniffi_f3loc_fn_clone_desdfprogresslistener(self.handle, $0) }
+    }
+    // No primary constructor declared for this class.
+
+    deinit {
+        if handle == 0 {
+            // Mock objects have handle=0 don't try to free them
+            return
+        }
+
+        try! rustCall { uniffi_f3loc_fn_free_desdfprogresslistener(handle, $0) }
+    }
+
+    
+
+    
+    /**
+     * `done` of `total` rows of the grid's orientation planes; `done`
+     * reaches `total` at the end. Called on the library's worker threads.
+     */
+open func onProgress(done: UInt64, total: UInt64)  {try! rustCall() {
+        uniffiCallStatus in
+    uniffi_f3loc_fn_method_desdfprogresslistener_on_progress(
+            self.uniffiCloneHandle(),
+        FfiConverterUInt64.lower(done),
+        FfiConverterUInt64.lower(total),uniffiCallStatus
+    )
+}
+}
+    
+
+    
+}
+
+
+
+// Put the implementation in a struct so we don't pollute the top-level namespace
+fileprivate struct UniffiCallbackInterfaceDesdfProgressListener {
+
+    // Create the VTable using a series of closures.
+    // Swift automatically converts these into C callback functions.
+    //
+    // Store the vtable directly.
+    static let vtable: UniffiVTableCallbackInterfaceDesdfProgressListener = UniffiVTableCallbackInterfaceDesdfProgressListener(
+        uniffiFree: { (uniffiHandle: UInt64) -> () in
+            do {
+                try FfiConverterTypeDesdfProgressListener.handleMap.remove(handle: uniffiHandle)
+            } catch {
+                print("Uniffi callback interface DesdfProgressListener: handle missing in uniffiFree")
+            }
+        },
+        uniffiClone: { (uniffiHandle: UInt64) -> UInt64 in
+            do {
+                return try FfiConverterTypeDesdfProgressListener.handleMap.clone(handle: uniffiHandle)
+            } catch {
+                fatalError("Uniffi callback interface DesdfProgressListener: handle missing in uniffiClone")
+            }
+        },
+        onProgress: { (
+            uniffiHandle: UInt64,
+            done: UInt64,
+            total: UInt64,
+            uniffiOutReturn: UnsafeMutableRawPointer,
+            uniffiCallStatus: UnsafeMutablePointer<RustCallStatus>
+        ) in
+
+            let makeCall: @Sendable () throws -> () = {
+                () throws -> () in
+                guard let uniffiObj = try? FfiConverterTypeDesdfProgressListener.handleMap.get(handle: uniffiHandle) else {
+                    throw UniffiInternalError.unexpectedStaleHandle
+                }
+                return uniffiObj.onProgress(
+                     done: try FfiConverterUInt64.lift(done),
+                     total: try FfiConverterUInt64.lift(total)
+                )
+            }
+
+            
+            let writeReturn = { () }
+            uniffiTraitInterfaceCall(
+                callStatus: uniffiCallStatus,
+                makeCall: makeCall,
+                writeReturn: writeReturn
+            )
+        }
+    )
+
+    // Rust stores this pointer for future callback invocations, so it must live
+    // for the process lifetime (not just for the init function call).
+    //
+    // `nonisolated(unsafe)` is needed under Swift 6 strict concurrency.
+    // This is safe because the pointee is initialized once during static init
+    // and never mutated by either side of the FFI.  Its fields are C function pointers.
+    nonisolated(unsafe) static let vtablePtr: UnsafePointer<UniffiVTableCallbackInterfaceDesdfProgressListener> = {
+        let ptr = UnsafeMutablePointer<UniffiVTableCallbackInterfaceDesdfProgressListener>.allocate(capacity: 1)
+        ptr.initialize(to: vtable)
+        return UnsafePointer(ptr)
+    }()
+}
+
+private func uniffiCallbackInitDesdfProgressListener() {
+    uniffi_f3loc_fn_init_callback_vtable_desdfprogresslistener(UniffiCallbackInterfaceDesdfProgressListener.vtablePtr)
+}
+
+#if swift(>=5.8)
+@_documentation(visibility: private)
+#endif
+public struct FfiConverterTypeDesdfProgressListener: FfiConverter {
+    fileprivate static let handleMap = UniffiHandleMap<DesdfProgressListener>()
+
+    typealias FfiType = UInt64
+    typealias SwiftType = DesdfProgressListener
+
+    public static func lift(_ handle: UInt64) throws -> DesdfProgressListener {
+        if ((handle & 1) == 0) {
+            // Rust-generated handle, construct a new class that uses the handle to implement the
+            // interface
+            return DesdfProgressListenerImpl(unsafeFromHandle: handle)
+        } else {
+            // Swift-generated handle, get the object from the handle map
+            return try handleMap.remove(handle: handle)
+        }
+    }
+
+    public static func lower(_ value: DesdfProgressListener) -> UInt64 {
+         if let rustImpl = value as? DesdfProgressListenerImpl {
+             // Rust-implemented object.  Clone the handle and return it
+            return rustImpl.uniffiCloneHandle()
+         } else {
+            // Swift object, generate a new vtable handle and return that.
+            return handleMap.insert(obj: value)
+         }
+    }
+
+    public static func read(from buf: inout (data: Data, offset: Data.Index)) throws -> DesdfProgressListener {
+        let handle: UInt64 = try readInt(&buf)
+        return try lift(handle)
+    }
+
+    public static func write(_ value: DesdfProgressListener, into buf: inout [UInt8]) {
+        writeInt(&buf, lower(value))
+    }
+}
+
+
+#if swift(>=5.8)
+@_documentation(visibility: private)
+#endif
+public func FfiConverterTypeDesdfProgressListener_lift(_ handle: UInt64) throws -> DesdfProgressListener {
+    return try FfiConverterTypeDesdfProgressListener.lift(handle)
+}
+
+#if swift(>=5.8)
+@_documentation(visibility: private)
+#endif
+@Sendable public func FfiConverterTypeDesdfProgressListener_lower(_ value: DesdfProgressListener) -> UInt64 {
+    return FfiConverterTypeDesdfProgressListener.lower(value)
+}
+
+
+
+
+
+
+/**
  * Localizes a camera on a floorplan. Thread-safe: one thread pushes frames,
  * any thread reads the estimate.
  */
@@ -1925,7 +2141,7 @@ public func FfiConverterTypeCandidate_lift(_ buf: RustBuffer) throws -> Candidat
 /**
  * Settings of a localizer.
  */
-public struct LocalizerSettings: Equatable, Hashable {
+public struct LocalizerSettings {
     /**
      * The mono model: a directory with `mono.json`, or its manifest; `None`:
      * the default models (`F3LOC_MODEL_DIR`, else `models/` beside the
@@ -1946,6 +2162,18 @@ public struct LocalizerSettings: Equatable, Hashable {
      * A DESDF cache file.
      */
     public var desdfCachePath: String?
+    /**
+     * A directory to cache DESDFs in (created when missing), one file per
+     * floorplan named by its checksum: Android's `Context.cacheDir`, iOS's
+     * `Caches`. `desdf_cache_path`, when set, wins.
+     */
+    public var desdfCacheDir: String?
+    /**
+     * Told how far the DESDF build has got while the localizer is made (a
+     * 75 × 81 m plan takes seconds the first time; nothing when it comes
+     * from the cache), on the library's worker threads.
+     */
+    public var desdfProgress: DesdfProgressListener?
     /**
      * Threads of the network (≥ 1).
      */
@@ -2004,6 +2232,16 @@ public struct LocalizerSettings: Equatable, Hashable {
          * A DESDF cache file.
          */desdfCachePath: String?, 
         /**
+         * A directory to cache DESDFs in (created when missing), one file per
+         * floorplan named by its checksum: Android's `Context.cacheDir`, iOS's
+         * `Caches`. `desdf_cache_path`, when set, wins.
+         */desdfCacheDir: String?, 
+        /**
+         * Told how far the DESDF build has got while the localizer is made (a
+         * 75 × 81 m plan takes seconds the first time; nothing when it comes
+         * from the cache), on the library's worker threads.
+         */desdfProgress: DesdfProgressListener?, 
+        /**
          * Threads of the network (≥ 1).
          */threads: UInt32, 
         /**
@@ -2035,6 +2273,8 @@ public struct LocalizerSettings: Equatable, Hashable {
         self.multiViewPath = multiViewPath
         self.onnxruntimePath = onnxruntimePath
         self.desdfCachePath = desdfCachePath
+        self.desdfCacheDir = desdfCacheDir
+        self.desdfProgress = desdfProgress
         self.threads = threads
         self.keyframeDistanceM = keyframeDistanceM
         self.keyframeRotationRad = keyframeRotationRad
@@ -2066,6 +2306,8 @@ public struct FfiConverterTypeLocalizerSettings: FfiConverterRustBuffer {
                 multiViewPath: FfiConverterOptionString.read(from: &buf), 
                 onnxruntimePath: FfiConverterOptionString.read(from: &buf), 
                 desdfCachePath: FfiConverterOptionString.read(from: &buf), 
+                desdfCacheDir: FfiConverterOptionString.read(from: &buf), 
+                desdfProgress: FfiConverterOptionTypeDesdfProgressListener.read(from: &buf), 
                 threads: FfiConverterUInt32.read(from: &buf), 
                 keyframeDistanceM: FfiConverterDouble.read(from: &buf), 
                 keyframeRotationRad: FfiConverterDouble.read(from: &buf), 
@@ -2083,6 +2325,8 @@ public struct FfiConverterTypeLocalizerSettings: FfiConverterRustBuffer {
         FfiConverterOptionString.write(value.multiViewPath, into: &buf)
         FfiConverterOptionString.write(value.onnxruntimePath, into: &buf)
         FfiConverterOptionString.write(value.desdfCachePath, into: &buf)
+        FfiConverterOptionString.write(value.desdfCacheDir, into: &buf)
+        FfiConverterOptionTypeDesdfProgressListener.write(value.desdfProgress, into: &buf)
         FfiConverterUInt32.write(value.threads, into: &buf)
         FfiConverterDouble.write(value.keyframeDistanceM, into: &buf)
         FfiConverterDouble.write(value.keyframeRotationRad, into: &buf)
@@ -3504,6 +3748,30 @@ fileprivate struct FfiConverterOptionData: FfiConverterRustBuffer {
 #if swift(>=5.8)
 @_documentation(visibility: private)
 #endif
+fileprivate struct FfiConverterOptionTypeDesdfProgressListener: FfiConverterRustBuffer {
+    typealias SwiftType = DesdfProgressListener?
+
+    public static func write(_ value: SwiftType, into buf: inout [UInt8]) {
+        guard let value = value else {
+            writeInt(&buf, Int8(0))
+            return
+        }
+        writeInt(&buf, Int8(1))
+        FfiConverterTypeDesdfProgressListener.write(value, into: &buf)
+    }
+
+    public static func read(from buf: inout (data: Data, offset: Data.Index)) throws -> SwiftType {
+        switch try readInt(&buf) as Int8 {
+        case 0: return nil
+        case 1: return try FfiConverterTypeDesdfProgressListener.read(from: &buf)
+        default: throw UniffiInternalError.unexpectedOptionalTag
+        }
+    }
+}
+
+#if swift(>=5.8)
+@_documentation(visibility: private)
+#endif
 fileprivate struct FfiConverterOptionTypeLocalizerListener: FfiConverterRustBuffer {
     typealias SwiftType = LocalizerListener?
 
@@ -3804,6 +4072,9 @@ private let initializationResult: InitializationResult = {
     if (uniffi_f3loc_checksum_func_tracker_to_map() != 47616) {
         return InitializationResult.apiChecksumMismatch
     }
+    if (uniffi_f3loc_checksum_method_desdfprogresslistener_on_progress() != 20255) {
+        return InitializationResult.apiChecksumMismatch
+    }
     if (uniffi_f3loc_checksum_method_floorplanlocalizer_apply_fix() != 64080) {
         return InitializationResult.apiChecksumMismatch
     }
@@ -3856,6 +4127,7 @@ private let initializationResult: InitializationResult = {
         return InitializationResult.apiChecksumMismatch
     }
 
+    uniffiCallbackInitDesdfProgressListener()
     uniffiCallbackInitLocalizerListener()
     uniffiCallbackInitLogListener()
     return InitializationResult.ok

@@ -243,6 +243,13 @@ typedef void (*UniffiForeignFutureCompleteVoid)(uint64_t, UniffiForeignFutureRes
     );
 
 #endif
+#ifndef UNIFFI_FFIDEF_CALLBACK_INTERFACE_DESDF_PROGRESS_LISTENER_METHOD0
+#define UNIFFI_FFIDEF_CALLBACK_INTERFACE_DESDF_PROGRESS_LISTENER_METHOD0
+typedef void (*UniffiCallbackInterfaceDesdfProgressListenerMethod0)(uint64_t, uint64_t, uint64_t, void* _Nonnull, 
+        RustCallStatus *_Nonnull uniffiCallStatus
+    );
+
+#endif
 #ifndef UNIFFI_FFIDEF_CALLBACK_INTERFACE_LOCALIZER_LISTENER_METHOD0
 #define UNIFFI_FFIDEF_CALLBACK_INTERFACE_LOCALIZER_LISTENER_METHOD0
 typedef void (*UniffiCallbackInterfaceLocalizerListenerMethod0)(uint64_t, RustBuffer, void* _Nonnull, 
@@ -264,6 +271,15 @@ typedef void (*UniffiCallbackInterfaceLogListenerMethod0)(uint64_t, uint32_t, Ru
     );
 
 #endif
+#ifndef UNIFFI_FFIDEF_V_TABLE_CALLBACK_INTERFACE_DESDF_PROGRESS_LISTENER
+#define UNIFFI_FFIDEF_V_TABLE_CALLBACK_INTERFACE_DESDF_PROGRESS_LISTENER
+typedef struct UniffiVTableCallbackInterfaceDesdfProgressListener {
+    UniffiCallbackInterfaceFree _Nonnull uniffiFree;
+    UniffiCallbackInterfaceClone _Nonnull uniffiClone;
+    UniffiCallbackInterfaceDesdfProgressListenerMethod0 _Nonnull onProgress;
+} UniffiVTableCallbackInterfaceDesdfProgressListener;
+
+#endif
 #ifndef UNIFFI_FFIDEF_V_TABLE_CALLBACK_INTERFACE_LOCALIZER_LISTENER
 #define UNIFFI_FFIDEF_V_TABLE_CALLBACK_INTERFACE_LOCALIZER_LISTENER
 typedef struct UniffiVTableCallbackInterfaceLocalizerListener {
@@ -282,6 +298,26 @@ typedef struct UniffiVTableCallbackInterfaceLogListener {
     UniffiCallbackInterfaceLogListenerMethod0 _Nonnull onLog;
 } UniffiVTableCallbackInterfaceLogListener;
 
+#endif
+#ifndef UNIFFI_FFIDEF_UNIFFI_F3LOC_FN_CLONE_DESDFPROGRESSLISTENER
+#define UNIFFI_FFIDEF_UNIFFI_F3LOC_FN_CLONE_DESDFPROGRESSLISTENER
+uint64_t uniffi_f3loc_fn_clone_desdfprogresslistener(uint64_t handle, RustCallStatus *_Nonnull out_status
+);
+#endif
+#ifndef UNIFFI_FFIDEF_UNIFFI_F3LOC_FN_FREE_DESDFPROGRESSLISTENER
+#define UNIFFI_FFIDEF_UNIFFI_F3LOC_FN_FREE_DESDFPROGRESSLISTENER
+void uniffi_f3loc_fn_free_desdfprogresslistener(uint64_t handle, RustCallStatus *_Nonnull out_status
+);
+#endif
+#ifndef UNIFFI_FFIDEF_UNIFFI_F3LOC_FN_INIT_CALLBACK_VTABLE_DESDFPROGRESSLISTENER
+#define UNIFFI_FFIDEF_UNIFFI_F3LOC_FN_INIT_CALLBACK_VTABLE_DESDFPROGRESSLISTENER
+void uniffi_f3loc_fn_init_callback_vtable_desdfprogresslistener(const UniffiVTableCallbackInterfaceDesdfProgressListener* _Nonnull vtable
+);
+#endif
+#ifndef UNIFFI_FFIDEF_UNIFFI_F3LOC_FN_METHOD_DESDFPROGRESSLISTENER_ON_PROGRESS
+#define UNIFFI_FFIDEF_UNIFFI_F3LOC_FN_METHOD_DESDFPROGRESSLISTENER_ON_PROGRESS
+void uniffi_f3loc_fn_method_desdfprogresslistener_on_progress(uint64_t ptr, uint64_t done, uint64_t total, RustCallStatus *_Nonnull out_status
+);
 #endif
 #ifndef UNIFFI_FFIDEF_UNIFFI_F3LOC_FN_CLONE_FLOORPLANLOCALIZER
 #define UNIFFI_FFIDEF_UNIFFI_F3LOC_FN_CLONE_FLOORPLANLOCALIZER
@@ -743,6 +779,12 @@ uint16_t uniffi_f3loc_checksum_func_tracker_pose_from_matrix(void
 #ifndef UNIFFI_FFIDEF_UNIFFI_F3LOC_CHECKSUM_FUNC_TRACKER_TO_MAP
 #define UNIFFI_FFIDEF_UNIFFI_F3LOC_CHECKSUM_FUNC_TRACKER_TO_MAP
 uint16_t uniffi_f3loc_checksum_func_tracker_to_map(void
+    
+);
+#endif
+#ifndef UNIFFI_FFIDEF_UNIFFI_F3LOC_CHECKSUM_METHOD_DESDFPROGRESSLISTENER_ON_PROGRESS
+#define UNIFFI_FFIDEF_UNIFFI_F3LOC_CHECKSUM_METHOD_DESDFPROGRESSLISTENER_ON_PROGRESS
+uint16_t uniffi_f3loc_checksum_method_desdfprogresslistener_on_progress(void
     
 );
 #endif

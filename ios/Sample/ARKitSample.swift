@@ -11,9 +11,14 @@ final class FloorplanSession: NSObject, ARSessionDelegate, LocalizerListener {
     private let localizer: FloorplanLocalizer
     private var recorder: SessionRecorder?
 
-    init(mapYaml: String) throws {
+    /// Builds the localizer (call it off the main thread: the first open of a
+    /// large plan builds its DESDF for seconds; `progress` hears how far).
+    init(mapYaml: String, progress: DesdfProgressListener? = nil) throws {
         var settings = defaultSettings()
         settings.modelPath = Bundle.module.path(forResource: "mono", ofType: "json")
+        settings.desdfCacheDir = FileManager.default.urls(for: .cachesDirectory, in: .userDomainMask)
+            .first?.appendingPathComponent("f3loc").path
+        settings.desdfProgress = progress
         localizer = try FloorplanLocalizer(mapYaml: mapYaml, settings: settings)
         super.init()
         localizer.setListener(listener: ListenerOnQueue(self, queue: .main))

@@ -1,7 +1,10 @@
 /* Localizes a recorded session through the C API (include/f3loc.h) and checks
  * the error paths. Usage: localize MAP_YAML FRAMES_FILE [CREATE_DESTROY_LOOPS]
  * Exit status 0 when the last 10 frames are within 1 m of the ground truth. */
+#define _DEFAULT_SOURCE /* mkdtemp, opendir under -std=c99 */
+#include <dirent.h>
 #include <math.h>
+#include <unistd.h>
 #include <stdio.h>
 #include <string.h>
 
@@ -99,6 +102,39 @@ static void compose(F3locTrackerPose *p, const double t[3], const double q[4]) {
   r[3] = a[3] * q[3] - a[0] * q[0] - a[1] * q[1] - a[2] * q[2];
   for (int j = 0; j < 3; j++) p->position[j] += v[j];
   memcpy(p->rotation, r, sizeof r);
+}
+
+/* What the DESDF progress callback saw (called from worker threads, so the
+ * counters are updated atomically). */
+struct progress_seen {
+  int calls;
+  uint64_t done_max;
+  uint64_t total;
+};
+
+static void on_progress(uint64_t done, uint64_t total, void *user) {
+  struct progress_seen *p = (struct progress_seen *)user;
+  __atomic_fetch_add(&p->calls, 1, __ATOMIC_RELAXED);
+  __atomic_store_n(&p->total, total, __ATOMIC_RELAXED);
+  uint64_t cur = __atomic_load_n(&p->done_max, __ATOMIC_RELAXED);
+  while (done > cur && !__atomic_compare_exchange_n(&p->done_max, &cur, done, 0, __ATOMIC_RELAXED, __ATOMIC_RELAXED)) {
+  }
+}
+
+/* Removes the files in `dir`, then `dir`. */
+static void remove_dir(const char *dir) {
+  char path[512];
+  DIR *d = opendir(dir);
+  struct dirent *e;
+  while (d && (e = readdir(d)) != NULL) {
+    if (e->d_name[0] == '.')
+      continue;
+    snprintf(path, sizeof path, "%s/%s", dir, e->d_name);
+    unlink(path);
+  }
+  if (d)
+    closedir(d);
+  rmdir(dir);
 }
 
 int main(int argc, char **argv) {
@@ -299,6 +335,33 @@ int main(int argc, char **argv) {
     s = f3loc_localizer_push_rays(scans, 0.0, rays, 11, 0, 0, 0, &est);
     CHECK(s == F3LOC_STATUS_OK && est.keyframe, "scan: %s", f3loc_localizer_last_error(scans));
     f3loc_localizer_destroy(scans);
+  }
+  /* A DESDF cache directory and the build's progress: the first localizer
+   * builds (the callback climbs to its total) and writes the cache there, the
+   * second loads it (no callback). */
+  {
+    char dir[] = "/tmp/f3loc-desdf-XXXXXX";
+    struct progress_seen seen = {0, 0, 0};
+    F3locLocalizer *a = NULL, *b = NULL;
+    CHECK(mkdtemp(dir) != NULL, "mkdtemp");
+    bad_config = config;
+    bad_config.scans_only = 1;
+    bad_config.desdf_cache_path = NULL;
+    bad_config.desdf_cache_dir = dir;
+    bad_config.desdf_progress = on_progress;
+    bad_config.desdf_progress_user = &seen;
+    s = f3loc_localizer_create(argv[1], &bad_config, &a);
+    CHECK(s == F3LOC_STATUS_OK && a != NULL, "create with a cache dir: %s", f3loc_last_error());
+    CHECK(seen.calls >= 2 && seen.total > 0 && seen.done_max == seen.total,
+          "progress: %d calls, %llu of %llu", seen.calls, (unsigned long long)seen.done_max,
+          (unsigned long long)seen.total);
+    seen.calls = 0;
+    s = f3loc_localizer_create(argv[1], &bad_config, &b);
+    CHECK(s == F3LOC_STATUS_OK && b != NULL, "create from the cache dir: %s", f3loc_last_error());
+    CHECK(seen.calls == 0, "the cached DESDF was rebuilt (%d progress calls)", seen.calls);
+    f3loc_localizer_destroy(a);
+    f3loc_localizer_destroy(b);
+    remove_dir(dir);
   }
   f3loc_localizer_destroy(loc);
   f3loc_localizer_destroy(NULL);

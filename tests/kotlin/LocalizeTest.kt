@@ -59,6 +59,16 @@ class OnExecutor(val thread: () -> Thread?) : LocalizerListener {
     override fun onStateChanged(state: LocalizationState, reason: LocalizationReason, hint: String) = count()
 }
 
+class ProgressSeen : DesdfProgressListener {
+    val calls = AtomicInteger(0)
+    @Volatile var done = 0UL
+    @Volatile var total = 0UL
+    override fun onProgress(done: ULong, total: ULong) {
+        calls.incrementAndGet()
+        synchronized(this) { if (done > this.done) this.done = done; this.total = total }
+    }
+}
+
 class LogCounter : LogListener {
     val lines = AtomicInteger(0)
     override fun onLog(level: UInt, target: String, message: String) {
@@ -201,6 +211,21 @@ fun main(args: Array<String>) {
     val scansOnly = FloorplanLocalizer(args[0], settings.copy(modelPath = "/nonexistent/models", scansOnly = true))
     check(scansOnly.pushRays(0.0, scan, 0.0, 0.0, 0.0).keyframe) { "the first scan is a keyframe" }
     scansOnly.close()
+    // A DESDF cache directory and the build's progress: the first localizer
+    // builds it (progress up to its total) and caches it, the second loads it.
+    val cacheDir = java.nio.file.Files.createTempDirectory("f3loc-desdf").toFile()
+    val seen = ProgressSeen()
+    val cached = settings.copy(modelPath = "/nonexistent/models", scansOnly = true,
+        desdfCacheDir = cacheDir.path, desdfProgress = seen)
+    FloorplanLocalizer(args[0], cached).use { }
+    check(seen.calls.get() >= 2 && seen.total > 0UL && seen.done == seen.total) {
+        "progress: ${seen.calls.get()} calls, ${seen.done} of ${seen.total}"
+    }
+    check(cacheDir.listFiles()!!.size == 1) { "no DESDF cache in $cacheDir" }
+    seen.calls.set(0)
+    FloorplanLocalizer(args[0], cached).use { }
+    check(seen.calls.get() == 0) { "the cached DESDF was rebuilt" }
+    cacheDir.deleteRecursively()
     loc.close()
     alone.close()
     at.close()

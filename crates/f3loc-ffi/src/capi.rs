@@ -300,13 +300,31 @@ pub struct F3locConfig {
     /// (`f3loc_localizer_push_rays`) only, loads no network and needs no ONNX
     /// Runtime, and refuses camera frames; 0 (the default): camera frames.
     pub scans_only: u8,
+    // Version 2 (0.1.1): the fields below. A caller compiled against version
+    // 1 gets their defaults.
+    /// A directory (UTF-8 path, created when missing) to cache DESDFs in, one
+    /// file per floorplan named by its checksum (an app's cache directory);
+    /// NULL for none. `desdf_cache_path`, when set, wins.
+    pub desdf_cache_dir: *const c_char,
+    /// Called while the DESDF is built (not when it is loaded from a cache),
+    /// from the library's worker threads during `f3loc_localizer_create*`,
+    /// with rows done and rows in all and `desdf_progress_user`; NULL for
+    /// none. It must not call back into the library.
+    pub desdf_progress: F3locProgressCallback,
+    /// Passed to `desdf_progress` as is.
+    pub desdf_progress_user: *mut std::ffi::c_void,
 }
+
+/// A DESDF build's progress: `(done, total, user)`, rows of the grid's
+/// orientation planes; `done` reaches `total` at the end.
+pub type F3locProgressCallback =
+    Option<unsafe extern "C" fn(done: u64, total: u64, user: *mut std::ffi::c_void)>;
 
 const MAGIC: u64 = 0x6633_6c6f_635f_6c7a; // "f3loc_lz"
 
-/// The size of the first version of [`F3locConfig`] (this one): a smaller
-/// `struct_size` is refused.
-const CONFIG_V1_SIZE: usize = std::mem::size_of::<F3locConfig>();
+/// The size of the first version of [`F3locConfig`] (up to `scans_only`, with
+/// its padding): a smaller `struct_size` is refused.
+const CONFIG_V1_SIZE: usize = std::mem::offset_of!(F3locConfig, desdf_cache_dir);
 
 /// An opaque localizer handle.
 pub struct F3locLocalizer {
@@ -723,6 +741,31 @@ fn config_of(d: &Settings, struct_size: usize) -> F3locConfig {
         motion_noise: d.motion_noise,
         multi_view: d.multi_view.into(),
         scans_only: d.scans_only as u8,
+        desdf_cache_dir: std::ptr::null(),
+        desdf_progress: None,
+        desdf_progress_user: std::ptr::null_mut(),
+    }
+}
+
+/// The C progress callback and its user pointer, callable from the DESDF
+/// builder's worker threads.
+struct CProgress {
+    callback: unsafe extern "C" fn(u64, u64, *mut std::ffi::c_void),
+    user: *mut std::ffi::c_void,
+}
+
+// SAFETY: the caller of `f3loc_localizer_create*` hands the callback and its
+// user pointer to the library for calls from its worker threads (the
+// `desdf_progress` contract in the header); the library only passes the
+// pointer back.
+unsafe impl Send for CProgress {}
+// SAFETY: as for Send: the pointer is never dereferenced by the library.
+unsafe impl Sync for CProgress {}
+
+impl CProgress {
+    fn report(&self, p: sdk::Progress) {
+        // SAFETY: the caller's function, called as the header documents it.
+        unsafe { (self.callback)(p.done as u64, p.total as u64, self.user) }
     }
 }
 
@@ -757,20 +800,30 @@ unsafe fn settings_of(config: *const F3locConfig) -> Result<Settings, Failure> {
             size.min(std::mem::size_of::<F3locConfig>()),
         )
     };
-    // SAFETY: the four paths are NULL or NUL-terminated (the contract).
-    let (model_path, multi_view_path, onnxruntime_path, desdf_cache_path) = unsafe {
+    // SAFETY: the five paths are NULL or NUL-terminated (the contract).
+    let (model_path, multi_view_path, onnxruntime_path, desdf_cache_path, desdf_cache_dir) = unsafe {
         (
             opt_path(c.model_path, "model_path")?,
             opt_path(c.multi_view_path, "multi_view_path")?,
             opt_path(c.onnxruntime_path, "onnxruntime_path")?,
             opt_path(c.desdf_cache_path, "desdf_cache_path")?,
+            opt_path(c.desdf_cache_dir, "desdf_cache_dir")?,
         )
     };
+    let desdf_progress = c.desdf_progress.map(|callback| {
+        let p = CProgress {
+            callback,
+            user: c.desdf_progress_user,
+        };
+        sdk::DesdfProgress::new(move |v| p.report(v))
+    });
     Ok(Settings {
         model_path,
         multi_view_path,
         onnxruntime_path,
         desdf_cache_path,
+        desdf_cache_dir,
+        desdf_progress,
         threads: c.threads,
         keyframe_distance_m: c.keyframe_distance_m,
         keyframe_rotation_rad: c.keyframe_rotation_rad,

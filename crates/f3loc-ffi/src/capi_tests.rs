@@ -164,6 +164,20 @@ fn config_struct_size_lets_old_and_new_callers_in_and_refuses_short_ones() {
     // Such a config creates a localizer (the unknown tail is ignored).
     let h = create(p).unwrap();
     destroy(h);
+    // A caller built against the first version of the header: its struct
+    // ends at `scans_only`; whatever follows in its memory is not read (here
+    // garbage where version 2 has the cache directory and the callback).
+    let mut old = vec![0xffu64; size.div_ceil(8)];
+    let p = old.as_mut_ptr().cast::<F3locConfig>();
+    // SAFETY: `old` is 8-aligned and writable for `size` bytes, more than asked.
+    let status = unsafe { f3loc_config_default(p, CONFIG_V1_SIZE) };
+    assert_eq!(status, F3locStatus::Ok);
+    // SAFETY: `old` holds `size` readable bytes; only the first
+    // CONFIG_V1_SIZE are the caller's struct.
+    let s = unsafe { settings_of(p) }.unwrap();
+    assert!(s.desdf_cache_dir.is_none() && s.desdf_progress.is_none());
+    let h = create(p).unwrap();
+    destroy(h);
     // Too small a size is refused by both calls, naming the field.
     let mut small = default_config();
     // SAFETY: `small` is writable for `size` bytes, more than asked.

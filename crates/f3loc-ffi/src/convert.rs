@@ -248,6 +248,11 @@ pub struct Settings {
     pub onnxruntime_path: Option<PathBuf>,
     /// A DESDF cache file; `None`: no cache.
     pub desdf_cache_path: Option<PathBuf>,
+    /// A directory to cache DESDFs in, one file per floorplan (an app's
+    /// cache directory); `desdf_cache_path` wins.
+    pub desdf_cache_dir: Option<PathBuf>,
+    /// Called while the DESDF is built, from worker threads.
+    pub desdf_progress: Option<sdk::DesdfProgress>,
     /// Threads of the network (0 counts as 1).
     pub threads: u32,
     /// Keyframe after this distance, metres.
@@ -279,6 +284,8 @@ impl Default for Settings {
             multi_view_path: None,
             onnxruntime_path: None,
             desdf_cache_path: None,
+            desdf_cache_dir: None,
+            desdf_progress: None,
             threads: d.runtime.intra_threads as u32,
             keyframe_distance_m: d.keyframes.min_distance_m,
             keyframe_rotation_rad: d.keyframes.min_rotation_rad,
@@ -308,6 +315,8 @@ impl Settings {
         }
         cfg.runtime.library = self.onnxruntime_path.clone();
         cfg.desdf_cache = self.desdf_cache_path.clone();
+        cfg.desdf_cache_dir = self.desdf_cache_dir.clone();
+        cfg.desdf_progress = self.desdf_progress.clone();
         cfg.runtime.intra_threads = self.threads.max(1) as usize;
         cfg.keyframes.min_distance_m = self.keyframe_distance_m;
         cfg.keyframes.min_rotation_rad = self.keyframe_rotation_rad;

@@ -82,7 +82,7 @@ fn guarded<T>(f: impl FnOnce() -> Result<T, LocalizerError>) -> Result<T, Locali
 }
 
 /// Settings of a localizer.
-#[derive(Debug, Clone, uniffi::Record)]
+#[derive(Clone, uniffi::Record)]
 pub struct LocalizerSettings {
     /// The mono model: a directory with `mono.json`, or its manifest; `None`:
     /// the default models (`F3LOC_MODEL_DIR`, else `models/` beside the
@@ -96,6 +96,14 @@ pub struct LocalizerSettings {
     pub onnxruntime_path: Option<String>,
     /// A DESDF cache file.
     pub desdf_cache_path: Option<String>,
+    /// A directory to cache DESDFs in (created when missing), one file per
+    /// floorplan named by its checksum: Android's `Context.cacheDir`, iOS's
+    /// `Caches`. `desdf_cache_path`, when set, wins.
+    pub desdf_cache_dir: Option<String>,
+    /// Told how far the DESDF build has got while the localizer is made (a
+    /// 75 × 81 m plan takes seconds the first time; nothing when it comes
+    /// from the cache), on the library's worker threads.
+    pub desdf_progress: Option<Arc<dyn DesdfProgressListener>>,
     /// Threads of the network (≥ 1).
     pub threads: u32,
     /// Keyframe after this distance, metres.
@@ -115,6 +123,28 @@ pub struct LocalizerSettings {
     /// No observation model: the localizer takes scans (`push_rays`) only,
     /// loads no network and needs no ONNX Runtime, and refuses camera frames.
     pub scans_only: bool,
+}
+
+impl std::fmt::Debug for LocalizerSettings {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("LocalizerSettings")
+            .field("model_path", &self.model_path)
+            .field("multi_view_path", &self.multi_view_path)
+            .field("desdf_cache_path", &self.desdf_cache_path)
+            .field("desdf_cache_dir", &self.desdf_cache_dir)
+            .field("desdf_progress", &self.desdf_progress.is_some())
+            .field("threads", &self.threads)
+            .field("scans_only", &self.scans_only)
+            .finish_non_exhaustive()
+    }
+}
+
+/// Told how far a DESDF build has got ([`LocalizerSettings::desdf_progress`]).
+#[uniffi::export(with_foreign)]
+pub trait DesdfProgressListener: Send + Sync {
+    /// `done` of `total` rows of the grid's orientation planes; `done`
+    /// reaches `total` at the end. Called on the library's worker threads.
+    fn on_progress(&self, done: u64, total: u64);
 }
 
 /// When the multi-view model runs (with the full observation model); see
@@ -149,6 +179,8 @@ pub fn default_settings() -> LocalizerSettings {
         multi_view_path: text(&d.multi_view_path),
         onnxruntime_path: text(&d.onnxruntime_path),
         desdf_cache_path: text(&d.desdf_cache_path),
+        desdf_cache_dir: text(&d.desdf_cache_dir),
+        desdf_progress: None,
         threads: d.threads,
         keyframe_distance_m: d.keyframe_distance_m,
         keyframe_rotation_rad: d.keyframe_rotation_rad,
@@ -169,6 +201,10 @@ impl From<LocalizerSettings> for Settings {
             multi_view_path: path(s.multi_view_path),
             onnxruntime_path: path(s.onnxruntime_path),
             desdf_cache_path: path(s.desdf_cache_path),
+            desdf_cache_dir: path(s.desdf_cache_dir),
+            desdf_progress: s.desdf_progress.map(|l| {
+                sdk::DesdfProgress::new(move |p| l.on_progress(p.done as u64, p.total as u64))
+            }),
             threads: s.threads,
             keyframe_distance_m: s.keyframe_distance_m,
             keyframe_rotation_rad: s.keyframe_rotation_rad,

@@ -59,8 +59,8 @@ pub use f3loc_core::{
     MemoryBudget, Motion2, MotionNoise, Pose2, Progress, Result, TransitionModel,
 };
 pub use localizer::{
-    CameraFrame, ImageObserver, Localizer, LocalizerConfig, Location, StateReason, TrackingState,
-    VioDelta,
+    desdf_cache_file, CameraFrame, DesdfProgress, ImageObserver, Localizer, LocalizerConfig,
+    Location, StateReason, TrackingState, VioDelta,
 };
 pub use observation::{KeyframeColumns, MultiViewPolicy, Observation, Observer};
 pub use recording::VioPose;

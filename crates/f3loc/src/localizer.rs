@@ -36,7 +36,7 @@ use std::sync::{Arc, Mutex, RwLock};
 use std::time::Instant;
 
 use crate::camera::{ImageView, Intrinsics};
-use crate::desdf::{Desdf, DesdfParams};
+use crate::desdf::{Desdf, DesdfParams, Progress};
 use crate::error::{Error, Result};
 use nalgebra::{Isometry3, Quaternion, Translation3, UnitQuaternion, Vector3};
 
@@ -132,6 +132,16 @@ pub struct LocalizerConfig {
     pub desdf: DesdfParams,
     /// Where to cache the DESDF (built and written when missing or stale).
     pub desdf_cache: Option<PathBuf>,
+    /// A directory to cache DESDFs in, one file per floorplan
+    /// ([`desdf_cache_file`]: named by the floorplan's checksum), for an app
+    /// that opens several plans (Android's `Context.cacheDir`, iOS's
+    /// `Caches`); created when missing. `desdf_cache`, when set, wins.
+    pub desdf_cache_dir: Option<PathBuf>,
+    /// Called while the DESDF is built (not when it comes from the cache),
+    /// from the builder's worker threads: a 75 × 81 m plan takes seconds the
+    /// first time. Not part of the JSON form.
+    #[serde(skip)]
+    pub desdf_progress: Option<DesdfProgress>,
     /// The histogram filter.
     pub filter: FilterConfig,
     /// Cells nearer a wall than this cannot hold the camera, metres.
@@ -166,6 +176,8 @@ impl Default for LocalizerConfig {
             runtime: RuntimeOptions::default(),
             desdf: DesdfParams::default(),
             desdf_cache: None,
+            desdf_cache_dir: None,
+            desdf_progress: None,
             filter: FilterConfig {
                 lambda: DEFAULT_LAMBDA,
                 transition: TransitionModel::Exact(DEFAULT_MOTION_NOISE),
@@ -180,6 +192,44 @@ impl Default for LocalizerConfig {
             scans_only: false,
         }
     }
+}
+
+/// A DESDF build's progress callback ([`LocalizerConfig::desdf_progress`]):
+/// called with rows done and rows in all, from worker threads, at most about
+/// a hundred times a build.
+#[derive(Clone)]
+pub struct DesdfProgress(Arc<dyn Fn(Progress) + Send + Sync>);
+
+impl DesdfProgress {
+    /// Wraps `f`.
+    pub fn new(f: impl Fn(Progress) + Send + Sync + 'static) -> DesdfProgress {
+        DesdfProgress(Arc::new(f))
+    }
+
+    fn callback(&self) -> &(dyn Fn(Progress) + Sync) {
+        &*self.0
+    }
+}
+
+impl std::fmt::Debug for DesdfProgress {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str("DesdfProgress(..)")
+    }
+}
+
+impl PartialEq for DesdfProgress {
+    /// The same callback.
+    fn eq(&self, other: &Self) -> bool {
+        Arc::ptr_eq(&self.0, &other.0)
+    }
+}
+
+/// The DESDF cache file of `map` in the directory `dir`
+/// (`f3loc-desdf-<checksum>.bin`, the floorplan's CRC-32 in hex, doors
+/// included): what [`LocalizerConfig::desdf_cache_dir`] uses. A cache built
+/// with other DESDF parameters is rebuilt and rewritten in place.
+pub fn desdf_cache_file(dir: &Path, map: &Floorplan) -> PathBuf {
+    dir.join(format!("f3loc-desdf-{:08x}.bin", map.checksum()))
 }
 
 /// λ of the localizer's likelihood, metres: sharper than the reference's 40
@@ -916,9 +966,18 @@ impl Localizer {
     pub fn new(map: Arc<Floorplan>, config: LocalizerConfig) -> Result<Localizer> {
         check_floorplan(&map)?;
         let budget = MemoryBudget::default();
-        let desdf = match &config.desdf_cache {
-            Some(p) => Desdf::load_or_build(&map, &config.desdf, &budget, p, None)?.0,
-            None => Desdf::build(&map, &config.desdf, &budget, None)?,
+        let progress = config.desdf_progress.as_ref().map(|p| p.callback());
+        let cache = match (&config.desdf_cache, &config.desdf_cache_dir) {
+            (Some(file), _) => Some(file.clone()),
+            (None, Some(dir)) => {
+                std::fs::create_dir_all(dir).map_err(|e| Error::io(dir, e))?;
+                Some(desdf_cache_file(dir, &map))
+            }
+            (None, None) => None,
+        };
+        let desdf = match &cache {
+            Some(p) => Desdf::load_or_build(&map, &config.desdf, &budget, p, progress)?.0,
+            None => Desdf::build(&map, &config.desdf, &budget, progress)?,
         };
         Localizer::with_desdf(map, Arc::new(desdf), config)
     }

@@ -8,7 +8,8 @@
 //! model is validated when loaded: a missing file, an input of another shape or
 //! a missing output is an [`Error::Model`] saying what was expected.
 //!
-//! ONNX Runtime is loaded at run time (`ort`'s `load-dynamic`):
+//! ONNX Runtime is loaded at run time (feature `onnxruntime-dynamic`, the
+//! default; `ort`'s `load-dynamic`):
 //! from [`RuntimeOptions::library`] (a path, or a bare name such as
 //! `libonnxruntime.so` for the dynamic loader: on Android after
 //! `System.loadLibrary("onnxruntime")`), else `ORT_DYLIB_PATH`, else beside
@@ -18,6 +19,18 @@
 //! by its SONAME `libonnxruntime.so.1`) for the dynamic loader: a library
 //! the process already loaded, or one on the loader's search path. A failed
 //! load can be retried with another path.
+//!
+//! With the feature `onnxruntime-linked` instead (`--no-default-features`),
+//! ONNX Runtime is linked when the app is built — statically, as an iOS App
+//! Store build needs (`ORT_IOS_XCFWK_PATH` names the xcframework, or
+//! `ORT_LIB_PATH` a directory with `libonnxruntime.a`), or against a shared
+//! library (`ORT_LIB_PATH` and `ORT_PREFER_DYNAMIC_LINK=1`); nothing is
+//! looked up at run time and [`RuntimeOptions::library`] is not used.
+
+#[cfg(all(feature = "onnxruntime-dynamic", feature = "onnxruntime-linked"))]
+compile_error!("the features `onnxruntime-dynamic` (the default) and `onnxruntime-linked` exclude each other: build with `--no-default-features --features onnxruntime-linked`");
+#[cfg(not(any(feature = "onnxruntime-dynamic", feature = "onnxruntime-linked")))]
+compile_error!("f3loc needs ONNX Runtime one way: the feature `onnxruntime-dynamic` (the default: loaded at run time) or `onnxruntime-linked` (linked when built)");
 
 #[cfg(unix)]
 use std::os::unix::ffi::OsStrExt;
@@ -403,6 +416,7 @@ impl Default for RuntimeOptions {
 
 /// The file name of ONNX Runtime's shared library on this platform
 /// (`libonnxruntime.so`, `libonnxruntime.dylib`, `onnxruntime.dll`).
+#[cfg(feature = "onnxruntime-dynamic")]
 fn runtime_file_name() -> String {
     format!(
         "{}onnxruntime{}",
@@ -414,6 +428,7 @@ fn runtime_file_name() -> String {
 /// Whether `p` is a bare library name (`libonnxruntime.so`): handed to the
 /// dynamic loader as it is, which finds it among the libraries already loaded
 /// (Android's `System.loadLibrary("onnxruntime")`) or on its search path.
+#[cfg(feature = "onnxruntime-dynamic")]
 fn is_bare_name(p: &Path) -> bool {
     p.components().count() == 1 && !p.as_os_str().is_empty()
 }
@@ -453,6 +468,7 @@ pub(crate) fn own_directory() -> Option<PathBuf> {
 /// two directories up (a cargo build: `target/onnxruntime/`); last, the bare
 /// name for the dynamic loader. Nothing of the machine the library was built
 /// on is compiled in.
+#[cfg(feature = "onnxruntime-dynamic")]
 fn runtime_candidates(explicit: Option<&Path>) -> Vec<PathBuf> {
     if let Some(p) = explicit {
         return vec![p.to_path_buf()];
@@ -486,6 +502,7 @@ fn runtime_candidates(explicit: Option<&Path>) -> Vec<PathBuf> {
 
 /// The runtime once loaded (loading succeeds once per process; a failure is
 /// not kept, so a later call with the right path succeeds).
+#[cfg(feature = "onnxruntime-dynamic")]
 static ENVIRONMENT: Mutex<Option<(ort::environment::Environment, PathBuf)>> = Mutex::new(None);
 
 /// The process's ONNX Runtime environment, loading the library on first use
@@ -493,6 +510,7 @@ static ENVIRONMENT: Mutex<Option<(ort::environment::Environment, PathBuf)>> = Mu
 /// once stays for the process: a later call naming another path gets the
 /// loaded one (and a log line saying so). A failed load is not remembered:
 /// a wrong path, then the right one, loads the right one.
+#[cfg(feature = "onnxruntime-dynamic")]
 pub fn runtime(options: &RuntimeOptions) -> Result<ort::environment::Environment> {
     let mut slot = ENVIRONMENT.lock().unwrap_or_else(|e| e.into_inner());
     if let Some((env, loaded)) = slot.as_ref() {
@@ -536,12 +554,40 @@ pub fn runtime(options: &RuntimeOptions) -> Result<ort::environment::Environment
 }
 
 /// Loads the library at `path` (a path or a bare name) and makes the environment.
+#[cfg(feature = "onnxruntime-dynamic")]
 fn load_runtime(path: &Path) -> std::result::Result<ort::environment::Environment, String> {
     ort::init_from(path)
         .map_err(|e| e.to_string())?
         .with_name("f3loc")
         .build()
         .map_err(|e| e.to_string())
+}
+
+/// The process's ONNX Runtime environment, linked into the app when it was
+/// built (feature `onnxruntime-linked`): made on first use and shared.
+/// [`RuntimeOptions::library`] is not used (a log line says so when set).
+#[cfg(feature = "onnxruntime-linked")]
+pub fn runtime(options: &RuntimeOptions) -> Result<ort::environment::Environment> {
+    static ENVIRONMENT: Mutex<Option<ort::environment::Environment>> = Mutex::new(None);
+    let mut slot = ENVIRONMENT.lock().unwrap_or_else(|e| e.into_inner());
+    if let Some(p) = &options.library {
+        log::warn!(
+            "ONNX Runtime is linked into this build (feature onnxruntime-linked); {} is not loaded",
+            p.display()
+        );
+    }
+    if let Some(env) = slot.as_ref() {
+        return Ok(env.clone());
+    }
+    let env = ort::init().with_name("f3loc").build().map_err(|e| {
+        Error::model(
+            "onnxruntime (linked)",
+            format!("the linked ONNX Runtime did not start: {e}"),
+        )
+    })?;
+    log::info!("ONNX Runtime linked at build time");
+    *slot = Some(env.clone());
+    Ok(env)
 }
 
 /// A monocular model held in memory: its manifest's JSON text and its ONNX

@@ -708,6 +708,9 @@ internal open class UniffiForeignFutureResultVoid(
 internal interface UniffiForeignFutureCompleteVoid : com.sun.jna.Callback {
     fun callback(`callbackData`: Long,`result`: UniffiForeignFutureResultVoid.UniffiByValue,)
 }
+internal interface UniffiCallbackInterfaceDesdfProgressListenerMethod0 : com.sun.jna.Callback {
+    fun callback(`uniffiHandle`: Long,`done`: Long,`total`: Long,`uniffiOutReturn`: Pointer,uniffiCallStatus: UniffiRustCallStatus,)
+}
 internal interface UniffiCallbackInterfaceLocalizerListenerMethod0 : com.sun.jna.Callback {
     fun callback(`uniffiHandle`: Long,`estimate`: RustBuffer.ByValue,`uniffiOutReturn`: Pointer,uniffiCallStatus: UniffiRustCallStatus,)
 }
@@ -716,6 +719,25 @@ internal interface UniffiCallbackInterfaceLocalizerListenerMethod1 : com.sun.jna
 }
 internal interface UniffiCallbackInterfaceLogListenerMethod0 : com.sun.jna.Callback {
     fun callback(`uniffiHandle`: Long,`level`: Int,`target`: RustBuffer.ByValue,`message`: RustBuffer.ByValue,`uniffiOutReturn`: Pointer,uniffiCallStatus: UniffiRustCallStatus,)
+}
+@Structure.FieldOrder("uniffiFree", "uniffiClone", "onProgress")
+internal open class UniffiVTableCallbackInterfaceDesdfProgressListener(
+    @JvmField internal var `uniffiFree`: UniffiCallbackInterfaceFree? = null,
+    @JvmField internal var `uniffiClone`: UniffiCallbackInterfaceClone? = null,
+    @JvmField internal var `onProgress`: UniffiCallbackInterfaceDesdfProgressListenerMethod0? = null,
+) : Structure() {
+    class UniffiByValue(
+        `uniffiFree`: UniffiCallbackInterfaceFree? = null,
+        `uniffiClone`: UniffiCallbackInterfaceClone? = null,
+        `onProgress`: UniffiCallbackInterfaceDesdfProgressListenerMethod0? = null,
+    ): UniffiVTableCallbackInterfaceDesdfProgressListener(`uniffiFree`,`uniffiClone`,`onProgress`,), Structure.ByValue
+
+   internal fun uniffiSetValue(other: UniffiVTableCallbackInterfaceDesdfProgressListener) {
+        `uniffiFree` = other.`uniffiFree`
+        `uniffiClone` = other.`uniffiClone`
+        `onProgress` = other.`onProgress`
+    }
+
 }
 @Structure.FieldOrder("uniffiFree", "uniffiClone", "onEstimate", "onStateChanged")
 internal open class UniffiVTableCallbackInterfaceLocalizerListener(
@@ -795,6 +817,8 @@ internal object IntegrityCheckingUniffiLib {
     ): Int
     external fun uniffi_f3loc_checksum_func_tracker_to_map(
     ): Int
+    external fun uniffi_f3loc_checksum_method_desdfprogresslistener_on_progress(
+    ): Int
     external fun uniffi_f3loc_checksum_method_floorplanlocalizer_apply_fix(
     ): Int
     external fun uniffi_f3loc_checksum_method_floorplanlocalizer_camera_handle(
@@ -846,12 +870,21 @@ internal object UniffiLib {
     init {
         Native.register(UniffiLib::class.java, findLibraryName(componentName = "f3loc"))
         uniffiEnsureInitialized()
+        uniffiCallbackInterfaceDesdfProgressListener.register(this)
         uniffiCallbackInterfaceLocalizerListener.register(this)
         uniffiCallbackInterfaceLogListener.register(this)
         
     }
 
     internal fun ensureInitialized() = Unit
+    external fun uniffi_f3loc_fn_clone_desdfprogresslistener(`handle`: Long,uniffi_out_err: Pointer, 
+    ): Long
+    external fun uniffi_f3loc_fn_free_desdfprogresslistener(`handle`: Long,uniffi_out_err: Pointer, 
+    ): Unit
+    external fun uniffi_f3loc_fn_init_callback_vtable_desdfprogresslistener(`vtable`: UniffiVTableCallbackInterfaceDesdfProgressListener,
+    ): Unit
+    external fun uniffi_f3loc_fn_method_desdfprogresslistener_on_progress(`ptr`: Long,`done`: Long,`total`: Long,uniffi_out_err: Pointer, 
+    ): Unit
     external fun uniffi_f3loc_fn_clone_floorplanlocalizer(`handle`: Long,uniffi_out_err: Pointer, 
     ): Long
     external fun uniffi_f3loc_fn_free_floorplanlocalizer(`handle`: Long,uniffi_out_err: Pointer, 
@@ -1053,6 +1086,9 @@ private fun uniffiCheckApiChecksums(lib: IntegrityCheckingUniffiLib) {
         throw RuntimeException("UniFFI API checksum mismatch: try cleaning and rebuilding your project")
     }
     if ((lib.uniffi_f3loc_checksum_func_tracker_to_map() and 0xFFFF) != 47616) {
+        throw RuntimeException("UniFFI API checksum mismatch: try cleaning and rebuilding your project")
+    }
+    if ((lib.uniffi_f3loc_checksum_method_desdfprogresslistener_on_progress() and 0xFFFF) != 20255) {
         throw RuntimeException("UniFFI API checksum mismatch: try cleaning and rebuilding your project")
     }
     if ((lib.uniffi_f3loc_checksum_method_floorplanlocalizer_apply_fix() and 0xFFFF) != 64080) {
@@ -1509,6 +1545,338 @@ public object FfiConverterByteArray: FfiConverterRustBuffer<ByteArray> {
     override fun write(value: ByteArray, buf: ByteBuffer) {
         buf.putInt(value.size)
         buf.put(value)
+    }
+}
+
+
+// This template implements a class for working with a Rust struct via a handle
+// to the live Rust struct on the other side of the FFI.
+//
+// There's some subtlety here, because we have to be careful not to operate on a Rust
+// struct after it has been dropped, and because we must expose a public API for freeing
+// theq Kotlin wrapper object in lieu of reliable finalizers. The core requirements are:
+//
+//   * Each instance holds an opaque handle to the underlying Rust struct.
+//     Method calls need to read this handle from the object's state and pass it in to
+//     the Rust FFI.
+//
+//   * When an instance is no longer needed, its handle should be passed to a
+//     special destructor function provided by the Rust FFI, which will drop the
+//     underlying Rust struct.
+//
+//   * Given an instance, calling code is expected to call the special
+//     `destroy` method in order to free it after use, either by calling it explicitly
+//     or by using a higher-level helper like the `use` method. Failing to do so risks
+//     leaking the underlying Rust struct.
+//
+//   * We can't assume that calling code will do the right thing, and must be prepared
+//     to handle Kotlin method calls executing concurrently with or even after a call to
+//     `destroy`, and to handle multiple (possibly concurrent!) calls to `destroy`.
+//
+//   * We must never allow Rust code to operate on the underlying Rust struct after
+//     the destructor has been called, and must never call the destructor more than once.
+//     Doing so may trigger memory unsafety.
+//
+//   * To mitigate many of the risks of leaking memory and use-after-free unsafety, a `Cleaner`
+//     is implemented to call the destructor when the Kotlin object becomes unreachable.
+//     This is done in a background thread. This is not a panacea, and client code should be aware that
+//      1. the thread may starve if some there are objects that have poorly performing
+//     `drop` methods or do significant work in their `drop` methods.
+//      2. the thread is shared across the whole library. This can be tuned by using `android_cleaner = true`,
+//         or `android = true` in the [`kotlin` section of the `uniffi.toml` file](https://mozilla.github.io/uniffi-rs/kotlin/configuration.html).
+//
+// If we try to implement this with mutual exclusion on access to the handle, there is the
+// possibility of a race between a method call and a concurrent call to `destroy`:
+//
+//    * Thread A starts a method call, reads the value of the handle, but is interrupted
+//      before it can pass the handle over the FFI to Rust.
+//    * Thread B calls `destroy` and frees the underlying Rust struct.
+//    * Thread A resumes, passing the already-read handle value to Rust and triggering
+//      a use-after-free.
+//
+// One possible solution would be to use a `ReadWriteLock`, with each method call taking
+// a read lock (and thus allowed to run concurrently) and the special `destroy` method
+// taking a write lock (and thus blocking on live method calls). However, we aim not to
+// generate methods with any hidden blocking semantics, and a `destroy` method that might
+// block if called incorrectly seems to meet that bar.
+//
+// So, we achieve our goals by giving each instance an associated `AtomicLong` counter to track
+// the number of in-flight method calls, and an `AtomicBoolean` flag to indicate whether `destroy`
+// has been called. These are updated according to the following rules:
+//
+//    * The initial value of the counter is 1, indicating a live object with no in-flight calls.
+//      The initial value for the flag is false.
+//
+//    * At the start of each method call, we atomically check the counter.
+//      If it is 0 then the underlying Rust struct has already been destroyed and the call is aborted.
+//      If it is nonzero them we atomically increment it by 1 and proceed with the method call.
+//
+//    * At the end of each method call, we atomically decrement and check the counter.
+//      If it has reached zero then we destroy the underlying Rust struct.
+//
+//    * When `destroy` is called, we atomically flip the flag from false to true.
+//      If the flag was already true we silently fail.
+//      Otherwise we atomically decrement and check the counter.
+//      If it has reached zero then we destroy the underlying Rust struct.
+//
+// Astute readers may observe that this all sounds very similar to the way that Rust's `Arc<T>` works,
+// and indeed it is, with the addition of a flag to guard against multiple calls to `destroy`.
+//
+// The overall effect is that the underlying Rust struct is destroyed only when `destroy` has been
+// called *and* all in-flight method calls have completed, avoiding violating any of the expectations
+// of the underlying Rust code.
+//
+// This makes a cleaner a better alternative to _not_ calling `destroy()` as
+// and when the object is finished with, but the abstraction is not perfect: if the Rust object's `drop`
+// method is slow, and/or there are many objects to cleanup, and it's on a low end Android device, then the cleaner
+// thread may be starved, and the app will leak memory.
+//
+// In this case, `destroy`ing manually may be a better solution.
+//
+// The cleaner can live side by side with the manual calling of `destroy`. In the order of responsiveness, uniffi objects
+// with Rust peers are reclaimed:
+//
+// 1. By calling the `destroy` method of the object, which calls `rustObject.free()`. If that doesn't happen:
+// 2. When the object becomes unreachable, AND the Cleaner thread gets to call `rustObject.free()`. If the thread is starved then:
+// 3. The memory is reclaimed when the process terminates.
+//
+// [1] https://stackoverflow.com/questions/24376768/can-java-finalize-an-object-when-it-is-still-in-scope/24380219
+//
+
+
+/**
+ * Told how far a DESDF build has got ([`LocalizerSettings::desdf_progress`]).
+ */
+public interface DesdfProgressListener {
+    
+    /**
+     * `done` of `total` rows of the grid's orientation planes; `done`
+     * reaches `total` at the end. Called on the library's worker threads.
+     */
+    fun `onProgress`(`done`: kotlin.ULong, `total`: kotlin.ULong)
+    
+    companion object
+}
+
+/**
+ * Told how far a DESDF build has got ([`LocalizerSettings::desdf_progress`]).
+ */
+open class DesdfProgressListenerImpl: Disposable, AutoCloseable, DesdfProgressListener
+{
+
+    @Suppress("UNUSED_PARAMETER")
+    /**
+     * @suppress
+     */
+    constructor(withHandle: UniffiWithHandle, handle: Long) {
+        this.handle = handle
+        this.cleanable = UniffiLib.CLEANER.register(this, UniffiCleanAction(handle))
+    }
+
+    /**
+     * @suppress
+     *
+     * This constructor can be used to instantiate a fake object. Only used for tests. Any
+     * attempt to actually use an object constructed this way will fail as there is no
+     * connected Rust object.
+     */
+    @Suppress("UNUSED_PARAMETER")
+    constructor(noHandle: NoHandle) {
+        this.handle = 0
+        this.cleanable = null
+    }
+
+    protected val handle: Long
+    protected val cleanable: UniffiCleaner.Cleanable?
+
+    private val wasDestroyed = AtomicBoolean(false)
+    private val callCounter = AtomicLong(1)
+
+    /**
+     * Whether the current object has been destroyed and its reference is gone in the Rust side.
+     */
+    val uniffiIsDestroyed: Boolean get() = wasDestroyed.get()
+
+    override fun destroy() {
+        // Only allow a single call to this method.
+        // TODO: maybe we should log a warning if called more than once?
+        if (this.wasDestroyed.compareAndSet(false, true)) {
+            // This decrement always matches the initial count of 1 given at creation time.
+            if (this.callCounter.decrementAndGet() == 0L) {
+                cleanable?.clean()
+            }
+        }
+    }
+
+    @Synchronized
+    override fun close() {
+        this.destroy()
+    }
+
+    internal inline fun <R> callWithHandle(block: (handle: Long) -> R): R {
+        // Check and increment the call counter, to keep the object alive.
+        // This needs a compare-and-set retry loop in case of concurrent updates.
+        do {
+            val c = this.callCounter.get()
+            if (c == 0L) {
+                throw IllegalStateException("${this.javaClass.simpleName} object has already been destroyed")
+            }
+            if (c == Long.MAX_VALUE) {
+                throw IllegalStateException("${this.javaClass.simpleName} call counter would overflow")
+            }
+        } while (! this.callCounter.compareAndSet(c, c + 1L))
+        // Now we can safely do the method call without the handle being freed concurrently.
+        try {
+            return block(this.uniffiCloneHandle())
+        } finally {
+            // This decrement always matches the increment we performed above.
+            if (this.callCounter.decrementAndGet() == 0L) {
+                cleanable?.clean()
+            }
+        }
+    }
+
+    // Use a static inner class instead of a closure so as not to accidentally
+    // capture `this` as part of the cleanable's action.
+    private class UniffiCleanAction(private val handle: Long) : Runnable {
+        override fun run() {
+            if (handle == 0.toLong()) {
+                // Fake object created with `NoHandle`, don't try to free.
+                return;
+            }
+            uniffiRustCall { status ->
+                UniffiLib.uniffi_f3loc_fn_free_desdfprogresslistener(handle, status)
+            }
+        }
+    }
+
+    /**
+     * @suppress
+     */
+    fun uniffiCloneHandle(): Long {
+        if (handle == 0.toLong()) {
+            throw InternalException("uniffiCloneHandle() called on NoHandle object");
+        }
+        return uniffiRustCall() { status ->
+            UniffiLib.uniffi_f3loc_fn_clone_desdfprogresslistener(handle, status).also {
+                // Use a reachability fence to ensure this object isn't finalized while `handle` is
+                // "in-flight" to the Rust side of things.  Otherwise, it's possible that the GC could
+                // finalize this object and free the handle before Rust can clone it.
+                java.lang.ref.Reference.reachabilityFence(this)
+            }
+        }
+    }
+
+    
+    /**
+     * `done` of `total` rows of the grid's orientation planes; `done`
+     * reaches `total` at the end. Called on the library's worker threads.
+     */override fun `onProgress`(`done`: kotlin.ULong, `total`: kotlin.ULong)
+        = 
+    callWithHandle {
+    uniffiRustCall() { _status ->
+    UniffiLib.uniffi_f3loc_fn_method_desdfprogresslistener_on_progress(
+        it,
+        
+        FfiConverterULong.lower(`done`),
+        FfiConverterULong.lower(`total`),_status)
+}
+    }
+    
+    
+
+    
+
+    
+
+
+    
+    
+    /**
+     * @suppress
+     */
+    companion object
+    
+}
+
+
+
+// Put the implementation in an object so we don't pollute the top-level namespace
+internal object uniffiCallbackInterfaceDesdfProgressListener {
+    internal object `onProgress`: UniffiCallbackInterfaceDesdfProgressListenerMethod0 {
+        override fun callback(`uniffiHandle`: Long,`done`: Long,`total`: Long,`uniffiOutReturn`: Pointer,uniffiCallStatus: UniffiRustCallStatus,) {
+            val uniffiObj = FfiConverterTypeDesdfProgressListener.handleMap.get(uniffiHandle)
+            val makeCall = { ->
+                uniffiObj.`onProgress`(
+                    FfiConverterULong.lift(`done`),
+                    FfiConverterULong.lift(`total`),
+                )
+            }
+            val writeReturn = { _: Unit -> Unit }
+            uniffiTraitInterfaceCall(uniffiCallStatus, makeCall, writeReturn)
+        }
+    }
+
+    internal object uniffiFree: UniffiCallbackInterfaceFree {
+        override fun callback(handle: Long) {
+            FfiConverterTypeDesdfProgressListener.handleMap.remove(handle)
+        }
+    }
+
+    internal object uniffiClone: UniffiCallbackInterfaceClone {
+        override fun callback(handle: Long): Long {
+            return FfiConverterTypeDesdfProgressListener.handleMap.clone(handle)
+        }
+    }
+
+    internal var vtable = UniffiVTableCallbackInterfaceDesdfProgressListener.UniffiByValue(
+        uniffiFree,
+        uniffiClone,
+        `onProgress`,
+    )
+
+    // Registers the foreign callback with the Rust side.
+    // This method is generated for each callback interface.
+    internal fun register(lib: UniffiLib) {
+        lib.uniffi_f3loc_fn_init_callback_vtable_desdfprogresslistener(vtable)
+    }
+}
+
+/**
+ * @suppress
+ */
+public object FfiConverterTypeDesdfProgressListener: FfiConverter<DesdfProgressListener, Long> {
+    internal val handleMap = UniffiHandleMap<DesdfProgressListener>()
+
+    override fun lower(value: DesdfProgressListener): Long {
+        if (value is DesdfProgressListenerImpl) {
+             // Rust-implemented object.  Clone the handle and return it
+            return value.uniffiCloneHandle()
+         } else {
+            // Kotlin object, generate a new vtable handle and return that.
+            return handleMap.insert(value)
+         }
+    }
+
+    override fun lift(value: Long): DesdfProgressListener {
+        if ((value and 1.toLong()) == 0.toLong()) {
+            // Rust-generated handle, construct a new class that uses the handle to implement the
+            // interface
+            return DesdfProgressListenerImpl(UniffiWithHandle, value)
+        } else {
+            // Kotlin-generated handle, get the object from the handle map
+            return handleMap.remove(value)
+        }
+    }
+
+    override fun read(buf: ByteBuffer): DesdfProgressListener {
+        return lift(buf.getLong())
+    }
+
+    override fun allocationSize(value: DesdfProgressListener) = 8UL
+
+    override fun write(value: DesdfProgressListener, buf: ByteBuffer) {
+        buf.putLong(lower(value))
     }
 }
 
@@ -3291,6 +3659,20 @@ data class LocalizerSettings (
     var `desdfCachePath`: kotlin.String?
     , 
     /**
+     * A directory to cache DESDFs in (created when missing), one file per
+     * floorplan named by its checksum: Android's `Context.cacheDir`, iOS's
+     * `Caches`. `desdf_cache_path`, when set, wins.
+     */
+    var `desdfCacheDir`: kotlin.String?
+    , 
+    /**
+     * Told how far the DESDF build has got while the localizer is made (a
+     * 75 × 81 m plan takes seconds the first time; nothing when it comes
+     * from the cache), on the library's worker threads.
+     */
+    var `desdfProgress`: DesdfProgressListener?
+    , 
+    /**
      * Threads of the network (≥ 1).
      */
     var `threads`: kotlin.UInt
@@ -3336,11 +3718,33 @@ data class LocalizerSettings (
      */
     var `scansOnly`: kotlin.Boolean
     
-){
+): Disposable{
     
 
     
 
+    
+    @Suppress("UNNECESSARY_SAFE_CALL") // codegen is much simpler if we unconditionally emit safe calls here
+    override fun destroy() {
+        
+    Disposable.destroy(
+        this.`modelPath`,
+        this.`multiViewPath`,
+        this.`onnxruntimePath`,
+        this.`desdfCachePath`,
+        this.`desdfCacheDir`,
+        this.`desdfProgress`,
+        this.`threads`,
+        this.`keyframeDistanceM`,
+        this.`keyframeRotationRad`,
+        this.`keyframeIntervalS`,
+        this.`doorModel`,
+        this.`doorPriorClosed`,
+        this.`motionNoise`,
+        this.`multiView`,
+        this.`scansOnly`
+    )
+    }
     
     companion object
 }
@@ -3355,6 +3759,8 @@ public object FfiConverterTypeLocalizerSettings: FfiConverterRustBuffer<Localize
             FfiConverterOptionalString.read(buf),
             FfiConverterOptionalString.read(buf),
             FfiConverterOptionalString.read(buf),
+            FfiConverterOptionalString.read(buf),
+            FfiConverterOptionalTypeDesdfProgressListener.read(buf),
             FfiConverterUInt.read(buf),
             FfiConverterDouble.read(buf),
             FfiConverterDouble.read(buf),
@@ -3372,6 +3778,8 @@ public object FfiConverterTypeLocalizerSettings: FfiConverterRustBuffer<Localize
             FfiConverterOptionalString.allocationSize(value.`multiViewPath`) +
             FfiConverterOptionalString.allocationSize(value.`onnxruntimePath`) +
             FfiConverterOptionalString.allocationSize(value.`desdfCachePath`) +
+            FfiConverterOptionalString.allocationSize(value.`desdfCacheDir`) +
+            FfiConverterOptionalTypeDesdfProgressListener.allocationSize(value.`desdfProgress`) +
             FfiConverterUInt.allocationSize(value.`threads`) +
             FfiConverterDouble.allocationSize(value.`keyframeDistanceM`) +
             FfiConverterDouble.allocationSize(value.`keyframeRotationRad`) +
@@ -3388,6 +3796,8 @@ public object FfiConverterTypeLocalizerSettings: FfiConverterRustBuffer<Localize
             FfiConverterOptionalString.write(value.`multiViewPath`, buf)
             FfiConverterOptionalString.write(value.`onnxruntimePath`, buf)
             FfiConverterOptionalString.write(value.`desdfCachePath`, buf)
+            FfiConverterOptionalString.write(value.`desdfCacheDir`, buf)
+            FfiConverterOptionalTypeDesdfProgressListener.write(value.`desdfProgress`, buf)
             FfiConverterUInt.write(value.`threads`, buf)
             FfiConverterDouble.write(value.`keyframeDistanceM`, buf)
             FfiConverterDouble.write(value.`keyframeRotationRad`, buf)
@@ -4435,6 +4845,38 @@ public object FfiConverterOptionalByteArray: FfiConverterRustBuffer<kotlin.ByteA
         } else {
             buf.put(1)
             FfiConverterByteArray.write(value, buf)
+        }
+    }
+}
+
+
+
+
+/**
+ * @suppress
+ */
+public object FfiConverterOptionalTypeDesdfProgressListener: FfiConverterRustBuffer<DesdfProgressListener?> {
+    override fun read(buf: ByteBuffer): DesdfProgressListener? {
+        if (buf.get().toInt() == 0) {
+            return null
+        }
+        return FfiConverterTypeDesdfProgressListener.read(buf)
+    }
+
+    override fun allocationSize(value: DesdfProgressListener?): ULong {
+        if (value == null) {
+            return 1UL
+        } else {
+            return 1UL + FfiConverterTypeDesdfProgressListener.allocationSize(value)
+        }
+    }
+
+    override fun write(value: DesdfProgressListener?, buf: ByteBuffer) {
+        if (value == null) {
+            buf.put(0)
+        } else {
+            buf.put(1)
+            FfiConverterTypeDesdfProgressListener.write(value, buf)
         }
     }
 }

@@ -545,6 +545,60 @@ fn bad_input_corrupt_desdf_cache_is_rebuilt_never_used() {
     }
 }
 
+/// A cache directory holds one DESDF per floorplan, named by its checksum;
+/// the progress callback sees the first build climb to its total and is not
+/// called when the second localizer loads the cache.
+#[test]
+fn desdf_cache_dir_and_progress() {
+    let dir = tempfile::tempdir().unwrap();
+    let caches = dir.path().join("caches/f3loc");
+    let calls = Arc::new(std::sync::Mutex::new(Vec::<Progress>::new()));
+    let seen = calls.clone();
+    let cfg = LocalizerConfig {
+        desdf_cache_dir: Some(caches.clone()),
+        desdf_progress: Some(DesdfProgress::new(move |p| seen.lock().unwrap().push(p))),
+        scans_only: true,
+        ..Default::default()
+    };
+    let rec = Recording::open(demo()).unwrap();
+    let map =
+        Floorplan::from_yaml(rec.floorplan_path().unwrap(), &MemoryBudget::default()).unwrap();
+    let file = desdf_cache_file(&caches, &map);
+    assert!(!file.exists());
+    let first = Localizer::new(Arc::new(map.clone()), cfg.clone()).unwrap();
+    assert!(file.is_file(), "no cache at {}", file.display());
+    let reports = std::mem::take(&mut *calls.lock().unwrap());
+    assert!(reports.len() >= 2, "{} progress calls", reports.len());
+    let total = reports[0].total;
+    assert!(reports.iter().all(|p| p.total == total && p.done <= total));
+    assert!(
+        reports.iter().any(|p| p.done == total),
+        "never reached the total"
+    );
+    let second = Localizer::new(Arc::new(map), cfg).unwrap();
+    assert!(
+        calls.lock().unwrap().is_empty(),
+        "the cached DESDF was rebuilt"
+    );
+    assert_eq!(first.desdf().geometry(), second.desdf().geometry());
+    // A cache directory that cannot be made is an I/O error naming it.
+    let blocked = dir.path().join("file");
+    std::fs::write(&blocked, b"x").unwrap();
+    let e = Localizer::from_map_file(
+        rec.floorplan_path().unwrap(),
+        LocalizerConfig {
+            desdf_cache_dir: Some(blocked.join("sub")),
+            scans_only: true,
+            ..Default::default()
+        },
+    )
+    .unwrap_err();
+    assert!(
+        matches!(e, Error::Io { .. }) && e.to_string().contains("sub"),
+        "{e}"
+    );
+}
+
 /// The same recording gives bit-identical estimates run after run and with 1
 /// or 2 filter threads (its parallel reductions sum rows in a fixed order).
 /// ONNX Runtime's own intra-op threads change the network's summation order,

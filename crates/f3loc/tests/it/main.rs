@@ -7,6 +7,8 @@
 //! Runtime (`tools/fetch-onnxruntime.sh`, or `ORT_DYLIB_PATH`).
 
 mod golden;
+#[cfg(feature = "onnxruntime-linked")]
+mod linked;
 mod localizer;
 mod observation;
 mod recording;

@@ -7,6 +7,7 @@ import com.google.ar.core.Frame
 import com.google.ar.core.Pose
 import com.google.ar.core.Session
 import org.f3loc.CameraPath
+import uniffi.f3loc.DesdfProgressListener
 import uniffi.f3loc.FloorplanLocalizer
 import uniffi.f3loc.LocalizationReason
 import uniffi.f3loc.LocalizationState
@@ -48,7 +49,14 @@ class MainActivity : Activity() {
             val imageName = yaml.lines().first { it.startsWith("image:") }.substringAfter(":").trim()
             val loc = FloorplanLocalizer.fromBytes(
                 yaml, assets.open(imageName).use { it.readBytes() }, null,
-                defaultSettings().copy(desdfCachePath = File(cacheDir, "floor.desdf").path),
+                defaultSettings().copy(
+                    desdfCacheDir = File(cacheDir, "f3loc").path,
+                    desdfProgress = object : DesdfProgressListener {
+                        override fun onProgress(done: ULong, total: ULong) {
+                            if (done == total) Log.i("f3loc", "floorplan prepared")
+                        }
+                    },
+                ),
                 assets.open("mono.json").use { it.readBytes().decodeToString() },
                 assets.open("mono.onnx").use { it.readBytes() },
             )
