@@ -606,6 +606,31 @@ enum F3locStatus f3loc_localizer_apply_fix(const struct F3locLocalizer *localize
                                            double y,
                                            double accuracy_m);
 
+// An external position fix on Earth: WGS84 latitude and longitude (degrees)
+// with its horizontal accuracy (1σ, metres), for a floorplan placed on
+// Earth (its YAML's `georeference`, as `f3loc import-imdf` writes it);
+// `F3LOC_STATUS_INVALID_ARGUMENT` otherwise or out of range.
+//
+// # Safety
+// `localizer` is NULL or a live handle.
+enum F3locStatus f3loc_localizer_apply_fix_wgs84(const struct F3locLocalizer *localizer,
+                                                 double latitude,
+                                                 double longitude,
+                                                 double accuracy_m);
+
+// A world point of the floorplan (`x`, `y`, metres: an estimate's) in
+// WGS84 degrees, written to `*latitude` and `*longitude`;
+// `F3LOC_STATUS_INVALID_ARGUMENT` when the floorplan is not placed on Earth.
+//
+// # Safety
+// `localizer` is NULL or a live handle; `latitude` and `longitude` are NULL
+// or valid for writes.
+enum F3locStatus f3loc_localizer_to_wgs84(const struct F3locLocalizer *localizer,
+                                          double x,
+                                          double y,
+                                          double *latitude,
+                                          double *longitude);
+
 // Forgets everything (uniform belief, no frames).
 //
 // # Safety

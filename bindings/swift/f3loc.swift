@@ -889,6 +889,13 @@ public protocol FloorplanLocalizerProtocol: AnyObject, Sendable {
     func applyFix(x: Double, y: Double, accuracyM: Double) throws 
     
     /**
+     * An external position fix on Earth (the GPS at an entrance, a geo
+     * anchor): WGS84 degrees with its horizontal accuracy (1σ, metres), for
+     * a floorplan placed on Earth (an IMDF import).
+     */
+    func applyFixWgs84(latitude: Double, longitude: Double, accuracyM: Double) throws 
+    
+    /**
      * A handle for the JNI camera path (`org.f3loc.CameraPath`): frames pushed
      * through it reach this localizer and its listener. Give it back with
      * `CameraPath.release`. (The JNI path turns it back into this object;
@@ -1050,6 +1057,22 @@ open func applyFix(x: Double, y: Double, accuracyM: Double)throws   {try rustCal
             self.uniffiCloneHandle(),
         FfiConverterDouble.lower(x),
         FfiConverterDouble.lower(y),
+        FfiConverterDouble.lower(accuracyM),uniffiCallStatus
+    )
+}
+}
+    
+    /**
+     * An external position fix on Earth (the GPS at an entrance, a geo
+     * anchor): WGS84 degrees with its horizontal accuracy (1σ, metres), for
+     * a floorplan placed on Earth (an IMDF import).
+     */
+open func applyFixWgs84(latitude: Double, longitude: Double, accuracyM: Double)throws   {try rustCallWithError(FfiConverterTypeLocalizerError_lift) {
+        uniffiCallStatus in
+    uniffi_f3loc_fn_method_floorplanlocalizer_apply_fix_wgs84(
+            self.uniffiCloneHandle(),
+        FfiConverterDouble.lower(latitude),
+        FfiConverterDouble.lower(longitude),
         FfiConverterDouble.lower(accuracyM),uniffiCallStatus
     )
 }
@@ -2422,6 +2445,19 @@ public struct LocationEstimate: Equatable, Hashable {
      * with its absolute pose (`push_frame_at`); `None` otherwise.
      */
     public var trackerFromMap: TrackerFromMapSettings?
+    /**
+     * The estimate in WGS84 degrees north, when the floorplan is placed on
+     * Earth (an IMDF import is).
+     */
+    public var latitude: Double?
+    /**
+     * The estimate in WGS84 degrees east (see `latitude`).
+     */
+    public var longitude: Double?
+    /**
+     * The venue level (IMDF level id) of the floorplan, when it has one.
+     */
+    public var level: String?
 
     // Default memberwise initializers are never public by default, so we
     // declare one manually.
@@ -2473,7 +2509,17 @@ public struct LocationEstimate: Equatable, Hashable {
         /**
          * Where the floorplan lies in the tracker's world, for a frame pushed
          * with its absolute pose (`push_frame_at`); `None` otherwise.
-         */trackerFromMap: TrackerFromMapSettings?) {
+         */trackerFromMap: TrackerFromMapSettings?, 
+        /**
+         * The estimate in WGS84 degrees north, when the floorplan is placed on
+         * Earth (an IMDF import is).
+         */latitude: Double?, 
+        /**
+         * The estimate in WGS84 degrees east (see `latitude`).
+         */longitude: Double?, 
+        /**
+         * The venue level (IMDF level id) of the floorplan, when it has one.
+         */level: String?) {
         self.frame = frame
         self.timestampS = timestampS
         self.x = x
@@ -2489,6 +2535,9 @@ public struct LocationEstimate: Equatable, Hashable {
         self.fused = fused
         self.candidates = candidates
         self.trackerFromMap = trackerFromMap
+        self.latitude = latitude
+        self.longitude = longitude
+        self.level = level
     }
 
     
@@ -2521,7 +2570,10 @@ public struct FfiConverterTypeLocationEstimate: FfiConverterRustBuffer {
                 keyframe: FfiConverterBool.read(from: &buf), 
                 fused: FfiConverterBool.read(from: &buf), 
                 candidates: FfiConverterSequenceTypeCandidate.read(from: &buf), 
-                trackerFromMap: FfiConverterOptionTypeTrackerFromMapSettings.read(from: &buf)
+                trackerFromMap: FfiConverterOptionTypeTrackerFromMapSettings.read(from: &buf), 
+                latitude: FfiConverterOptionDouble.read(from: &buf), 
+                longitude: FfiConverterOptionDouble.read(from: &buf), 
+                level: FfiConverterOptionString.read(from: &buf)
         )
     }
 
@@ -2541,6 +2593,9 @@ public struct FfiConverterTypeLocationEstimate: FfiConverterRustBuffer {
         FfiConverterBool.write(value.fused, into: &buf)
         FfiConverterSequenceTypeCandidate.write(value.candidates, into: &buf)
         FfiConverterOptionTypeTrackerFromMapSettings.write(value.trackerFromMap, into: &buf)
+        FfiConverterOptionDouble.write(value.latitude, into: &buf)
+        FfiConverterOptionDouble.write(value.longitude, into: &buf)
+        FfiConverterOptionString.write(value.level, into: &buf)
     }
 }
 
@@ -3700,6 +3755,30 @@ public func FfiConverterTypeLocalizerError_lift(_ buf: RustBuffer) throws -> Loc
 #if swift(>=5.8)
 @_documentation(visibility: private)
 #endif
+fileprivate struct FfiConverterOptionDouble: FfiConverterRustBuffer {
+    typealias SwiftType = Double?
+
+    public static func write(_ value: SwiftType, into buf: inout [UInt8]) {
+        guard let value = value else {
+            writeInt(&buf, Int8(0))
+            return
+        }
+        writeInt(&buf, Int8(1))
+        FfiConverterDouble.write(value, into: &buf)
+    }
+
+    public static func read(from buf: inout (data: Data, offset: Data.Index)) throws -> SwiftType {
+        switch try readInt(&buf) as Int8 {
+        case 0: return nil
+        case 1: return try FfiConverterDouble.read(from: &buf)
+        default: throw UniffiInternalError.unexpectedOptionalTag
+        }
+    }
+}
+
+#if swift(>=5.8)
+@_documentation(visibility: private)
+#endif
 fileprivate struct FfiConverterOptionString: FfiConverterRustBuffer {
     typealias SwiftType = String?
 
@@ -4076,6 +4155,9 @@ private let initializationResult: InitializationResult = {
         return InitializationResult.apiChecksumMismatch
     }
     if (uniffi_f3loc_checksum_method_floorplanlocalizer_apply_fix() != 64080) {
+        return InitializationResult.apiChecksumMismatch
+    }
+    if (uniffi_f3loc_checksum_method_floorplanlocalizer_apply_fix_wgs84() != 25807) {
         return InitializationResult.apiChecksumMismatch
     }
     if (uniffi_f3loc_checksum_method_floorplanlocalizer_camera_handle() != 39347) {

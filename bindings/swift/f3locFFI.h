@@ -344,6 +344,11 @@ uint64_t uniffi_f3loc_fn_constructor_floorplanlocalizer_new(RustBuffer map_yaml,
 void uniffi_f3loc_fn_method_floorplanlocalizer_apply_fix(uint64_t ptr, double x, double y, double accuracy_m, RustCallStatus *_Nonnull out_status
 );
 #endif
+#ifndef UNIFFI_FFIDEF_UNIFFI_F3LOC_FN_METHOD_FLOORPLANLOCALIZER_APPLY_FIX_WGS84
+#define UNIFFI_FFIDEF_UNIFFI_F3LOC_FN_METHOD_FLOORPLANLOCALIZER_APPLY_FIX_WGS84
+void uniffi_f3loc_fn_method_floorplanlocalizer_apply_fix_wgs84(uint64_t ptr, double latitude, double longitude, double accuracy_m, RustCallStatus *_Nonnull out_status
+);
+#endif
 #ifndef UNIFFI_FFIDEF_UNIFFI_F3LOC_FN_METHOD_FLOORPLANLOCALIZER_CAMERA_HANDLE
 #define UNIFFI_FFIDEF_UNIFFI_F3LOC_FN_METHOD_FLOORPLANLOCALIZER_CAMERA_HANDLE
 uint64_t uniffi_f3loc_fn_method_floorplanlocalizer_camera_handle(uint64_t ptr, RustCallStatus *_Nonnull out_status
@@ -791,6 +796,12 @@ uint16_t uniffi_f3loc_checksum_method_desdfprogresslistener_on_progress(void
 #ifndef UNIFFI_FFIDEF_UNIFFI_F3LOC_CHECKSUM_METHOD_FLOORPLANLOCALIZER_APPLY_FIX
 #define UNIFFI_FFIDEF_UNIFFI_F3LOC_CHECKSUM_METHOD_FLOORPLANLOCALIZER_APPLY_FIX
 uint16_t uniffi_f3loc_checksum_method_floorplanlocalizer_apply_fix(void
+    
+);
+#endif
+#ifndef UNIFFI_FFIDEF_UNIFFI_F3LOC_CHECKSUM_METHOD_FLOORPLANLOCALIZER_APPLY_FIX_WGS84
+#define UNIFFI_FFIDEF_UNIFFI_F3LOC_CHECKSUM_METHOD_FLOORPLANLOCALIZER_APPLY_FIX_WGS84
+uint16_t uniffi_f3loc_checksum_method_floorplanlocalizer_apply_fix_wgs84(void
     
 );
 #endif

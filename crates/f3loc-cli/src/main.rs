@@ -110,6 +110,23 @@ enum Command {
         #[arg(long, default_value_t = 0.1)]
         resolution: f64,
     },
+    /// Import an IMDF archive (a directory of .geojson files or the .zip):
+    /// one map_server floorplan per level (walls from unit outlines, openings
+    /// as the door layer, placed on Earth) and DIR/venue.yaml; prints a JSON
+    /// report.
+    ImportImdf {
+        /// The IMDF archive: a directory of `*.geojson` or the `.zip`.
+        imdf: PathBuf,
+        /// Output directory (created).
+        #[arg(long)]
+        out: PathBuf,
+        /// Metres per cell.
+        #[arg(long, default_value_t = 0.1)]
+        resolution: f64,
+        /// Thickness of the walls drawn along unit outlines, metres.
+        #[arg(long, default_value_t = 0.2)]
+        wall_thickness: f64,
+    },
     /// Run a recording through the localizer: per-frame estimates, the paper's
     /// metrics when the recording has ground truth, time per stage.
     Replay {
@@ -760,6 +777,52 @@ fn run(cli: Cli) -> Result<(), String> {
                 l.doors.len(),
                 if l.l_shaped { ", L-shaped" } else { "" },
                 100.0 * l.floorplan.free_fraction()
+            );
+            Ok(())
+        }
+        Command::ImportImdf {
+            imdf,
+            out,
+            resolution,
+            wall_thickness,
+        } => {
+            let options = f3loc::ImdfOptions {
+                resolution_m: resolution,
+                wall_thickness_m: wall_thickness,
+                ..Default::default()
+            };
+            let (venue, report) =
+                f3loc::Venue::from_imdf(&imdf, &options, &MemoryBudget::default())
+                    .map_err(|e| e.to_string())?;
+            let yaml = venue.save(&out).map_err(|e| e.to_string())?;
+            let levels: Vec<_> = venue
+                .levels
+                .iter()
+                .map(|l| {
+                    let fp = &l.floorplan;
+                    let free = fp.free_fraction() * fp.width_m() * fp.height_m();
+                    serde_json::json!({
+                        "id": l.id,
+                        "name": l.name,
+                        "ordinal": l.ordinal,
+                        "width": fp.width(),
+                        "height": fp.height(),
+                        "free_m2": (free * 10.0).round() / 10.0,
+                        "doors": fp.door_count(),
+                        "connectors": l.connectors.len(),
+                    })
+                })
+                .collect();
+            println!(
+                "{}",
+                serde_json::json!({
+                    "venue": venue.name,
+                    "venue_yaml": yaml,
+                    "georeference": venue.georeference,
+                    "levels": levels,
+                    "skipped": report.skipped,
+                    "openings_unused": report.openings_unused,
+                })
             );
             Ok(())
         }

@@ -87,6 +87,18 @@ pub enum Error {
         message: String,
     },
 
+    /// An IMDF archive (or a venue description) is malformed: the file, the
+    /// feature (its id) when one is at fault, and what is wrong.
+    #[error("{path}{}: {message}", feature.as_ref().map(|f| format!(", feature {f}")).unwrap_or_default())]
+    Venue {
+        /// The file concerned (a `.geojson` of the archive, `venue.yaml`).
+        path: PathBuf,
+        /// The feature's id, when one feature is at fault.
+        feature: Option<String>,
+        /// What is wrong.
+        message: String,
+    },
+
     /// An argument is out of its documented range (NaN, negative, wrong size, ...).
 
     #[error("invalid argument `{name}`: {message}")]

@@ -16,6 +16,7 @@
 use std::path::{Path, PathBuf};
 
 use crate::error::{Error, Result};
+use crate::geo::{Georeference, LatLon};
 use crate::geometry::Pose2;
 
 /// What one floorplan cell holds.
@@ -98,6 +99,10 @@ pub struct Floorplan {
     /// the map has no door layer.
     door_ids: Vec<u32>,
     doors: usize,
+    /// Where the world frame lies on Earth, when known.
+    georeference: Option<Georeference>,
+    /// The venue level this plan is of (its IMDF id), when known.
+    level: Option<String>,
 }
 
 #[derive(serde::Deserialize)]
@@ -114,6 +119,10 @@ struct MapYaml {
     doors: Option<String>,
     /// f3loc's door layer: the grey value that marks door cells in `image`.
     door_value: Option<serde_yaml::Value>,
+    /// f3loc: the world frame's place on Earth.
+    georeference: Option<serde_yaml::Value>,
+    /// f3loc: the venue level of the plan.
+    level: Option<serde_yaml::Value>,
 }
 
 fn yaml_number(path: &Path, field: &'static str, v: &serde_yaml::Value) -> Result<f64> {
@@ -168,7 +177,40 @@ impl Floorplan {
             cells,
             door_ids: Vec::new(),
             doors: 0,
+            georeference: None,
+            level: None,
         })
+    }
+
+    /// This floorplan placed on Earth ([`Georeference`]: the WGS84 position
+    /// of the world origin and the bearing of +x); checked.
+    pub fn with_georeference(mut self, g: Georeference) -> Result<Floorplan> {
+        g.check().map_err(|m| Error::invalid("georeference", m))?;
+        self.georeference = Some(g);
+        Ok(self)
+    }
+
+    /// Where the world frame lies on Earth (`georeference:` in the YAML),
+    /// when known.
+    pub fn georeference(&self) -> Option<&Georeference> {
+        self.georeference.as_ref()
+    }
+
+    /// This floorplan tagged as the venue level `id` (`level:` in the YAML).
+    pub fn with_level(mut self, id: impl Into<String>) -> Floorplan {
+        self.level = Some(id.into());
+        self
+    }
+
+    /// The venue level this plan is of (an IMDF level id), when known.
+    pub fn level(&self) -> Option<&str> {
+        self.level.as_deref()
+    }
+
+    /// The world point (`x`, `y`, metres) in WGS84 degrees; `None` without a
+    /// georeference.
+    pub fn to_wgs84(&self, x: f64, y: f64) -> Option<LatLon> {
+        self.georeference.map(|g| g.to_wgs84(x, y))
     }
 
     /// Adds a door layer: `mask[i]` (image row order, one per cell) marks the
@@ -447,6 +489,25 @@ impl Floorplan {
                 }
             },
         };
+        let georeference = match &y.georeference {
+            None => None,
+            Some(v) => {
+                let g: Georeference = serde_yaml::from_value(v.clone()).map_err(|e| {
+                    field(
+                        "georeference",
+                        format!("expected {{latitude, longitude, bearing_deg}} in degrees: {e}"),
+                    )
+                })?;
+                g.check().map_err(|m| field("georeference", m))?;
+                Some(g)
+            }
+        };
+        let level = match &y.level {
+            None => None,
+            Some(serde_yaml::Value::String(s)) => Some(s.clone()),
+            Some(serde_yaml::Value::Number(n)) => Some(n.to_string()),
+            Some(_) => return Err(field("level", "expected the level's id (text)".into())),
+        };
         let img = image("image", &image_name)?;
         let mut door_mask: Option<Vec<bool>> =
             door_value.map(|d| img.px.iter().map(|&(v, a)| a != 0 && v == d).collect());
@@ -505,10 +566,13 @@ impl Floorplan {
                 }
             },
         );
-        match door_mask {
-            Some(m) => plan.with_door_mask(&m),
-            None => Ok(plan),
-        }
+        let mut plan = match door_mask {
+            Some(m) => plan.with_door_mask(&m)?,
+            None => plan,
+        };
+        plan.georeference = georeference;
+        plan.level = level;
+        Ok(plan)
     }
 
     /// Loads a bare occupancy PNG as the reference implementation reads it:
@@ -562,6 +626,8 @@ impl Floorplan {
             cells: img.px.iter().map(|&(v, a)| f(v, a)).collect(),
             door_ids: Vec::new(),
             doors: 0,
+            georeference: None,
+            level: None,
         }
     }
 
@@ -684,6 +750,20 @@ impl Floorplan {
             format!("{text}doors: {stem}_doors.png\n")
         } else {
             text
+        };
+        let text = match &self.georeference {
+            Some(g) => format!(
+                "{text}georeference: {{latitude: {}, longitude: {}, bearing_deg: {}}}\n",
+                g.latitude, g.longitude, g.bearing_deg
+            ),
+            None => text,
+        };
+        let text = match &self.level {
+            Some(l) => format!(
+                "{text}level: {}\n",
+                serde_json::to_string(l).unwrap_or_default()
+            ),
+            None => text,
         };
         std::fs::write(&yaml, text).map_err(|e| Error::io(&yaml, e))?;
         Ok(yaml)

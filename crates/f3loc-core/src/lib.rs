@@ -54,8 +54,10 @@ pub mod desdf;
 pub mod error;
 pub mod filter;
 pub mod floorplan;
+pub mod geo;
 pub mod geometry;
 pub mod grid;
+pub mod venue;
 
 pub use desdf::{Desdf, DesdfParams, DoorDistances, Progress};
 pub use error::{Error, Result};
@@ -64,5 +66,7 @@ pub use filter::{
     TransitionModel,
 };
 pub use floorplan::{Cell, Floorplan, MemoryBudget};
+pub use geo::{Georeference, LatLon};
 pub use geometry::{GridMotion, GridPose, Motion2, Pose2};
 pub use grid::{Convention, GridGeometry};
+pub use venue::{Connector, ConnectorKind, ImdfOptions, ImportReport, Level, Venue};

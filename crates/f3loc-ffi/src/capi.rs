@@ -1355,6 +1355,66 @@ pub unsafe extern "C" fn f3loc_localizer_apply_fix(
     }
 }
 
+/// An external position fix on Earth: WGS84 latitude and longitude (degrees)
+/// with its horizontal accuracy (1σ, metres), for a floorplan placed on
+/// Earth (its YAML's `georeference`, as `f3loc import-imdf` writes it);
+/// `F3LOC_STATUS_INVALID_ARGUMENT` otherwise or out of range.
+///
+/// # Safety
+/// `localizer` is NULL or a live handle.
+#[no_mangle]
+pub unsafe extern "C" fn f3loc_localizer_apply_fix_wgs84(
+    localizer: *const F3locLocalizer,
+    latitude: f64,
+    longitude: f64,
+    accuracy_m: f64,
+) -> F3locStatus {
+    // SAFETY: the contract above.
+    unsafe {
+        with_handle(localizer, |loc| {
+            loc.apply_fix_wgs84(latitude, longitude, accuracy_m)
+                .map_err(err)
+        })
+    }
+}
+
+/// A world point of the floorplan (`x`, `y`, metres: an estimate's) in
+/// WGS84 degrees, written to `*latitude` and `*longitude`;
+/// `F3LOC_STATUS_INVALID_ARGUMENT` when the floorplan is not placed on Earth.
+///
+/// # Safety
+/// `localizer` is NULL or a live handle; `latitude` and `longitude` are NULL
+/// or valid for writes.
+#[no_mangle]
+pub unsafe extern "C" fn f3loc_localizer_to_wgs84(
+    localizer: *const F3locLocalizer,
+    x: f64,
+    y: f64,
+    latitude: *mut f64,
+    longitude: *mut f64,
+) -> F3locStatus {
+    // SAFETY: the contract above.
+    unsafe {
+        with_handle(localizer, |loc| {
+            if latitude.is_null() || longitude.is_null() {
+                return Err(null("latitude/longitude"));
+            }
+            let ll = loc.floorplan().to_wgs84(x, y).ok_or_else(|| {
+                (
+                    F3locStatus::InvalidArgument,
+                    "the floorplan is not placed on Earth (no `georeference` in its YAML)"
+                        .to_string(),
+                )
+            })?;
+            // Both are valid for writes (the contract above; this closure
+            // runs inside the function's unsafe block).
+            latitude.write(ll.latitude);
+            longitude.write(ll.longitude);
+            Ok(())
+        })
+    }
+}
+
 /// Forgets everything (uniform belief, no frames).
 ///
 /// # Safety

@@ -351,7 +351,7 @@ impl ErrorClass {
         use sdk::Error as E;
         match e {
             E::Io { .. } | E::DesdfCache { .. } | E::Recording { .. } => ErrorClass::Io,
-            E::MapField { .. } | E::MapImage { .. } => ErrorClass::Map,
+            E::MapField { .. } | E::MapImage { .. } | E::Venue { .. } => ErrorClass::Map,
             E::MemoryBudget { .. } => ErrorClass::MemoryBudget,
             E::Model { .. } => ErrorClass::Model,
             _ => ErrorClass::InvalidArgument,

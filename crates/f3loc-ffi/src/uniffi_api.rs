@@ -527,6 +527,13 @@ pub struct LocationEstimate {
     /// Where the floorplan lies in the tracker's world, for a frame pushed
     /// with its absolute pose (`push_frame_at`); `None` otherwise.
     pub tracker_from_map: Option<TrackerFromMapSettings>,
+    /// The estimate in WGS84 degrees north, when the floorplan is placed on
+    /// Earth (an IMDF import is).
+    pub latitude: Option<f64>,
+    /// The estimate in WGS84 degrees east (see `latitude`).
+    pub longitude: Option<f64>,
+    /// The venue level (IMDF level id) of the floorplan, when it has one.
+    pub level: Option<String>,
 }
 
 impl From<&Location> for LocationEstimate {
@@ -557,6 +564,9 @@ impl From<&Location> for LocationEstimate {
                 })
                 .collect(),
             tracker_from_map: l.tracker_from_map.map(Into::into),
+            latitude: l.latitude,
+            longitude: l.longitude,
+            level: l.level.clone(),
         }
     }
 }
@@ -878,6 +888,22 @@ impl FloorplanLocalizer {
     /// An external position fix (metres) with its accuracy (1σ, metres).
     pub fn apply_fix(&self, x: f64, y: f64, accuracy_m: f64) -> Result<(), LocalizerError> {
         guarded(|| Ok(self.inner.apply_fix(x, y, accuracy_m)?))
+    }
+
+    /// An external position fix on Earth (the GPS at an entrance, a geo
+    /// anchor): WGS84 degrees with its horizontal accuracy (1σ, metres), for
+    /// a floorplan placed on Earth (an IMDF import).
+    pub fn apply_fix_wgs84(
+        &self,
+        latitude: f64,
+        longitude: f64,
+        accuracy_m: f64,
+    ) -> Result<(), LocalizerError> {
+        guarded(|| {
+            Ok(self
+                .inner
+                .apply_fix_wgs84(latitude, longitude, accuracy_m)?)
+        })
     }
 
     /// Forgets everything.

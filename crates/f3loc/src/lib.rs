@@ -38,7 +38,7 @@
 // range, on purpose.
 #![allow(clippy::neg_cmp_op_on_partial_ord)]
 
-pub use f3loc_core::{desdf, error, filter, floorplan, geometry, grid};
+pub use f3loc_core::{desdf, error, filter, floorplan, geo, geometry, grid, venue};
 /// The linear algebra of the 3-D boundary (tracker poses, camera rotations):
 /// the version this crate is built with, so an app passes the same types.
 pub use nalgebra;
@@ -55,8 +55,9 @@ pub mod tracker;
 pub use camera::{ImageView, Intrinsics, PixelFormat};
 pub use f3loc_core::{
     Cell, Convention, Desdf, DesdfParams, DoorDistances, DoorModel, Error, Estimate, FilterConfig,
-    Floorplan, GridEstimate, GridGeometry, GridMotion, GridPose, HistogramFilter, MassMask,
-    MemoryBudget, Motion2, MotionNoise, Pose2, Progress, Result, TransitionModel,
+    Floorplan, Georeference, GridEstimate, GridGeometry, GridMotion, GridPose, HistogramFilter,
+    ImdfOptions, LatLon, Level, MassMask, MemoryBudget, Motion2, MotionNoise, Pose2, Progress,
+    Result, TransitionModel, Venue,
 };
 pub use localizer::{
     desdf_cache_file, CameraFrame, DesdfProgress, ImageObserver, Localizer, LocalizerConfig,

@@ -678,6 +678,16 @@ pub struct Location {
     /// otherwise. As good as the estimate: check `state`.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub tracker_from_map: Option<TrackerFromMap>,
+    /// The estimate's latitude, WGS84 degrees north, when the floorplan is
+    /// placed on Earth ([`Floorplan::georeference`]; an IMDF import is).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub latitude: Option<f64>,
+    /// The estimate's longitude, WGS84 degrees east (see `latitude`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub longitude: Option<f64>,
+    /// The venue level of the floorplan (its IMDF level id), when it has one.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub level: Option<String>,
 }
 
 /// The camera side of a localizer: the observation models and their buffers.
@@ -1229,6 +1239,37 @@ impl Localizer {
         Ok(())
     }
 
+    /// An external position fix on Earth (the GPS at an entrance, a geo
+    /// anchor): WGS84 latitude and longitude in degrees with its horizontal
+    /// accuracy (1σ, metres), for a floorplan placed on Earth
+    /// ([`Floorplan::georeference`]); otherwise as [`Localizer::apply_fix`].
+    pub fn apply_fix_wgs84(&self, latitude: f64, longitude: f64, accuracy_m: f64) -> Result<()> {
+        let g = {
+            let inner = lock(&self.inner);
+            inner.map.georeference().copied()
+        };
+        let g = g.ok_or_else(|| {
+            Error::invalid(
+                "latitude/longitude",
+                "the floorplan is not placed on Earth (no `georeference`): give the fix in plan coordinates",
+            )
+        })?;
+        if !(latitude.is_finite() && latitude.abs() < 90.0) {
+            return Err(Error::invalid(
+                "latitude",
+                format!("{latitude} must be in (-90, 90) degrees"),
+            ));
+        }
+        if !(longitude.is_finite() && longitude.abs() <= 180.0) {
+            return Err(Error::invalid(
+                "longitude",
+                format!("{longitude} must be in [-180, 180] degrees"),
+            ));
+        }
+        let (x, y) = g.from_wgs84(latitude, longitude);
+        self.apply_fix(x, y, accuracy_m)
+    }
+
     /// An external position fix (a scanned QR code, a beacon): world x, y in
     /// metres with its accuracy (1σ, metres). Fuses with the belief, or
     /// restarts from the fix when they contradict.
@@ -1615,9 +1656,23 @@ impl Inner {
             ray_misfit_m: misfit,
             times,
             tracker_from_map: None,
+            latitude: None,
+            longitude: None,
+            level: self.map.level().map(str::to_string),
         };
+        let mut loc = loc;
+        self.place_on_earth(&mut loc);
         self.base = Some(loc.clone());
         Ok(loc)
+    }
+
+    /// Sets the estimate's latitude and longitude from its pose, when the
+    /// floorplan is placed on Earth.
+    fn place_on_earth(&self, loc: &mut Location) {
+        if let Some(ll) = self.map.to_wgs84(loc.pose.x, loc.pose.y) {
+            loc.latitude = Some(ll.latitude);
+            loc.longitude = Some(ll.longitude);
+        }
     }
 
     fn commit_frame(&mut self, t: f64, gravity: Option<[f64; 3]>, pending: Motion2) {
@@ -1646,6 +1701,7 @@ impl Inner {
         loc.fused = false;
         loc.ray_misfit_m = None;
         loc.times = times;
+        self.place_on_earth(&mut loc);
         Some(loc)
     }
 

@@ -821,6 +821,8 @@ internal object IntegrityCheckingUniffiLib {
     ): Int
     external fun uniffi_f3loc_checksum_method_floorplanlocalizer_apply_fix(
     ): Int
+    external fun uniffi_f3loc_checksum_method_floorplanlocalizer_apply_fix_wgs84(
+    ): Int
     external fun uniffi_f3loc_checksum_method_floorplanlocalizer_camera_handle(
     ): Int
     external fun uniffi_f3loc_checksum_method_floorplanlocalizer_estimate(
@@ -894,6 +896,8 @@ internal object UniffiLib {
     external fun uniffi_f3loc_fn_constructor_floorplanlocalizer_new(`mapYaml`: RustBuffer.ByValue,`settings`: RustBuffer.ByValue,uniffi_out_err: Pointer, 
     ): Long
     external fun uniffi_f3loc_fn_method_floorplanlocalizer_apply_fix(`ptr`: Long,`x`: Double,`y`: Double,`accuracyM`: Double,uniffi_out_err: Pointer, 
+    ): Unit
+    external fun uniffi_f3loc_fn_method_floorplanlocalizer_apply_fix_wgs84(`ptr`: Long,`latitude`: Double,`longitude`: Double,`accuracyM`: Double,uniffi_out_err: Pointer, 
     ): Unit
     external fun uniffi_f3loc_fn_method_floorplanlocalizer_camera_handle(`ptr`: Long,uniffi_out_err: Pointer, 
     ): Long
@@ -1092,6 +1096,9 @@ private fun uniffiCheckApiChecksums(lib: IntegrityCheckingUniffiLib) {
         throw RuntimeException("UniFFI API checksum mismatch: try cleaning and rebuilding your project")
     }
     if ((lib.uniffi_f3loc_checksum_method_floorplanlocalizer_apply_fix() and 0xFFFF) != 64080) {
+        throw RuntimeException("UniFFI API checksum mismatch: try cleaning and rebuilding your project")
+    }
+    if ((lib.uniffi_f3loc_checksum_method_floorplanlocalizer_apply_fix_wgs84() and 0xFFFF) != 25807) {
         throw RuntimeException("UniFFI API checksum mismatch: try cleaning and rebuilding your project")
     }
     if ((lib.uniffi_f3loc_checksum_method_floorplanlocalizer_camera_handle() and 0xFFFF) != 39347) {
@@ -1988,6 +1995,13 @@ public interface FloorplanLocalizerInterface {
     fun `applyFix`(`x`: kotlin.Double, `y`: kotlin.Double, `accuracyM`: kotlin.Double)
     
     /**
+     * An external position fix on Earth (the GPS at an entrance, a geo
+     * anchor): WGS84 degrees with its horizontal accuracy (1σ, metres), for
+     * a floorplan placed on Earth (an IMDF import).
+     */
+    fun `applyFixWgs84`(`latitude`: kotlin.Double, `longitude`: kotlin.Double, `accuracyM`: kotlin.Double)
+    
+    /**
      * A handle for the JNI camera path (`org.f3loc.CameraPath`): frames pushed
      * through it reach this localizer and its listener. Give it back with
      * `CameraPath.release`. (The JNI path turns it back into this object;
@@ -2186,6 +2200,27 @@ open class FloorplanLocalizer: Disposable, AutoCloseable, FloorplanLocalizerInte
         
         FfiConverterDouble.lower(`x`),
         FfiConverterDouble.lower(`y`),
+        FfiConverterDouble.lower(`accuracyM`),_status)
+}
+    }
+    
+    
+
+    
+    /**
+     * An external position fix on Earth (the GPS at an entrance, a geo
+     * anchor): WGS84 degrees with its horizontal accuracy (1σ, metres), for
+     * a floorplan placed on Earth (an IMDF import).
+     */
+    @Throws(LocalizerException::class)override fun `applyFixWgs84`(`latitude`: kotlin.Double, `longitude`: kotlin.Double, `accuracyM`: kotlin.Double)
+        = 
+    callWithHandle {
+    uniffiRustCallWithError(LocalizerException) { _status ->
+    UniffiLib.uniffi_f3loc_fn_method_floorplanlocalizer_apply_fix_wgs84(
+        it,
+        
+        FfiConverterDouble.lower(`latitude`),
+        FfiConverterDouble.lower(`longitude`),
         FfiConverterDouble.lower(`accuracyM`),_status)
 }
     }
@@ -3893,6 +3928,22 @@ data class LocationEstimate (
      * with its absolute pose (`push_frame_at`); `None` otherwise.
      */
     var `trackerFromMap`: TrackerFromMapSettings?
+    , 
+    /**
+     * The estimate in WGS84 degrees north, when the floorplan is placed on
+     * Earth (an IMDF import is).
+     */
+    var `latitude`: kotlin.Double?
+    , 
+    /**
+     * The estimate in WGS84 degrees east (see `latitude`).
+     */
+    var `longitude`: kotlin.Double?
+    , 
+    /**
+     * The venue level (IMDF level id) of the floorplan, when it has one.
+     */
+    var `level`: kotlin.String?
     
 ){
     
@@ -3924,6 +3975,9 @@ public object FfiConverterTypeLocationEstimate: FfiConverterRustBuffer<LocationE
             FfiConverterBoolean.read(buf),
             FfiConverterSequenceTypeCandidate.read(buf),
             FfiConverterOptionalTypeTrackerFromMapSettings.read(buf),
+            FfiConverterOptionalDouble.read(buf),
+            FfiConverterOptionalDouble.read(buf),
+            FfiConverterOptionalString.read(buf),
         )
     }
 
@@ -3942,7 +3996,10 @@ public object FfiConverterTypeLocationEstimate: FfiConverterRustBuffer<LocationE
             FfiConverterBoolean.allocationSize(value.`keyframe`) +
             FfiConverterBoolean.allocationSize(value.`fused`) +
             FfiConverterSequenceTypeCandidate.allocationSize(value.`candidates`) +
-            FfiConverterOptionalTypeTrackerFromMapSettings.allocationSize(value.`trackerFromMap`)
+            FfiConverterOptionalTypeTrackerFromMapSettings.allocationSize(value.`trackerFromMap`) +
+            FfiConverterOptionalDouble.allocationSize(value.`latitude`) +
+            FfiConverterOptionalDouble.allocationSize(value.`longitude`) +
+            FfiConverterOptionalString.allocationSize(value.`level`)
     )
 
     override fun write(value: LocationEstimate, buf: ByteBuffer) {
@@ -3961,6 +4018,9 @@ public object FfiConverterTypeLocationEstimate: FfiConverterRustBuffer<LocationE
             FfiConverterBoolean.write(value.`fused`, buf)
             FfiConverterSequenceTypeCandidate.write(value.`candidates`, buf)
             FfiConverterOptionalTypeTrackerFromMapSettings.write(value.`trackerFromMap`, buf)
+            FfiConverterOptionalDouble.write(value.`latitude`, buf)
+            FfiConverterOptionalDouble.write(value.`longitude`, buf)
+            FfiConverterOptionalString.write(value.`level`, buf)
     }
 }
 
@@ -4783,6 +4843,38 @@ public object FfiConverterTypeLocalizerError : FfiConverterRustBuffer<LocalizerE
         }.let { /* this makes the `when` an expression, which ensures it is exhaustive */ }
     }
 
+}
+
+
+
+
+/**
+ * @suppress
+ */
+public object FfiConverterOptionalDouble: FfiConverterRustBuffer<kotlin.Double?> {
+    override fun read(buf: ByteBuffer): kotlin.Double? {
+        if (buf.get().toInt() == 0) {
+            return null
+        }
+        return FfiConverterDouble.read(buf)
+    }
+
+    override fun allocationSize(value: kotlin.Double?): ULong {
+        if (value == null) {
+            return 1UL
+        } else {
+            return 1UL + FfiConverterDouble.allocationSize(value)
+        }
+    }
+
+    override fun write(value: kotlin.Double?, buf: ByteBuffer) {
+        if (value == null) {
+            buf.put(0)
+        } else {
+            buf.put(1)
+            FfiConverterDouble.write(value, buf)
+        }
+    }
 }
 
 

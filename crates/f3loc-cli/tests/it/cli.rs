@@ -427,3 +427,53 @@ fn observe_gives_the_columns_and_a_picture_and_names_bad_arguments() {
     let (ok, _, err) = f3loc(&["observe", "Cargo.toml", "--fx", "300"]);
     assert!(!ok && err.contains("cannot decode"), "{err}");
 }
+
+/// `f3loc import-imdf` on the test venue, from its directory and its zip:
+/// the report names both levels, and a simulated walk on each imported level
+/// localizes with the plan's own rays (the import's walls, doors and free
+/// space agree with what the simulator walks through).
+#[test]
+fn import_imdf_writes_levels_a_simulated_walk_localizes_on() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("venue");
+    let outs = out.to_str().unwrap();
+    let (ok, report, err) = f3loc(&["import-imdf", "tests/data/imdf/two_levels", "--out", outs]);
+    assert!(ok, "{err}");
+    let r: serde_json::Value = serde_json::from_str(report.trim()).unwrap();
+    assert_eq!(r["levels"].as_array().unwrap().len(), 2, "{r}");
+    assert_eq!(r["skipped"]["fixture"], 1, "{r}");
+    let zipped = dir.path().join("zipped");
+    let (ok, rz, err) = f3loc(&[
+        "import-imdf",
+        "tests/data/imdf/two_levels.zip",
+        "--out",
+        zipped.to_str().unwrap(),
+    ]);
+    assert!(ok, "{err}");
+    let rz: serde_json::Value = serde_json::from_str(rz.trim()).unwrap();
+    assert_eq!(rz["levels"], r["levels"]);
+    // One 300-frame walk per level (the offices repeat: shorter walks stay
+    // ambiguous between them), seeds fixed.
+    for (level, seed) in [(0, "2"), (1, "1")] {
+        let map = out.join(format!("level_{level}.yaml"));
+        let rec = dir.path().join(format!("walk{level}"));
+        let (ok, _, err) = f3loc(&[
+            "sim",
+            "--map",
+            map.to_str().unwrap(),
+            "--seed",
+            seed,
+            "--frames",
+            "300",
+            "--out",
+            rec.to_str().unwrap(),
+        ]);
+        assert!(ok, "{err}");
+        let (ok, out, err) = f3loc(&["eval", rec.to_str().unwrap(), "--oracle-rays", "--json"]);
+        assert!(ok, "{err}");
+        let per: serde_json::Value = serde_json::from_str(out.lines().next().unwrap()).unwrap();
+        assert_eq!(per["success_1m"], true, "level {level}: {per}");
+    }
+    let (ok, _, err) = f3loc(&["import-imdf", "tests/data/imdf/nowhere", "--out", outs]);
+    assert!(!ok && err.contains("nowhere"), "{err}");
+}

@@ -965,3 +965,68 @@ fn floorplans_and_models_load_from_bytes() {
     let c = LocalizerConfig::from_json(r#"{"model": "/x/mono.json"}"#).unwrap();
     assert!(c.model_bytes.is_none());
 }
+
+/// A floorplan placed on Earth (an IMDF import): estimates carry latitude,
+/// longitude and the level, and a WGS84 fix lands where the plan point is.
+#[test]
+fn estimates_on_an_imported_level_carry_latitude_longitude_and_level() {
+    let (venue, _) = Venue::from_imdf(
+        f3loc_testkit::root().join("tests/data/imdf/two_levels"),
+        &ImdfOptions::default(),
+        &MemoryBudget::default(),
+    )
+    .unwrap();
+    let level = &venue.levels[0];
+    let map = Arc::new(level.floorplan.clone());
+    let loc = Localizer::new(
+        map.clone(),
+        LocalizerConfig {
+            scans_only: true,
+            ..Default::default()
+        },
+    )
+    .unwrap();
+    // In the ground floor's corridor, facing east; its scan cast on the plan.
+    let (px, py) = (-5.0, 0.0);
+    let fan = LocalizerConfig::default().rays;
+    let rays: Vec<f32> = (0..fan.count)
+        .map(|k| {
+            let a = -fan.angle(k);
+            let mut d = 0.0;
+            while d < 10.0 {
+                let (x, y) = (px + d * a.cos(), py + d * a.sin());
+                match map.world_to_cell(x, y) {
+                    Some((r, c)) if map.cell(r, c) == Cell::Free => d += 0.01,
+                    _ => break,
+                }
+            }
+            d as f32
+        })
+        .collect();
+    let here = map.to_wgs84(px, py).unwrap();
+    loc.apply_fix_wgs84(here.latitude, here.longitude, 0.3)
+        .unwrap();
+    let l = loc
+        .push_rays(0.0, &rays, &Motion2::new(0.0, 0.0, 0.0))
+        .unwrap();
+    assert!(
+        (l.pose.x - px).hypot(l.pose.y - py) < 0.5,
+        "{:?} for ({px}, {py})",
+        l.pose
+    );
+    let ll = map.to_wgs84(l.pose.x, l.pose.y).unwrap();
+    assert_eq!(
+        (l.latitude, l.longitude),
+        (Some(ll.latitude), Some(ll.longitude))
+    );
+    assert_eq!(l.level.as_deref(), Some(level.id.as_str()));
+    let json = serde_json::to_value(&l).unwrap();
+    assert!(
+        json["latitude"].is_number() && json["level"].is_string(),
+        "{json}"
+    );
+    // Out of range, and a plan not placed on Earth, are refused by name.
+    assert_invalid(loc.apply_fix_wgs84(95.0, 8.0, 1.0), "latitude");
+    let (plain, _) = localizer();
+    assert_invalid(plain.apply_fix_wgs84(47.0, 8.0, 1.0), "latitude/longitude");
+}
