@@ -394,6 +394,21 @@ enum F3locStatus f3loc_recorder_finish(struct F3locRecorder *recorder);
 // and must not call f3loc. On Android the lines also go to logcat.
 void f3loc_set_log_callback(F3locLogCallback callback, void *user, uint32_t max_level);
 
+// Imports the IMDF archive `imdf_path` (a directory of `*.geojson` or the
+// `.zip`; UTF-8 path) into `out_dir` (created): one map_server floorplan
+// per level, placed on Earth, and `out_dir/venue.yaml` listing them with
+// their ordinals and connectors (docs/venues.md). `resolution_m`: metres
+// per cell (0: the default 0.1). `*levels_out` (may be NULL) gets the number
+// of levels written. A localizer is then made from a level's YAML.
+//
+// # Safety
+// `imdf_path` and `out_dir` are NULL or NUL-terminated; `levels_out` is
+// NULL or valid for writes.
+enum F3locStatus f3loc_import_imdf(const char *imdf_path,
+                                   const char *out_dir,
+                                   double resolution_m,
+                                   uint32_t *levels_out);
+
 // The library's version, e.g. "0.1.0" (static storage).
 const char *f3loc_version(void);
 

@@ -525,6 +525,22 @@ fileprivate struct FfiConverterUInt32: FfiConverterPrimitive {
 #if swift(>=5.8)
 @_documentation(visibility: private)
 #endif
+fileprivate struct FfiConverterInt32: FfiConverterPrimitive {
+    typealias FfiType = Int32
+    typealias SwiftType = Int32
+
+    public static func read(from buf: inout (data: Data, offset: Data.Index)) throws -> Int32 {
+        return try lift(readInt(&buf))
+    }
+
+    public static func write(_ value: Int32, into buf: inout [UInt8]) {
+        writeInt(&buf, lower(value))
+    }
+}
+
+#if swift(>=5.8)
+@_documentation(visibility: private)
+#endif
 fileprivate struct FfiConverterUInt64: FfiConverterPrimitive {
     typealias FfiType = UInt64
     typealias SwiftType = UInt64
@@ -2158,6 +2174,214 @@ public func FfiConverterTypeCandidate_lift(_ buf: RustBuffer) throws -> Candidat
 #endif
 @Sendable public func FfiConverterTypeCandidate_lower(_ value: Candidate) -> RustBuffer {
     return FfiConverterTypeCandidate.lower(value)
+}
+
+
+/**
+ * A level an IMDF import wrote.
+ */
+public struct ImportedLevel: Equatable, Hashable {
+    /**
+     * The IMDF level id.
+     */
+    public var id: String
+    /**
+     * Its name.
+     */
+    public var name: String
+    /**
+     * Its ordinal (0 the ground floor, 1 the one above, −1 below).
+     */
+    public var ordinal: Int32
+    /**
+     * Its map_server YAML (a path), for `FloorplanLocalizer(mapYaml:…)`.
+     */
+    public var floorplanYaml: String
+    /**
+     * Doors in its door layer.
+     */
+    public var doors: UInt32
+    /**
+     * Stairs, elevators, escalators and ramps on it.
+     */
+    public var connectors: UInt32
+
+    // Default memberwise initializers are never public by default, so we
+    // declare one manually.
+    public init(
+        /**
+         * The IMDF level id.
+         */id: String, 
+        /**
+         * Its name.
+         */name: String, 
+        /**
+         * Its ordinal (0 the ground floor, 1 the one above, −1 below).
+         */ordinal: Int32, 
+        /**
+         * Its map_server YAML (a path), for `FloorplanLocalizer(mapYaml:…)`.
+         */floorplanYaml: String, 
+        /**
+         * Doors in its door layer.
+         */doors: UInt32, 
+        /**
+         * Stairs, elevators, escalators and ramps on it.
+         */connectors: UInt32) {
+        self.id = id
+        self.name = name
+        self.ordinal = ordinal
+        self.floorplanYaml = floorplanYaml
+        self.doors = doors
+        self.connectors = connectors
+    }
+
+    
+
+    
+}
+
+#if compiler(>=6)
+extension ImportedLevel: Sendable {}
+#endif
+
+#if swift(>=5.8)
+@_documentation(visibility: private)
+#endif
+public struct FfiConverterTypeImportedLevel: FfiConverterRustBuffer {
+    public static func read(from buf: inout (data: Data, offset: Data.Index)) throws -> ImportedLevel {
+        return
+            try ImportedLevel(
+                id: FfiConverterString.read(from: &buf), 
+                name: FfiConverterString.read(from: &buf), 
+                ordinal: FfiConverterInt32.read(from: &buf), 
+                floorplanYaml: FfiConverterString.read(from: &buf), 
+                doors: FfiConverterUInt32.read(from: &buf), 
+                connectors: FfiConverterUInt32.read(from: &buf)
+        )
+    }
+
+    public static func write(_ value: ImportedLevel, into buf: inout [UInt8]) {
+        FfiConverterString.write(value.id, into: &buf)
+        FfiConverterString.write(value.name, into: &buf)
+        FfiConverterInt32.write(value.ordinal, into: &buf)
+        FfiConverterString.write(value.floorplanYaml, into: &buf)
+        FfiConverterUInt32.write(value.doors, into: &buf)
+        FfiConverterUInt32.write(value.connectors, into: &buf)
+    }
+}
+
+
+#if swift(>=5.8)
+@_documentation(visibility: private)
+#endif
+public func FfiConverterTypeImportedLevel_lift(_ buf: RustBuffer) throws -> ImportedLevel {
+    return try FfiConverterTypeImportedLevel.lift(buf)
+}
+
+#if swift(>=5.8)
+@_documentation(visibility: private)
+#endif
+@Sendable public func FfiConverterTypeImportedLevel_lower(_ value: ImportedLevel) -> RustBuffer {
+    return FfiConverterTypeImportedLevel.lower(value)
+}
+
+
+/**
+ * What an IMDF import wrote.
+ */
+public struct ImportedVenue: Equatable, Hashable {
+    /**
+     * The venue's name.
+     */
+    public var name: String
+    /**
+     * `venue.yaml` (a path).
+     */
+    public var venueYaml: String
+    /**
+     * WGS84 degrees of the shared world frame's origin.
+     */
+    public var latitude: Double
+    /**
+     * See `latitude`.
+     */
+    public var longitude: Double
+    /**
+     * The levels, lowest first.
+     */
+    public var levels: [ImportedLevel]
+
+    // Default memberwise initializers are never public by default, so we
+    // declare one manually.
+    public init(
+        /**
+         * The venue's name.
+         */name: String, 
+        /**
+         * `venue.yaml` (a path).
+         */venueYaml: String, 
+        /**
+         * WGS84 degrees of the shared world frame's origin.
+         */latitude: Double, 
+        /**
+         * See `latitude`.
+         */longitude: Double, 
+        /**
+         * The levels, lowest first.
+         */levels: [ImportedLevel]) {
+        self.name = name
+        self.venueYaml = venueYaml
+        self.latitude = latitude
+        self.longitude = longitude
+        self.levels = levels
+    }
+
+    
+
+    
+}
+
+#if compiler(>=6)
+extension ImportedVenue: Sendable {}
+#endif
+
+#if swift(>=5.8)
+@_documentation(visibility: private)
+#endif
+public struct FfiConverterTypeImportedVenue: FfiConverterRustBuffer {
+    public static func read(from buf: inout (data: Data, offset: Data.Index)) throws -> ImportedVenue {
+        return
+            try ImportedVenue(
+                name: FfiConverterString.read(from: &buf), 
+                venueYaml: FfiConverterString.read(from: &buf), 
+                latitude: FfiConverterDouble.read(from: &buf), 
+                longitude: FfiConverterDouble.read(from: &buf), 
+                levels: FfiConverterSequenceTypeImportedLevel.read(from: &buf)
+        )
+    }
+
+    public static func write(_ value: ImportedVenue, into buf: inout [UInt8]) {
+        FfiConverterString.write(value.name, into: &buf)
+        FfiConverterString.write(value.venueYaml, into: &buf)
+        FfiConverterDouble.write(value.latitude, into: &buf)
+        FfiConverterDouble.write(value.longitude, into: &buf)
+        FfiConverterSequenceTypeImportedLevel.write(value.levels, into: &buf)
+    }
+}
+
+
+#if swift(>=5.8)
+@_documentation(visibility: private)
+#endif
+public func FfiConverterTypeImportedVenue_lift(_ buf: RustBuffer) throws -> ImportedVenue {
+    return try FfiConverterTypeImportedVenue.lift(buf)
+}
+
+#if swift(>=5.8)
+@_documentation(visibility: private)
+#endif
+@Sendable public func FfiConverterTypeImportedVenue_lower(_ value: ImportedVenue) -> RustBuffer {
+    return FfiConverterTypeImportedVenue.lower(value)
 }
 
 
@@ -4042,6 +4266,31 @@ fileprivate struct FfiConverterSequenceTypeCandidate: FfiConverterRustBuffer {
         return seq
     }
 }
+
+#if swift(>=5.8)
+@_documentation(visibility: private)
+#endif
+fileprivate struct FfiConverterSequenceTypeImportedLevel: FfiConverterRustBuffer {
+    typealias SwiftType = [ImportedLevel]
+
+    public static func write(_ value: [ImportedLevel], into buf: inout [UInt8]) {
+        let len = Int32(value.count)
+        writeInt(&buf, len)
+        for item in value {
+            FfiConverterTypeImportedLevel.write(item, into: &buf)
+        }
+    }
+
+    public static func read(from buf: inout (data: Data, offset: Data.Index)) throws -> [ImportedLevel] {
+        let len: Int32 = try readInt(&buf)
+        var seq = [ImportedLevel]()
+        seq.reserveCapacity(Int(len))
+        for _ in 0 ..< len {
+            seq.append(try FfiConverterTypeImportedLevel.read(from: &buf))
+        }
+        return seq
+    }
+}
 /**
  * The default settings.
  */
@@ -4059,6 +4308,21 @@ public func f3locVersion() -> String  {
     return try!  FfiConverterString.lift(try! rustCall() {
         uniffiCallStatus in
     uniffi_f3loc_fn_func_f3loc_version(uniffiCallStatus
+    )
+})
+}
+/**
+ * Imports the IMDF archive `imdf_path` (a directory of `*.geojson` or the
+ * `.zip`) into `out_dir`: one floorplan per level, placed on Earth, and
+ * `venue.yaml` (docs/venues.md). `resolution_m` metres per cell (0: 0.1).
+ */
+public func importImdf(imdfPath: String, outDir: String, resolutionM: Double)throws  -> ImportedVenue  {
+    return try  FfiConverterTypeImportedVenue_lift(try rustCallWithError(FfiConverterTypeLocalizerError_lift) {
+        uniffiCallStatus in
+    uniffi_f3loc_fn_func_import_imdf(
+        FfiConverterString.lower(imdfPath),
+        FfiConverterString.lower(outDir),
+        FfiConverterDouble.lower(resolutionM),uniffiCallStatus
     )
 })
 }
@@ -4137,6 +4401,9 @@ private let initializationResult: InitializationResult = {
         return InitializationResult.apiChecksumMismatch
     }
     if (uniffi_f3loc_checksum_func_f3loc_version() != 64236) {
+        return InitializationResult.apiChecksumMismatch
+    }
+    if (uniffi_f3loc_checksum_func_import_imdf() != 61394) {
         return InitializationResult.apiChecksumMismatch
     }
     if (uniffi_f3loc_checksum_func_map_to_tracker() != 63989) {

@@ -471,6 +471,11 @@ RustBuffer uniffi_f3loc_fn_func_f3loc_version(RustCallStatus *_Nonnull out_statu
     
 );
 #endif
+#ifndef UNIFFI_FFIDEF_UNIFFI_F3LOC_FN_FUNC_IMPORT_IMDF
+#define UNIFFI_FFIDEF_UNIFFI_F3LOC_FN_FUNC_IMPORT_IMDF
+RustBuffer uniffi_f3loc_fn_func_import_imdf(RustBuffer imdf_path, RustBuffer out_dir, double resolution_m, RustCallStatus *_Nonnull out_status
+);
+#endif
 #ifndef UNIFFI_FFIDEF_UNIFFI_F3LOC_FN_FUNC_MAP_TO_TRACKER
 #define UNIFFI_FFIDEF_UNIFFI_F3LOC_FN_FUNC_MAP_TO_TRACKER
 RustBuffer uniffi_f3loc_fn_func_map_to_tracker(RustBuffer transform, double x, double y, double world_y, RustCallStatus *_Nonnull out_status
@@ -760,6 +765,12 @@ uint16_t uniffi_f3loc_checksum_func_default_settings(void
 #ifndef UNIFFI_FFIDEF_UNIFFI_F3LOC_CHECKSUM_FUNC_F3LOC_VERSION
 #define UNIFFI_FFIDEF_UNIFFI_F3LOC_CHECKSUM_FUNC_F3LOC_VERSION
 uint16_t uniffi_f3loc_checksum_func_f3loc_version(void
+    
+);
+#endif
+#ifndef UNIFFI_FFIDEF_UNIFFI_F3LOC_CHECKSUM_FUNC_IMPORT_IMDF
+#define UNIFFI_FFIDEF_UNIFFI_F3LOC_CHECKSUM_FUNC_IMPORT_IMDF
+uint16_t uniffi_f3loc_checksum_func_import_imdf(void
     
 );
 #endif

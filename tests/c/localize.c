@@ -363,6 +363,39 @@ int main(int argc, char **argv) {
     f3loc_localizer_destroy(b);
     remove_dir(dir);
   }
+  /* An IMDF venue (F3LOC_TEST_IMDF names the test venue's archive): one
+   * floorplan per level, placed on Earth; a localizer on the ground floor
+   * maps its points to WGS84 and takes a WGS84 fix there; the demo's plan,
+   * which is not placed on Earth, refuses both. */
+  if (getenv("F3LOC_TEST_IMDF")) {
+    char vdir[] = "/tmp/f3loc-venue-XXXXXX";
+    char level0[600];
+    uint32_t levels = 0;
+    double lat = 0, lon = 0;
+    F3locLocalizer *onearth = NULL;
+    CHECK(mkdtemp(vdir) != NULL, "mkdtemp");
+    s = f3loc_import_imdf(getenv("F3LOC_TEST_IMDF"), vdir, 0.0, &levels);
+    CHECK(s == F3LOC_STATUS_OK && levels == 2, "import: %d levels: %s", (int)levels, f3loc_last_error());
+    printf("imported %u levels\n", levels);
+    snprintf(level0, sizeof level0, "%s/level_0.yaml", vdir);
+    bad_config = config;
+    bad_config.scans_only = 1;
+    bad_config.desdf_cache_path = NULL;
+    s = f3loc_localizer_create(level0, &bad_config, &onearth);
+    CHECK(s == F3LOC_STATUS_OK, "create on level 0: %s", f3loc_last_error());
+    s = f3loc_localizer_to_wgs84(onearth, 0.0, 0.0, &lat, &lon);
+    CHECK(s == F3LOC_STATUS_OK && fabs(lat - 47.377) < 0.01 && fabs(lon - 8.542) < 0.01, "to_wgs84: %f %f", lat, lon);
+    s = f3loc_localizer_apply_fix_wgs84(onearth, lat, lon, 1.0);
+    CHECK(s == F3LOC_STATUS_OK, "fix: %s", f3loc_localizer_last_error(onearth));
+    s = f3loc_localizer_to_wgs84(loc, 0.0, 0.0, &lat, &lon);
+    CHECK(s == F3LOC_STATUS_INVALID_ARGUMENT, "to_wgs84 without a georeference gave %d", (int)s);
+    s = f3loc_localizer_apply_fix_wgs84(loc, 47.0, 8.0, 1.0);
+    CHECK(s == F3LOC_STATUS_INVALID_ARGUMENT, "a WGS84 fix without a georeference gave %d", (int)s);
+    s = f3loc_import_imdf(argv[1], vdir, 0.0, NULL);
+    CHECK(s != F3LOC_STATUS_OK, "a YAML file imported as IMDF");
+    f3loc_localizer_destroy(onearth);
+    remove_dir(vdir);
+  }
   f3loc_localizer_destroy(loc);
   f3loc_localizer_destroy(NULL);
   free_frames(&frames);

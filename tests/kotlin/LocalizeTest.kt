@@ -226,6 +226,30 @@ fun main(args: Array<String>) {
     FloorplanLocalizer(args[0], cached).use { }
     check(seen.calls.get() == 0) { "the cached DESDF was rebuilt" }
     cacheDir.deleteRecursively()
+    // An IMDF venue: one floorplan per level, placed on Earth; a localizer on
+    // its ground floor takes a WGS84 fix, a plan without a georeference
+    // refuses one.
+    val venueDir = java.nio.file.Files.createTempDirectory("f3loc-venue").toFile()
+    val venue = importImdf(args[2], venueDir.path, 0.0)
+    check(venue.levels.map { it.ordinal } == listOf(0, 1)) { "levels: ${venue.levels}" }
+    check(venue.levels.all { it.doors > 0u && it.connectors == 2u }) { "${venue.levels}" }
+    FloorplanLocalizer(venue.levels[0].floorplanYaml, settings.copy(modelPath = "/nonexistent/models", scansOnly = true)).use {
+        it.applyFixWgs84(venue.latitude, venue.longitude, 1.0)
+    }
+    var geoRefused = false
+    try {
+        FloorplanLocalizer(args[0], settings.copy(modelPath = "/nonexistent/models", scansOnly = true)).use {
+            it.applyFixWgs84(venue.latitude, venue.longitude, 1.0)
+        }
+    } catch (e: LocalizerException.InvalidArgument) {
+        geoRefused = e.message!!.contains("latitude")
+    }
+    check(geoRefused) { "a WGS84 fix on a plan without a georeference was not refused" }
+    try {
+        importImdf(args[0], venueDir.path, 0.0)
+        error("a YAML file was imported as IMDF")
+    } catch (e: LocalizerException) {}
+    venueDir.deleteRecursively()
     loc.close()
     alone.close()
     at.close()

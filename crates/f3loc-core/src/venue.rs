@@ -229,16 +229,8 @@ impl Venue {
     /// Returns the path of `venue.yaml`.
     pub fn save(&self, dir: impl AsRef<Path>) -> Result<PathBuf> {
         let dir = dir.as_ref();
-        let mut seen: HashMap<i32, usize> = HashMap::new();
         let mut levels = Vec::new();
-        for l in &self.levels {
-            let n = seen.entry(l.ordinal).or_default();
-            let stem = if *n == 0 {
-                format!("level_{}", l.ordinal)
-            } else {
-                format!("level_{}_{}", l.ordinal, n)
-            };
-            *n += 1;
+        for (l, stem) in self.levels.iter().zip(self.level_stems()) {
             let yaml = l.floorplan.save_map_server(dir, &stem)?;
             levels.push(LevelYaml {
                 id: l.id.clone(),
@@ -260,6 +252,26 @@ impl Venue {
         .map_err(|e| Error::io(&out, std::io::Error::other(e)))?;
         std::fs::write(&out, text).map_err(|e| Error::io(&out, e))?;
         Ok(out)
+    }
+
+    /// The file stem [`Venue::save`] gives each level's floorplan, in the
+    /// order of `levels`: `level_<ordinal>`, and `level_<ordinal>_<n>` for
+    /// further levels of the same ordinal (several buildings).
+    pub fn level_stems(&self) -> Vec<String> {
+        let mut seen: HashMap<i32, usize> = HashMap::new();
+        self.levels
+            .iter()
+            .map(|l| {
+                let n = seen.entry(l.ordinal).or_default();
+                let stem = if *n == 0 {
+                    format!("level_{}", l.ordinal)
+                } else {
+                    format!("level_{}_{}", l.ordinal, n)
+                };
+                *n += 1;
+                stem
+            })
+            .collect()
     }
 
     /// The level with the IMDF id `id`.

@@ -659,6 +659,47 @@ pub extern "C" fn f3loc_set_log_callback(
     crate::logging::set_c_callback(callback, user, max_level);
 }
 
+/// Imports the IMDF archive `imdf_path` (a directory of `*.geojson` or the
+/// `.zip`; UTF-8 path) into `out_dir` (created): one map_server floorplan
+/// per level, placed on Earth, and `out_dir/venue.yaml` listing them with
+/// their ordinals and connectors (docs/venues.md). `resolution_m`: metres
+/// per cell (0: the default 0.1). `*levels_out` (may be NULL) gets the number
+/// of levels written. A localizer is then made from a level's YAML.
+///
+/// # Safety
+/// `imdf_path` and `out_dir` are NULL or NUL-terminated; `levels_out` is
+/// NULL or valid for writes.
+#[no_mangle]
+pub unsafe extern "C" fn f3loc_import_imdf(
+    imdf_path: *const c_char,
+    out_dir: *const c_char,
+    resolution_m: f64,
+    levels_out: *mut u32,
+) -> F3locStatus {
+    guard(|| {
+        // SAFETY: the contract on the two paths.
+        let imdf = unsafe { opt_path(imdf_path, "imdf_path") }?.ok_or_else(|| null("imdf_path"))?;
+        // SAFETY: as above.
+        let out = unsafe { opt_path(out_dir, "out_dir") }?.ok_or_else(|| null("out_dir"))?;
+        let options = sdk::ImdfOptions {
+            resolution_m: if resolution_m == 0.0 {
+                sdk::ImdfOptions::default().resolution_m
+            } else {
+                resolution_m
+            },
+            ..Default::default()
+        };
+        let (venue, _) =
+            sdk::Venue::from_imdf(&imdf, &options, &sdk::MemoryBudget::default()).map_err(err)?;
+        venue.save(&out).map_err(err)?;
+        if !levels_out.is_null() {
+            // SAFETY: not NULL, valid for writes (the contract).
+            unsafe { *levels_out = venue.levels.len() as u32 };
+        }
+        Ok(())
+    })
+}
+
 /// The library's version, e.g. "0.1.0" (static storage).
 #[no_mangle]
 pub extern "C" fn f3loc_version() -> *const c_char {

@@ -139,6 +139,79 @@ impl std::fmt::Debug for LocalizerSettings {
     }
 }
 
+/// A level an IMDF import wrote.
+#[derive(Debug, Clone, PartialEq, uniffi::Record)]
+pub struct ImportedLevel {
+    /// The IMDF level id.
+    pub id: String,
+    /// Its name.
+    pub name: String,
+    /// Its ordinal (0 the ground floor, 1 the one above, −1 below).
+    pub ordinal: i32,
+    /// Its map_server YAML (a path), for `FloorplanLocalizer(mapYaml:…)`.
+    pub floorplan_yaml: String,
+    /// Doors in its door layer.
+    pub doors: u32,
+    /// Stairs, elevators, escalators and ramps on it.
+    pub connectors: u32,
+}
+
+/// What an IMDF import wrote.
+#[derive(Debug, Clone, PartialEq, uniffi::Record)]
+pub struct ImportedVenue {
+    /// The venue's name.
+    pub name: String,
+    /// `venue.yaml` (a path).
+    pub venue_yaml: String,
+    /// WGS84 degrees of the shared world frame's origin.
+    pub latitude: f64,
+    /// See `latitude`.
+    pub longitude: f64,
+    /// The levels, lowest first.
+    pub levels: Vec<ImportedLevel>,
+}
+
+/// Imports the IMDF archive `imdf_path` (a directory of `*.geojson` or the
+/// `.zip`) into `out_dir`: one floorplan per level, placed on Earth, and
+/// `venue.yaml` (docs/venues.md). `resolution_m` metres per cell (0: 0.1).
+#[uniffi::export]
+pub fn import_imdf(
+    imdf_path: String,
+    out_dir: String,
+    resolution_m: f64,
+) -> Result<ImportedVenue, LocalizerError> {
+    guarded(|| {
+        let mut options = sdk::ImdfOptions::default();
+        if resolution_m != 0.0 {
+            options.resolution_m = resolution_m;
+        }
+        let (venue, _) =
+            sdk::Venue::from_imdf(&imdf_path, &options, &sdk::MemoryBudget::default())?;
+        let yaml = venue.save(&out_dir)?;
+        let dir = std::path::Path::new(&out_dir);
+        let levels = venue
+            .levels
+            .iter()
+            .zip(venue.level_stems())
+            .map(|(l, stem)| ImportedLevel {
+                id: l.id.clone(),
+                name: l.name.clone(),
+                ordinal: l.ordinal,
+                floorplan_yaml: dir.join(format!("{stem}.yaml")).display().to_string(),
+                doors: l.floorplan.door_count() as u32,
+                connectors: l.connectors.len() as u32,
+            })
+            .collect();
+        Ok(ImportedVenue {
+            name: venue.name.clone(),
+            venue_yaml: yaml.display().to_string(),
+            latitude: venue.georeference.latitude,
+            longitude: venue.georeference.longitude,
+            levels,
+        })
+    })
+}
+
 /// Told how far a DESDF build has got ([`LocalizerSettings::desdf_progress`]).
 #[uniffi::export(with_foreign)]
 pub trait DesdfProgressListener: Send + Sync {

@@ -809,6 +809,8 @@ internal object IntegrityCheckingUniffiLib {
     ): Int
     external fun uniffi_f3loc_checksum_func_f3loc_version(
     ): Int
+    external fun uniffi_f3loc_checksum_func_import_imdf(
+    ): Int
     external fun uniffi_f3loc_checksum_func_map_to_tracker(
     ): Int
     external fun uniffi_f3loc_checksum_func_set_log_listener(
@@ -947,6 +949,8 @@ internal object UniffiLib {
     ): RustBuffer.ByValue
     external fun uniffi_f3loc_fn_func_f3loc_version(uniffi_out_err: Pointer, 
     ): RustBuffer.ByValue
+    external fun uniffi_f3loc_fn_func_import_imdf(`imdfPath`: RustBuffer.ByValue,`outDir`: RustBuffer.ByValue,`resolutionM`: Double,uniffi_out_err: Pointer, 
+    ): RustBuffer.ByValue
     external fun uniffi_f3loc_fn_func_map_to_tracker(`transform`: RustBuffer.ByValue,`x`: Double,`y`: Double,`worldY`: Double,uniffi_out_err: Pointer, 
     ): RustBuffer.ByValue
     external fun uniffi_f3loc_fn_func_set_log_listener(`listener`: RustBuffer.ByValue,`maxLevel`: Int,uniffi_out_err: Pointer, 
@@ -1078,6 +1082,9 @@ private fun uniffiCheckApiChecksums(lib: IntegrityCheckingUniffiLib) {
         throw RuntimeException("UniFFI API checksum mismatch: try cleaning and rebuilding your project")
     }
     if ((lib.uniffi_f3loc_checksum_func_f3loc_version() and 0xFFFF) != 64236) {
+        throw RuntimeException("UniFFI API checksum mismatch: try cleaning and rebuilding your project")
+    }
+    if ((lib.uniffi_f3loc_checksum_func_import_imdf() and 0xFFFF) != 61394) {
         throw RuntimeException("UniFFI API checksum mismatch: try cleaning and rebuilding your project")
     }
     if ((lib.uniffi_f3loc_checksum_func_map_to_tracker() and 0xFFFF) != 63989) {
@@ -1384,6 +1391,29 @@ public object FfiConverterUInt: FfiConverter<UInt, Int> {
 
     override fun write(value: UInt, buf: ByteBuffer) {
         buf.putInt(value.toInt())
+    }
+}
+
+/**
+ * @suppress
+ */
+public object FfiConverterInt: FfiConverter<Int, Int> {
+    override fun lift(value: Int): Int {
+        return value
+    }
+
+    override fun read(buf: ByteBuffer): Int {
+        return buf.getInt()
+    }
+
+    override fun lower(value: Int): Int {
+        return value
+    }
+
+    override fun allocationSize(value: Int) = 4UL
+
+    override fun write(value: Int, buf: ByteBuffer) {
+        buf.putInt(value)
     }
 }
 
@@ -3666,6 +3696,156 @@ public object FfiConverterTypeCandidate: FfiConverterRustBuffer<Candidate> {
 
 
 /**
+ * A level an IMDF import wrote.
+ */
+data class ImportedLevel (
+    /**
+     * The IMDF level id.
+     */
+    var `id`: kotlin.String
+    , 
+    /**
+     * Its name.
+     */
+    var `name`: kotlin.String
+    , 
+    /**
+     * Its ordinal (0 the ground floor, 1 the one above, −1 below).
+     */
+    var `ordinal`: kotlin.Int
+    , 
+    /**
+     * Its map_server YAML (a path), for `FloorplanLocalizer(mapYaml:…)`.
+     */
+    var `floorplanYaml`: kotlin.String
+    , 
+    /**
+     * Doors in its door layer.
+     */
+    var `doors`: kotlin.UInt
+    , 
+    /**
+     * Stairs, elevators, escalators and ramps on it.
+     */
+    var `connectors`: kotlin.UInt
+    
+){
+    
+
+    
+
+    
+    companion object
+}
+
+/**
+ * @suppress
+ */
+public object FfiConverterTypeImportedLevel: FfiConverterRustBuffer<ImportedLevel> {
+    override fun read(buf: ByteBuffer): ImportedLevel {
+        return ImportedLevel(
+            FfiConverterString.read(buf),
+            FfiConverterString.read(buf),
+            FfiConverterInt.read(buf),
+            FfiConverterString.read(buf),
+            FfiConverterUInt.read(buf),
+            FfiConverterUInt.read(buf),
+        )
+    }
+
+    override fun allocationSize(value: ImportedLevel) = (
+            FfiConverterString.allocationSize(value.`id`) +
+            FfiConverterString.allocationSize(value.`name`) +
+            FfiConverterInt.allocationSize(value.`ordinal`) +
+            FfiConverterString.allocationSize(value.`floorplanYaml`) +
+            FfiConverterUInt.allocationSize(value.`doors`) +
+            FfiConverterUInt.allocationSize(value.`connectors`)
+    )
+
+    override fun write(value: ImportedLevel, buf: ByteBuffer) {
+            FfiConverterString.write(value.`id`, buf)
+            FfiConverterString.write(value.`name`, buf)
+            FfiConverterInt.write(value.`ordinal`, buf)
+            FfiConverterString.write(value.`floorplanYaml`, buf)
+            FfiConverterUInt.write(value.`doors`, buf)
+            FfiConverterUInt.write(value.`connectors`, buf)
+    }
+}
+
+
+
+/**
+ * What an IMDF import wrote.
+ */
+data class ImportedVenue (
+    /**
+     * The venue's name.
+     */
+    var `name`: kotlin.String
+    , 
+    /**
+     * `venue.yaml` (a path).
+     */
+    var `venueYaml`: kotlin.String
+    , 
+    /**
+     * WGS84 degrees of the shared world frame's origin.
+     */
+    var `latitude`: kotlin.Double
+    , 
+    /**
+     * See `latitude`.
+     */
+    var `longitude`: kotlin.Double
+    , 
+    /**
+     * The levels, lowest first.
+     */
+    var `levels`: List<ImportedLevel>
+    
+){
+    
+
+    
+
+    
+    companion object
+}
+
+/**
+ * @suppress
+ */
+public object FfiConverterTypeImportedVenue: FfiConverterRustBuffer<ImportedVenue> {
+    override fun read(buf: ByteBuffer): ImportedVenue {
+        return ImportedVenue(
+            FfiConverterString.read(buf),
+            FfiConverterString.read(buf),
+            FfiConverterDouble.read(buf),
+            FfiConverterDouble.read(buf),
+            FfiConverterSequenceTypeImportedLevel.read(buf),
+        )
+    }
+
+    override fun allocationSize(value: ImportedVenue) = (
+            FfiConverterString.allocationSize(value.`name`) +
+            FfiConverterString.allocationSize(value.`venueYaml`) +
+            FfiConverterDouble.allocationSize(value.`latitude`) +
+            FfiConverterDouble.allocationSize(value.`longitude`) +
+            FfiConverterSequenceTypeImportedLevel.allocationSize(value.`levels`)
+    )
+
+    override fun write(value: ImportedVenue, buf: ByteBuffer) {
+            FfiConverterString.write(value.`name`, buf)
+            FfiConverterString.write(value.`venueYaml`, buf)
+            FfiConverterDouble.write(value.`latitude`, buf)
+            FfiConverterDouble.write(value.`longitude`, buf)
+            FfiConverterSequenceTypeImportedLevel.write(value.`levels`, buf)
+    }
+}
+
+
+
+/**
  * Settings of a localizer.
  */
 data class LocalizerSettings (
@@ -5216,6 +5396,34 @@ public object FfiConverterSequenceTypeCandidate: FfiConverterRustBuffer<List<Can
         }
     }
 }
+
+
+
+
+/**
+ * @suppress
+ */
+public object FfiConverterSequenceTypeImportedLevel: FfiConverterRustBuffer<List<ImportedLevel>> {
+    override fun read(buf: ByteBuffer): List<ImportedLevel> {
+        val len = buf.getInt()
+        return List<ImportedLevel>(len) {
+            FfiConverterTypeImportedLevel.read(buf)
+        }
+    }
+
+    override fun allocationSize(value: List<ImportedLevel>): ULong {
+        val sizeForLength = 4UL
+        val sizeForItems = value.map { FfiConverterTypeImportedLevel.allocationSize(it) }.sum()
+        return sizeForLength + sizeForItems
+    }
+
+    override fun write(value: List<ImportedLevel>, buf: ByteBuffer) {
+        buf.putInt(value.size)
+        value.iterator().forEach {
+            FfiConverterTypeImportedLevel.write(it, buf)
+        }
+    }
+}
         /**
          * The default settings.
          */ fun `defaultSettings`(): LocalizerSettings {
@@ -5237,6 +5445,25 @@ public object FfiConverterSequenceTypeCandidate: FfiConverterRustBuffer<List<Can
     UniffiLib.uniffi_f3loc_fn_func_f3loc_version(
     
         _status)
+}
+    )
+    }
+    
+
+        /**
+         * Imports the IMDF archive `imdf_path` (a directory of `*.geojson` or the
+         * `.zip`) into `out_dir`: one floorplan per level, placed on Earth, and
+         * `venue.yaml` (docs/venues.md). `resolution_m` metres per cell (0: 0.1).
+         */
+    @Throws(LocalizerException::class) fun `importImdf`(`imdfPath`: kotlin.String, `outDir`: kotlin.String, `resolutionM`: kotlin.Double): ImportedVenue {
+            return FfiConverterTypeImportedVenue.lift(
+    uniffiRustCallWithError(LocalizerException) { _status ->
+    UniffiLib.uniffi_f3loc_fn_func_import_imdf(
+    
+        
+        FfiConverterString.lower(`imdfPath`),
+        FfiConverterString.lower(`outDir`),
+        FfiConverterDouble.lower(`resolutionM`),_status)
 }
     )
     }

@@ -99,8 +99,16 @@ fn c_and_cpp_programs_localize_through_the_static_library() {
         &[a, "-lpthread", "-ldl"],
         &["-std=c99"],
     );
-    let (code, text) = run(Command::new(&exe).arg(map()).arg(&frames));
+    // With F3LOC_TEST_IMDF the program also imports the IMDF test venue.
+    let (code, text) = run(Command::new(&exe)
+        .env(
+            "F3LOC_TEST_IMDF",
+            root().join("tests/data/imdf/two_levels.zip"),
+        )
+        .arg(map())
+        .arg(&frames));
     assert_eq!(code, 0, "{text}");
+    assert!(text.contains("imported 2 levels"), "{text}");
     let exe = dir.path().join("localize_cpp");
     compile(
         "g++",

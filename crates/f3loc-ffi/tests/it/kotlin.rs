@@ -71,7 +71,8 @@ fn kotlin_bindings_localize_a_recording() {
             .arg(cp)
             .arg("LocalizeTestKt")
             .arg(root().join("tests/data/demo_small/map/map.yaml"))
-            .arg(&frames),
+            .arg(&frames)
+            .arg(root().join("tests/data/imdf/two_levels.zip")),
     );
     assert_eq!(code, 0, "{text}");
 }
