@@ -51,6 +51,7 @@ pub mod observation;
 pub mod rays;
 pub mod recording;
 pub mod tracker;
+pub mod venue_localizer;
 
 pub use camera::{ImageView, Intrinsics, PixelFormat};
 pub use f3loc_core::{
@@ -66,3 +67,4 @@ pub use localizer::{
 pub use observation::{KeyframeColumns, MultiViewPolicy, Observation, Observer};
 pub use recording::VioPose;
 pub use tracker::TrackerFromMap;
+pub use venue_localizer::{LevelPolicy, VenueLocalizer, VenueLocation};

@@ -1030,3 +1030,143 @@ fn estimates_on_an_imported_level_carry_latitude_longitude_and_level() {
     let (plain, _) = localizer();
     assert_invalid(plain.apply_fix_wgs84(47.0, 8.0, 1.0), "latitude/longitude");
 }
+
+/// The rays of a camera at (`x`, `y`) facing `yaw` on `map`, cast on its cells.
+fn cast_fan(map: &Floorplan, x: f64, y: f64, yaw: f64) -> Vec<f32> {
+    let fan = LocalizerConfig::default().rays;
+    (0..fan.count)
+        .map(|k| {
+            let a = yaw - fan.angle(k);
+            let mut d = 0.0;
+            while d < 10.0 {
+                match map.world_to_cell(x + d * a.cos(), y + d * a.sin()) {
+                    Some((r, c)) if map.cell(r, c) == Cell::Free => d += 0.01,
+                    _ => break,
+                }
+            }
+            d as f32
+        })
+        .collect()
+}
+
+/// Over the test venue's two levels: walking into the ground floor's
+/// stairwell while climbing a level's height moves the estimate to the first
+/// floor at the stairs, and it keeps tracking there; climbing away from any
+/// connector changes the level too, but starts it over with a certainty of ½.
+#[test]
+fn a_venue_localizer_changes_level_at_the_stairs_when_the_tracker_climbs() {
+    let (venue, _) = Venue::from_imdf(
+        f3loc_testkit::root().join("tests/data/imdf/two_levels"),
+        &ImdfOptions::default(),
+        &MemoryBudget::default(),
+    )
+    .unwrap();
+    let cfg = LocalizerConfig {
+        scans_only: true,
+        ..Default::default()
+    };
+    let (g, first) = (&venue.levels[0], &venue.levels[1]);
+    let vl = VenueLocalizer::new(&venue, cfg.clone(), LevelPolicy::default(), Some(&g.id)).unwrap();
+    // In the corridor in front of the stairwell's door, facing south (the
+    // stairs are world x 9..12, y -7..-1; the corridor y -1..1).
+    let south = -std::f64::consts::FRAC_PI_2;
+    let (x, mut y) = (10.5, 0.0);
+    vl.level(&g.id)
+        .unwrap()
+        .set_initial_pose(&Pose2::new(x, y, south), 0.3, 0.1)
+        .unwrap();
+    let still = Motion2::new(0.0, 0.0, 0.0);
+    let mut t = 0.0;
+    for _ in 0..3 {
+        let l = vl
+            .push_rays(t, &cast_fan(&g.floorplan, x, y, south), &still, 0.0)
+            .unwrap();
+        assert_eq!(l.level_ordinal, 0);
+        t += 0.5;
+    }
+    // Into the stairwell, 0.25 m a step, climbing 3.5 m over the last 12 steps.
+    let mut changed_at = None;
+    let mut on = &g.floorplan;
+    for k in 0..16 {
+        y -= 0.25;
+        let climb = if k >= 4 { 3.5 / 12.0 } else { 0.0 };
+        let l = vl
+            .push_rays(
+                t,
+                &cast_fan(on, x, y, south),
+                &Motion2::new(0.25, 0.0, 0.0),
+                climb,
+            )
+            .unwrap();
+        t += 0.5;
+        if l.level_changed {
+            changed_at = Some(k);
+            assert_eq!(l.level_ordinal, 1);
+            assert_eq!(l.location.level.as_deref(), Some(first.id.as_str()));
+            on = &first.floorplan;
+        }
+    }
+    let k = changed_at.expect("the level never changed");
+    assert!(
+        k >= 10,
+        "changed after {} m of climb",
+        (k - 3) as f64 * 3.5 / 12.0
+    );
+    assert_eq!(vl.active_level(), first.id);
+    // Turn round and walk back out onto the first floor's corridor: tracked
+    // there.
+    let north = std::f64::consts::FRAC_PI_2;
+    let turn = Motion2::new(0.0, 0.0, std::f64::consts::PI);
+    let mut l = vl
+        .push_rays(t, &cast_fan(&first.floorplan, x, y, north), &turn, 0.0)
+        .unwrap();
+    t += 0.5;
+    for _ in 0..16 {
+        y += 0.25;
+        l = vl
+            .push_rays(
+                t,
+                &cast_fan(&first.floorplan, x, y, north),
+                &Motion2::new(0.25, 0.0, 0.0),
+                0.0,
+            )
+            .unwrap();
+        t += 0.5;
+    }
+    assert_eq!(l.level_ordinal, 1);
+    assert!(
+        (l.location.pose.x - x).hypot(l.location.pose.y - y) < 1.0,
+        "{:?} vs ({x}, {y})",
+        l.location.pose
+    );
+    assert_eq!(l.level_certainty, 1.0);
+
+    // Climbing in the corridor, far from the stairs and the elevator.
+    let vl = VenueLocalizer::new(&venue, cfg.clone(), LevelPolicy::default(), Some(&g.id)).unwrap();
+    let (x, y) = (-10.0, 0.0);
+    vl.level(&g.id)
+        .unwrap()
+        .set_initial_pose(&Pose2::new(x, y, 0.0), 0.3, 0.1)
+        .unwrap();
+    let mut t = 0.0;
+    let mut changed = None;
+    for _ in 0..8 {
+        let l = vl
+            .push_rays(t, &cast_fan(&g.floorplan, x, y, 0.0), &still, 0.5)
+            .unwrap();
+        t += 0.5;
+        if l.level_changed {
+            changed = Some(l);
+        }
+    }
+    let l = changed.expect("no level change after 4 m of climb");
+    assert_eq!((l.level_ordinal, l.level_certainty), (1, 0.5));
+    // An unknown level hint is refused by name.
+    assert!(matches!(
+        VenueLocalizer::new(&venue, cfg, LevelPolicy::default(), Some("nowhere")),
+        Err(Error::InvalidArgument {
+            name: "initial_level",
+            ..
+        })
+    ));
+}
