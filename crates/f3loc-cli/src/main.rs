@@ -126,6 +126,10 @@ enum Command {
         /// Thickness of the walls drawn along unit outlines, metres.
         #[arg(long, default_value_t = 0.2)]
         wall_thickness: f64,
+        /// Fail on a malformed unit or opening (default: skip it, and list it
+        /// in the report's `problems`).
+        #[arg(long)]
+        strict: bool,
     },
     /// Run a recording through the localizer: per-frame estimates, the paper's
     /// metrics when the recording has ground truth, time per stage.
@@ -785,10 +789,12 @@ fn run(cli: Cli) -> Result<(), String> {
             out,
             resolution,
             wall_thickness,
+            strict,
         } => {
             let options = f3loc::ImdfOptions {
                 resolution_m: resolution,
                 wall_thickness_m: wall_thickness,
+                strict,
                 ..Default::default()
             };
             let (venue, report) =
@@ -822,6 +828,7 @@ fn run(cli: Cli) -> Result<(), String> {
                     "levels": levels,
                     "skipped": report.skipped,
                     "openings_unused": report.openings_unused,
+                    "problems": report.problems,
                 })
             );
             Ok(())

@@ -24,8 +24,11 @@
 //!   level's [`Connector`]s.
 //!
 //! Features of other types (fixtures, amenities, anchors, occupants, …) are
-//! skipped with a log line, never fatal; a malformed feature of a type used
-//! is an [`Error::Venue`] naming the file, the feature's id and what is wrong.
+//! skipped with a log line, never fatal. A malformed unit or opening is
+//! skipped with a warning and listed in [`ImportReport::problems`] (with
+//! [`ImdfOptions::strict`]: an error); a broken archive (not JSON, no level,
+//! a level without its ordinal) is an [`Error::Venue`]. Every message names
+//! the file, the feature's id and what is wrong.
 
 use std::collections::{BTreeMap, HashMap};
 use std::io::Read;
@@ -46,6 +49,10 @@ pub struct ImdfOptions {
     pub wall_thickness_m: f64,
     /// Unknown margin around each level, metres (default 1).
     pub margin_m: f64,
+    /// A malformed unit or opening (a bad geometry or position, an unknown
+    /// level) fails the import; false (the default): it is skipped with a
+    /// warning and listed in [`ImportReport::problems`].
+    pub strict: bool,
 }
 
 impl Default for ImdfOptions {
@@ -54,6 +61,7 @@ impl Default for ImdfOptions {
             resolution_m: 0.1,
             wall_thickness_m: 0.2,
             margin_m: 1.0,
+            strict: false,
         }
     }
 }
@@ -145,8 +153,11 @@ pub struct ImportReport {
     /// Features skipped, by IMDF feature type (types f3loc does not use, and
     /// used features without a geometry).
     pub skipped: BTreeMap<String, usize>,
-    /// Openings whose level is unknown or which lie on no wall.
+    /// Openings which lie on no wall (between two open units).
     pub openings_unused: usize,
+    /// Malformed units and openings skipped (without `strict`): the file,
+    /// the feature's id and what is wrong, one line each.
+    pub problems: Vec<String>,
 }
 
 #[derive(serde::Serialize, serde::Deserialize)]
@@ -580,6 +591,8 @@ struct Opening<'a> {
 struct UnitGeom {
     polys: Vec<Vec<Ring>>,
     category: String,
+    /// Its display point, world frame.
+    display: Option<(f64, f64)>,
 }
 
 fn import(
@@ -667,57 +680,69 @@ fn import(
     let mut openings: HashMap<&str, Vec<Opening>> = HashMap::new();
     let level_ids: HashMap<&str, &Feature> = levels_f.iter().map(|l| (l.id.as_str(), *l)).collect();
     for f in &features {
-        match f.kind.as_str() {
-            "unit" => {
-                let lid = f
-                    .prop_str("level_id")
-                    .ok_or_else(|| f.err("unit without `level_id`"))?;
-                if !level_ids.contains_key(lid) {
-                    return Err(f.err(format!("`level_id` {lid} names no level")));
+        // A malformed unit or opening: an error with `strict`, else skipped
+        // with a warning and listed in the report.
+        let outcome: Result<()> = (|| {
+            match f.kind.as_str() {
+                "unit" => {
+                    let lid = f
+                        .prop_str("level_id")
+                        .ok_or_else(|| f.err("unit without `level_id`"))?;
+                    let Some((&lid, _)) = level_ids.get_key_value(lid) else {
+                        return Err(f.err(format!("`level_id` {lid} names no level")));
+                    };
+                    if f.geometry.is_none() {
+                        *report
+                            .skipped
+                            .entry("unit (no geometry)".into())
+                            .or_default() += 1;
+                        return Ok(());
+                    }
+                    let polys = f.polygons()?.iter().map(project_rings).collect();
+                    let category = f.prop_str("category").unwrap_or("unspecified").to_string();
+                    let display = f.display_point()?.map(|p| project(&p));
+                    units.entry(lid).or_default().push((
+                        f,
+                        UnitGeom {
+                            polys,
+                            category,
+                            display,
+                        },
+                    ));
                 }
-                if f.geometry.is_none() {
-                    *report
-                        .skipped
-                        .entry("unit (no geometry)".into())
-                        .or_default() += 1;
-                    continue;
+                "opening" => {
+                    let lid = f
+                        .prop_str("level_id")
+                        .ok_or_else(|| f.err("opening without `level_id`"))?;
+                    let Some((&lid, _)) = level_ids.get_key_value(lid) else {
+                        return Err(f.err(format!("`level_id` {lid} names no level")));
+                    };
+                    if f.geometry.is_none() {
+                        *report
+                            .skipped
+                            .entry("opening (no geometry)".into())
+                            .or_default() += 1;
+                        return Ok(());
+                    }
+                    let line: Vec<(f64, f64)> = f.line()?.iter().map(project).collect();
+                    let door = f.properties.get("door").is_some_and(|d| !d.is_null());
+                    openings.entry(lid).or_default().push(Opening {
+                        feature: f,
+                        line,
+                        door,
+                    });
                 }
-                let polys = f.polygons()?.iter().map(project_rings).collect();
-                let category = f.prop_str("category").unwrap_or("unspecified").to_string();
-                let lid = level_ids.get_key_value(lid).map(|(k, _)| *k).unwrap_or(lid);
-                units
-                    .entry(lid)
-                    .or_default()
-                    .push((f, UnitGeom { polys, category }));
+                "venue" | "level" | "building" | "footprint" => {}
+                other => *report.skipped.entry(other.to_string()).or_default() += 1,
             }
-            "opening" => {
-                let Some(lid) = f.prop_str("level_id").filter(|l| level_ids.contains_key(l)) else {
-                    log::info!(
-                        "{}: opening {} names no known level; skipped",
-                        f.file.display(),
-                        f.id
-                    );
-                    report.openings_unused += 1;
-                    continue;
-                };
-                if f.geometry.is_none() {
-                    *report
-                        .skipped
-                        .entry("opening (no geometry)".into())
-                        .or_default() += 1;
-                    continue;
-                }
-                let line: Vec<(f64, f64)> = f.line()?.iter().map(project).collect();
-                let door = f.properties.get("door").is_some_and(|d| !d.is_null());
-                let lid = level_ids.get_key_value(lid).map(|(k, _)| *k).unwrap_or(lid);
-                openings.entry(lid).or_default().push(Opening {
-                    feature: f,
-                    line,
-                    door,
-                });
+            Ok(())
+        })();
+        if let Err(e) = outcome {
+            if options.strict {
+                return Err(e);
             }
-            "venue" | "level" | "building" | "footprint" => {}
-            other => *report.skipped.entry(other.to_string()).or_default() += 1,
+            log::warn!("IMDF: {e}; the feature is skipped");
+            report.problems.push(e.to_string());
         }
     }
     for (kind, n) in &report.skipped {
@@ -748,10 +773,7 @@ fn import(
                 continue;
             };
             let ring = g.polys[0][0].clone();
-            let (x, y) = match uf.display_point()? {
-                Some(p) => project(&p),
-                None => centroid(&ring),
-            };
+            let (x, y) = g.display.unwrap_or_else(|| centroid(&ring));
             connectors.push(Connector {
                 id: uf.id.clone(),
                 category: kind,
@@ -888,11 +910,12 @@ fn rasterise_level(
             grid.each_near_segment(s[0], s[1], cut, |k, cells| {
                 if cells[k] == Cell::Occupied {
                     hit += 1;
+                    // The leaf's footprint: the wall it fills when shut.
+                    if *door {
+                        doors[k] = true;
+                    }
                 }
                 cells[k] = Cell::Free;
-                if *door {
-                    doors[k] = true;
-                }
             });
         }
         if hit == 0 {

@@ -53,6 +53,7 @@ fn the_directory_and_the_zip_import_to_the_same_levels() {
         assert_eq!(report.skipped.get(kind), Some(&1), "{report:?}");
     }
     assert_eq!(report.openings_unused, 0);
+    assert!(report.problems.is_empty(), "{report:?}");
 }
 
 #[test]
@@ -129,7 +130,8 @@ fn saved_venues_load_back_with_their_place_on_earth() {
     }
 }
 
-/// A broken archive names the file, the feature and what is wrong.
+/// A broken archive names the file, the feature and what is wrong: a
+/// malformed unit fails a strict import, and is skipped and listed otherwise.
 #[test]
 fn bad_input_archives_name_the_file_and_the_feature() {
     let dir = tempfile::tempdir().unwrap();
@@ -147,8 +149,18 @@ fn bad_input_archives_name_the_file_and_the_feature() {
         std::fs::write(&unit, v.to_string()).unwrap();
         d
     };
-    let err = |d: &Path| {
-        Venue::from_imdf(d, &ImdfOptions::default(), &MemoryBudget::default()).unwrap_err()
+    let strict = ImdfOptions {
+        strict: true,
+        ..Default::default()
+    };
+    let err = |d: &Path| Venue::from_imdf(d, &strict, &MemoryBudget::default()).unwrap_err();
+    // Without `strict`: the import goes on without the unit, and says why.
+    let lenient = |d: &Path, id: &str| {
+        let (v, report) =
+            Venue::from_imdf(d, &ImdfOptions::default(), &MemoryBudget::default()).unwrap();
+        assert_eq!(v.levels.len(), 2);
+        assert_eq!(report.problems.len(), 1, "{report:?}");
+        assert!(report.problems[0].contains(id), "{report:?}");
     };
     let first_id = features("unit.geojson")[0]["id"]
         .as_str()
@@ -175,6 +187,7 @@ fn bad_input_archives_name_the_file_and_the_feature() {
     });
     let e = err(&d).to_string();
     assert!(e.contains(&first_id) && e.contains("Polygon"), "{e}");
+    lenient(&d, &first_id);
     std::fs::write(dir.path().join("bad_level/unit.geojson"), "{ not json").unwrap();
     let e = err(&dir.path().join("bad_level")).to_string();
     assert!(e.contains("unit.geojson") && e.contains("not JSON"), "{e}");
