@@ -3,9 +3,13 @@
 //! keyframes and the fusion model that weighs the two per column (the paper's
 //! full observation model, §3.3–3.4).
 //!
-//! The [`Observer`] keeps the last `L` observed keyframes' column features
-//! (computed once per keyframe by the multi-view encoder) with their poses in
-//! a local odometry frame built from the tracker's motion between keyframes.
+//! The [`Observer`] keeps the last `L` observed keyframes (their aligned
+//! images, and their column features once the multi-view encoder has run on
+//! them) with their poses in a local odometry frame built from the tracker's
+//! motion between keyframes. The encoder runs only on a keyframe that fuses,
+//! and then once per source keyframe that lacks its features: a camera
+//! turning in place, or any walk where the multi-view path cannot run, costs
+//! nothing beyond the mono model.
 //! The multi-view path runs when `L` keyframes are at hand, none older than
 //! [`MultiViewPolicy::max_age_s`], the farthest at least
 //! [`MultiViewPolicy::min_baseline_m`] away (a camera turning in place gives
@@ -83,6 +87,10 @@ pub struct Observation {
     /// The multi-view encoder, matcher and the fusion, milliseconds (0 without
     /// a multi-view model).
     pub multi_view_ms: f64,
+    /// How many images the multi-view encoder ran on for this keyframe: 0
+    /// where the multi-view path cannot run (it never runs for nothing), else
+    /// this keyframe and each source not encoded before.
+    pub encoder_runs: usize,
 }
 
 /// What the observation model saw on one keyframe: its column depths and the
@@ -109,20 +117,54 @@ pub struct KeyframeColumns {
 }
 
 struct Keyframe {
+    /// The encoder's column features; empty until the encoder ran on it.
     features: Vec<f32>,
+    /// The aligned image the features come from (kept to encode it later).
+    image: AlignedImage,
     /// Pose in the observer's odometry frame.
     pose: Pose2,
     t: f64,
+}
+
+impl Keyframe {
+    fn empty() -> Keyframe {
+        Keyframe {
+            features: Vec::new(),
+            image: AlignedImage {
+                width: 0,
+                height: 0,
+                chw: Vec::new(),
+                mask: Vec::new(),
+                observed: 0.0,
+            },
+            pose: Pose2::new(0.0, 0.0, 0.0),
+            t: 0.0,
+        }
+    }
+
+    /// The encoder's features, running it the first time; counts the runs.
+    fn encode(&mut self, model: &mut MultiViewModel, runs: &mut usize) -> Result<()> {
+        if self.features.is_empty() {
+            self.features.resize(model.feature_len(), 0.0);
+            if let Err(e) = model.encode(&self.image, &mut self.features) {
+                self.features.clear();
+                return Err(e);
+            }
+            *runs += 1;
+        }
+        Ok(())
+    }
 }
 
 struct MultiView {
     model: MultiViewModel,
     fusion: FusionModel,
     history: VecDeque<Keyframe>,
-    /// The features of the keyframe being observed, until committed.
-    candidate: Option<Vec<f32>>,
-    /// The buffer of the last keyframe that dropped out, for the next one.
-    spare: Vec<f32>,
+    /// The keyframe being observed (its image, and its features when it
+    /// fused), until committed.
+    candidate: Option<Keyframe>,
+    /// The buffers of the last keyframe that dropped out, for the next one.
+    spare: Option<Keyframe>,
     poses: Vec<Motion2>,
     mono_prob: Vec<f32>,
     mv_prob: Vec<f32>,
@@ -211,7 +253,7 @@ impl Observer {
                 Some(MultiView {
                     history: VecDeque::with_capacity(l + 1),
                     candidate: None,
-                    spare: Vec::new(),
+                    spare: None,
                     poses: Vec::with_capacity(l),
                     mono_prob: vec![0.0; n],
                     mv_prob: vec![0.0; n],
@@ -271,14 +313,24 @@ impl Observer {
             obs.mono_ms = ms(t0);
             return Ok(obs);
         };
-        mv.candidate = None;
+        if let Some(c) = mv.candidate.take() {
+            mv.spare = Some(c);
+        }
         self.mono
             .run_with_prob(aligned, depth, Some(&mut mv.mono_prob))?;
         obs.mono_ms = ms(t0);
         let t0 = Instant::now();
-        let mut features = std::mem::take(&mut mv.spare);
-        features.resize(mv.model.feature_len(), 0.0);
-        mv.model.encode(aligned, &mut features)?;
+        // This keyframe, its image kept in reused buffers (encoded only if
+        // it fuses, now or as a later keyframe's source).
+        let mut kf = mv.spare.take().unwrap_or_else(Keyframe::empty);
+        kf.features.clear();
+        kf.image.width = aligned.width;
+        kf.image.height = aligned.height;
+        kf.image.observed = aligned.observed;
+        kf.image.chw.clear();
+        kf.image.chw.extend_from_slice(&aligned.chw);
+        kf.image.mask.clear();
+        kf.image.mask.extend_from_slice(&aligned.mask);
         let here = self.odometry.compose(motion);
         let l = mv.model.sources();
         mv.poses.clear();
@@ -293,9 +345,13 @@ impl Observer {
             && far >= self.policy.min_baseline_m
             && far <= self.policy.max_baseline_m
         {
+            for k in mv.history.iter_mut().take(l) {
+                k.encode(&mut mv.model, &mut obs.encoder_runs)?;
+            }
+            kf.encode(&mut mv.model, &mut obs.encoder_runs)?;
             let sources: Vec<&[f32]> = mv.history.iter().take(l).map(|k| &k.features[..]).collect();
             mv.model.run(
-                &features,
+                &kf.features,
                 &sources,
                 &mv.poses,
                 &mut mv.mv_depth,
@@ -315,7 +371,7 @@ impl Observer {
                 depth.copy_from_slice(&mv.mono_depth);
             }
         }
-        mv.candidate = Some(features);
+        mv.candidate = Some(kf);
         obs.multi_view_ms = ms(t0);
         Ok(obs)
     }
@@ -326,21 +382,20 @@ impl Observer {
     pub fn commit(&mut self, t: f64, motion: &Motion2, observed: bool) {
         self.advance(motion);
         if let Some(mv) = self.mv.as_mut() {
-            if let (true, Some(features)) = (observed, mv.candidate.take()) {
+            if let (true, Some(mut kf)) = (observed, mv.candidate.take()) {
                 // The history is newest first, at most `sources()` long.
                 let l = mv.model.sources();
                 while mv.history.len() >= l {
                     if let Some(old) = mv.history.pop_back() {
-                        mv.spare = old.features;
+                        mv.spare = Some(old);
                     }
                 }
-                mv.history.push_front(Keyframe {
-                    features,
-                    pose: self.odometry,
-                    t,
-                });
+                kf.pose = self.odometry;
+                kf.t = t;
+                mv.history.push_front(kf);
+            } else if let Some(kf) = mv.candidate.take() {
+                mv.spare = Some(kf);
             }
-            mv.candidate = None;
         }
     }
 
@@ -356,6 +411,7 @@ impl Observer {
         if let Some(mv) = self.mv.as_mut() {
             mv.history.clear();
             mv.candidate = None;
+            mv.spare = None;
         }
     }
 }

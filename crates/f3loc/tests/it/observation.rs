@@ -195,6 +195,49 @@ fn multi_view_depth_follows_the_geometry_and_the_fusion_never_costs_accuracy() {
     }
 }
 
+/// The multi-view encoder runs only for keyframes that fuse: nothing on the
+/// first ones (no sources yet) nor while the camera turns in place (no
+/// baseline), and once per image when it does (the sources' features are
+/// kept), so a walk costs one encoder run per keyframe at most after the
+/// first fusion.
+#[test]
+fn the_encoder_runs_only_where_the_multi_view_path_fuses() {
+    let keys = keyframes("tests/data/demo_small");
+    let mut obs = observer(true);
+    let mut depth = vec![0.0f32; obs.manifest().columns];
+    let mut runs = Vec::new();
+    for (t, motion, aligned, _) in &keys {
+        let o = obs.observe(*t, motion, aligned, &mut depth).unwrap();
+        obs.commit(*t, motion, true);
+        runs.push((o.fused, o.encoder_runs));
+    }
+    let first = runs.iter().position(|r| r.0).expect("never fused");
+    assert!(runs[..first].iter().all(|r| r.1 == 0), "{runs:?}");
+    // The first fusion encodes its three sources and itself.
+    assert_eq!(runs[first].1, 4, "{runs:?}");
+    for r in &runs[first + 1..] {
+        assert!(if r.0 { r.1 >= 1 } else { r.1 == 0 }, "{runs:?}");
+    }
+    let total: usize = runs.iter().map(|r| r.1).sum();
+    assert!(
+        total <= keys.len(),
+        "{total} encoder runs for {} keyframes",
+        keys.len()
+    );
+    // Turning in place on the last image: no encoder run once the walked
+    // keyframes are no longer all the sources.
+    let (mut t, _, aligned, _) = keys.last().unwrap().clone();
+    let turn = Motion2::new(0.0, 0.0, 20f64.to_radians());
+    let mut turned = Vec::new();
+    for _ in 0..8 {
+        t += 0.5;
+        let o = obs.observe(t, &turn, &aligned, &mut depth).unwrap();
+        obs.commit(t, &turn, true);
+        turned.push((o.fused, o.encoder_runs));
+    }
+    assert!(turned[3..].iter().all(|r| *r == (false, 0)), "{turned:?}");
+}
+
 #[test]
 fn the_first_keyframes_and_a_camera_turning_in_place_use_mono() {
     let rec = Recording::open(root().join("tests/data/demo_small")).unwrap();
