@@ -988,21 +988,7 @@ fn estimates_on_an_imported_level_carry_latitude_longitude_and_level() {
     .unwrap();
     // In the ground floor's corridor, facing east; its scan cast on the plan.
     let (px, py) = (-5.0, 0.0);
-    let fan = LocalizerConfig::default().rays;
-    let rays: Vec<f32> = (0..fan.count)
-        .map(|k| {
-            let a = -fan.angle(k);
-            let mut d = 0.0;
-            while d < 10.0 {
-                let (x, y) = (px + d * a.cos(), py + d * a.sin());
-                match map.world_to_cell(x, y) {
-                    Some((r, c)) if map.cell(r, c) == Cell::Free => d += 0.01,
-                    _ => break,
-                }
-            }
-            d as f32
-        })
-        .collect();
+    let rays = cast_fan(&map, px, py, 0.0);
     let here = map.to_wgs84(px, py).unwrap();
     loc.apply_fix_wgs84(here.latitude, here.longitude, 0.3)
         .unwrap();
