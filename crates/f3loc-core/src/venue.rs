@@ -680,17 +680,23 @@ fn import(
     let mut openings: HashMap<&str, Vec<Opening>> = HashMap::new();
     let level_ids: HashMap<&str, &Feature> = levels_f.iter().map(|l| (l.id.as_str(), *l)).collect();
     for f in &features {
+        // The level a unit or opening is on (its `level_id`), as the key
+        // the maps below use.
+        let level_of = |f: &Feature| -> Result<&str> {
+            let lid = f
+                .prop_str("level_id")
+                .ok_or_else(|| f.err(format!("{} without `level_id`", f.kind)))?;
+            match level_ids.get_key_value(lid) {
+                Some((&lid, _)) => Ok(lid),
+                None => Err(f.err(format!("`level_id` {lid} names no level"))),
+            }
+        };
         // A malformed unit or opening: an error with `strict`, else skipped
         // with a warning and listed in the report.
         let outcome: Result<()> = (|| {
             match f.kind.as_str() {
                 "unit" => {
-                    let lid = f
-                        .prop_str("level_id")
-                        .ok_or_else(|| f.err("unit without `level_id`"))?;
-                    let Some((&lid, _)) = level_ids.get_key_value(lid) else {
-                        return Err(f.err(format!("`level_id` {lid} names no level")));
-                    };
+                    let lid = level_of(f)?;
                     if f.geometry.is_none() {
                         *report
                             .skipped
@@ -711,12 +717,7 @@ fn import(
                     ));
                 }
                 "opening" => {
-                    let lid = f
-                        .prop_str("level_id")
-                        .ok_or_else(|| f.err("opening without `level_id`"))?;
-                    let Some((&lid, _)) = level_ids.get_key_value(lid) else {
-                        return Err(f.err(format!("`level_id` {lid} names no level")));
-                    };
+                    let lid = level_of(f)?;
                     if f.geometry.is_none() {
                         *report
                             .skipped

@@ -966,16 +966,22 @@ fn floorplans_and_models_load_from_bytes() {
     assert!(c.model_bytes.is_none());
 }
 
-/// A floorplan placed on Earth (an IMDF import): estimates carry latitude,
-/// longitude and the level, and a WGS84 fix lands where the plan point is.
-#[test]
-fn estimates_on_an_imported_level_carry_latitude_longitude_and_level() {
-    let (venue, _) = Venue::from_imdf(
+/// The IMDF test venue (tests/data/imdf/two_levels), imported.
+fn test_venue() -> Venue {
+    Venue::from_imdf(
         f3loc_testkit::root().join("tests/data/imdf/two_levels"),
         &ImdfOptions::default(),
         &MemoryBudget::default(),
     )
-    .unwrap();
+    .unwrap()
+    .0
+}
+
+/// A floorplan placed on Earth (an IMDF import): estimates carry latitude,
+/// longitude and the level, and a WGS84 fix lands where the plan point is.
+#[test]
+fn estimates_on_an_imported_level_carry_latitude_longitude_and_level() {
+    let venue = test_venue();
     let level = &venue.levels[0];
     let map = Arc::new(level.floorplan.clone());
     let loc = Localizer::new(
@@ -1041,12 +1047,7 @@ fn cast_fan(map: &Floorplan, x: f64, y: f64, yaw: f64) -> Vec<f32> {
 /// connector changes the level too, but starts it over with a certainty of ½.
 #[test]
 fn a_venue_localizer_changes_level_at_the_stairs_when_the_tracker_climbs() {
-    let (venue, _) = Venue::from_imdf(
-        f3loc_testkit::root().join("tests/data/imdf/two_levels"),
-        &ImdfOptions::default(),
-        &MemoryBudget::default(),
-    )
-    .unwrap();
+    let venue = test_venue();
     let cfg = LocalizerConfig {
         scans_only: true,
         ..Default::default()
