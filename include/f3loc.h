@@ -120,6 +120,9 @@ typedef struct F3locLocalizer F3locLocalizer;
 // written in the recording format `f3loc replay` reads.
 typedef struct F3locRecorder F3locRecorder;
 
+// An opaque localizer over a venue's levels.
+typedef struct F3locVenueLocalizer F3locVenueLocalizer;
+
 // Pinhole intrinsics of the image, pixels (OpenCV convention; the image's
 // width and height are the image's).
 typedef struct F3locIntrinsics {
@@ -345,6 +348,25 @@ typedef struct F3locTrackerFromMap {
   // See `camera_x`.
   double camera_y;
 } F3locTrackerFromMap;
+
+// The level side of an estimate over a venue
+// (`f3loc_venue_localizer_push_*`).
+typedef struct F3locVenueLevel {
+  // The active level: its index in `venue.yaml`'s `levels`
+  // (`f3loc_venue_localizer_level_id` names it).
+  uint32_t level_index;
+  // Its IMDF ordinal (0 the ground floor, negative below).
+  int32_t ordinal;
+  // How sure the level is, in [0, 1] (a heuristic, docs/venues.md).
+  double certainty;
+  // 1 on the frame where the level changed.
+  uint8_t changed;
+  // Levels still evaluated: all of them before the first fix when created
+  // without an initial level, else 1.
+  uint32_t candidates;
+  // The tracker's climb since the last level change, metres (up positive).
+  double climb_m;
+} F3locVenueLevel;
 
 #ifdef __cplusplus
 extern "C" {
@@ -651,6 +673,93 @@ enum F3locStatus f3loc_localizer_to_wgs84(const struct F3locLocalizer *localizer
 // # Safety
 // `localizer` is NULL or a live handle.
 enum F3locStatus f3loc_localizer_reset(const struct F3locLocalizer *localizer);
+
+// Creates a localizer over a venue's levels: `venue_yaml` (UTF-8 path) is
+// the `venue.yaml` that `f3loc_import_imdf` writes; each level gets a
+// localizer with `config` (NULL: the defaults). `initial_level`: the IMDF id
+// of the level the camera starts on, or NULL to evaluate every level until
+// one explains the views. On failure `*out` is NULL and `f3loc_last_error()`
+// says why. Free it with `f3loc_venue_localizer_destroy`.
+//
+// # Safety
+// `venue_yaml` and `initial_level` are NULL or NUL-terminated; `config` as
+// for `f3loc_localizer_create`; `out` NULL or valid for writes.
+enum F3locStatus f3loc_venue_localizer_create(const char *venue_yaml,
+                                              const struct F3locConfig *config,
+                                              const char *initial_level,
+                                              struct F3locVenueLocalizer **out);
+
+// Frees a venue localizer. NULL is ignored.
+//
+// # Safety
+// `venue_localizer` is NULL or a handle from `f3loc_venue_localizer_create`
+// that no other call is using and that is not used again.
+void f3loc_venue_localizer_destroy(struct F3locVenueLocalizer *venue_localizer);
+
+// The number of the venue's levels into `*count`.
+//
+// # Safety
+// `venue_localizer` is NULL or a live handle; `count` NULL or valid for writes.
+enum F3locStatus f3loc_venue_localizer_level_count(const struct F3locVenueLocalizer *venue_localizer,
+                                                   uint32_t *count);
+
+// The IMDF id of level `index` (in `venue.yaml`'s order), UTF-8, valid as
+// long as the handle; NULL for an index out of range or a bad handle.
+//
+// # Safety
+// `venue_localizer` is NULL or a live handle.
+const char *f3loc_venue_localizer_level_id(const struct F3locVenueLocalizer *venue_localizer,
+                                           uint32_t index);
+
+// Processes a camera frame on the active level, as
+// `f3loc_localizer_push_frame`; the motion's component along gravity is the
+// climb that changes level. `*out` and `*level_out` (each if not NULL)
+// receive the estimate and its level.
+//
+// # Safety
+// As `f3loc_localizer_push_frame`, with `venue_localizer` NULL or a live
+// venue handle and `level_out` NULL or valid for writes.
+enum F3locStatus f3loc_venue_localizer_push_frame(const struct F3locVenueLocalizer *venue_localizer,
+                                                  double timestamp_s,
+                                                  const struct F3locImage *image,
+                                                  const struct F3locIntrinsics *intrinsics,
+                                                  const double *gravity,
+                                                  const struct F3locVioDelta *motion,
+                                                  struct F3locEstimate *out,
+                                                  struct F3locVenueLevel *level_out);
+
+// Processes a scan on the active level, as `f3loc_localizer_push_rays`,
+// with the vertical motion since the previous one (`climb_m`, metres, up
+// positive). `*out` and `*level_out` (each if not NULL) receive the
+// estimate and its level.
+//
+// # Safety
+// `venue_localizer` is NULL or a live venue handle; `rays` NULL or valid
+// for reads of `rays_len` floats; `out` and `level_out` NULL or valid for
+// writes.
+enum F3locStatus f3loc_venue_localizer_push_rays(const struct F3locVenueLocalizer *venue_localizer,
+                                                 double timestamp_s,
+                                                 const float *rays,
+                                                 size_t rays_len,
+                                                 double forward_m,
+                                                 double left_m,
+                                                 double yaw_rad,
+                                                 double climb_m,
+                                                 struct F3locEstimate *out,
+                                                 struct F3locVenueLevel *level_out);
+
+// A point of the venue's shared world frame (metres) on Earth: WGS84
+// degrees into `*latitude` and `*longitude`. `F3LOC_STATUS_INVALID_ARGUMENT`
+// when the venue is not placed on Earth.
+//
+// # Safety
+// `venue_localizer` is NULL or a live venue handle; `latitude` and
+// `longitude` NULL or valid for writes.
+enum F3locStatus f3loc_venue_localizer_to_wgs84(const struct F3locVenueLocalizer *venue_localizer,
+                                                double x,
+                                                double y,
+                                                double *latitude,
+                                                double *longitude);
 
 #ifdef __cplusplus
 }  // extern "C"

@@ -1949,6 +1949,253 @@ public func FfiConverterTypeSessionRecorder_lift(_ handle: UInt64) throws -> Ses
 
 
 
+
+
+/**
+ * A localizer over a venue's levels (the `venue.yaml` that [`import_imdf`]
+ * writes): one floorplan localizer per level, the level changing at the
+ * venue's stairs, elevators, escalators and ramps when the tracker climbs
+ * or descends about a level's height.
+ */
+public protocol VenueLocalizerProtocol: AnyObject, Sendable {
+    
+    /**
+     * The active level's IMDF id.
+     */
+    func activeLevel()  -> String
+    
+    /**
+     * The levels still evaluated (IMDF ids).
+     */
+    func candidateLevels()  -> [String]
+    
+    /**
+     * Processes a frame on the active level, as
+     * [`FloorplanLocalizer::push_frame`]; the motion's component along
+     * gravity is the climb.
+     */
+    func pushFrame(timestampS: Double, image: CameraImage, gravityX: Double, gravityY: Double, gravityZ: Double, motion: TrackerMotion) throws  -> VenueEstimate
+    
+    /**
+     * Processes a scan on the active level, as
+     * [`FloorplanLocalizer::push_rays`], with the vertical motion since the
+     * previous one (`climb_m`, metres, up positive).
+     */
+    func pushRays(timestampS: Double, rays: [Float], forwardM: Double, leftM: Double, yawRad: Double, climbM: Double) throws  -> VenueEstimate
+    
+    /**
+     * Starts level `level_id` from a known pose (metres, radians) with its
+     * uncertainty (σ metres, σ radians).
+     */
+    func setInitialPose(levelId: String, x: Double, y: Double, yaw: Double, sigmaM: Double, sigmaRad: Double) throws 
+    
+}
+/**
+ * A localizer over a venue's levels (the `venue.yaml` that [`import_imdf`]
+ * writes): one floorplan localizer per level, the level changing at the
+ * venue's stairs, elevators, escalators and ramps when the tracker climbs
+ * or descends about a level's height.
+ */
+open class VenueLocalizer: VenueLocalizerProtocol, @unchecked Sendable {
+    fileprivate let handle: UInt64
+
+    /// Used to instantiate a [FFIObject] without an actual handle, for fakes in tests, mostly.
+#if swift(>=5.8)
+    @_documentation(visibility: private)
+#endif
+    public struct NoHandle {
+        public init() {}
+    }
+
+    // TODO: We'd like this to be `private` but for Swifty reasons,
+    // we can't implement `FfiConverter` without making this `required` and we can't
+    // make it `required` without making it `public`.
+#if swift(>=5.8)
+    @_documentation(visibility: private)
+#endif
+    required public init(unsafeFromHandle handle: UInt64) {
+        self.handle = handle
+    }
+
+    // This constructor can be used to instantiate a fake object.
+    // - Parameter noHandle: Placeholder value so we can have a constructor separate from the default empty one that may be implemented for classes extending [FFIObject].
+    //
+    // - Warning:
+    //     Any object instantiated with this constructor cannot be passed to an actual Rust-backed object. Since there isn't a backing handle the FFI lower functions will crash.
+#if swift(>=5.8)
+    @_documentation(visibility: private)
+#endif
+    public init(noHandle: NoHandle) {
+        self.handle = 0
+    }
+
+#if swift(>=5.8)
+    @_documentation(visibility: private)
+#endif
+    public func uniffiCloneHandle() -> UInt64 {
+        return try! rustCall { uniffi_f3loc_fn_clone_venuelocalizer(self.handle, $0) }
+    }
+    /**
+     * A localizer over the venue `venue_yaml` with `settings` for every
+     * level. `initial_level`: the IMDF id of the level the camera starts on
+     * (the app's last one, the entrance's), or `None` to evaluate every
+     * level until one explains the views.
+     */
+public convenience init(venueYaml: String, settings: LocalizerSettings, initialLevel: String?)throws  {
+    let handle =
+        try rustCallWithError(FfiConverterTypeLocalizerError_lift) {
+        uniffiCallStatus in
+    uniffi_f3loc_fn_constructor_venuelocalizer_new(
+        FfiConverterString.lower(venueYaml),
+        FfiConverterTypeLocalizerSettings_lower(settings),
+        FfiConverterOptionString.lower(initialLevel),uniffiCallStatus
+    )
+}
+    self.init(unsafeFromHandle: handle)
+}
+
+    deinit {
+        if handle == 0 {
+            // Mock objects have handle=0 don't try to free them
+            return
+        }
+
+        try! rustCall { uniffi_f3loc_fn_free_venuelocalizer(handle, $0) }
+    }
+
+    
+
+    
+    /**
+     * The active level's IMDF id.
+     */
+open func activeLevel() -> String  {
+    return try!  FfiConverterString.lift(try! rustCall() {
+        uniffiCallStatus in
+    uniffi_f3loc_fn_method_venuelocalizer_active_level(
+            self.uniffiCloneHandle(),uniffiCallStatus
+    )
+})
+}
+    
+    /**
+     * The levels still evaluated (IMDF ids).
+     */
+open func candidateLevels() -> [String]  {
+    return try!  FfiConverterSequenceString.lift(try! rustCall() {
+        uniffiCallStatus in
+    uniffi_f3loc_fn_method_venuelocalizer_candidate_levels(
+            self.uniffiCloneHandle(),uniffiCallStatus
+    )
+})
+}
+    
+    /**
+     * Processes a frame on the active level, as
+     * [`FloorplanLocalizer::push_frame`]; the motion's component along
+     * gravity is the climb.
+     */
+open func pushFrame(timestampS: Double, image: CameraImage, gravityX: Double, gravityY: Double, gravityZ: Double, motion: TrackerMotion)throws  -> VenueEstimate  {
+    return try  FfiConverterTypeVenueEstimate_lift(try rustCallWithError(FfiConverterTypeLocalizerError_lift) {
+        uniffiCallStatus in
+    uniffi_f3loc_fn_method_venuelocalizer_push_frame(
+            self.uniffiCloneHandle(),
+        FfiConverterDouble.lower(timestampS),
+        FfiConverterTypeCameraImage_lower(image),
+        FfiConverterDouble.lower(gravityX),
+        FfiConverterDouble.lower(gravityY),
+        FfiConverterDouble.lower(gravityZ),
+        FfiConverterTypeTrackerMotion_lower(motion),uniffiCallStatus
+    )
+})
+}
+    
+    /**
+     * Processes a scan on the active level, as
+     * [`FloorplanLocalizer::push_rays`], with the vertical motion since the
+     * previous one (`climb_m`, metres, up positive).
+     */
+open func pushRays(timestampS: Double, rays: [Float], forwardM: Double, leftM: Double, yawRad: Double, climbM: Double)throws  -> VenueEstimate  {
+    return try  FfiConverterTypeVenueEstimate_lift(try rustCallWithError(FfiConverterTypeLocalizerError_lift) {
+        uniffiCallStatus in
+    uniffi_f3loc_fn_method_venuelocalizer_push_rays(
+            self.uniffiCloneHandle(),
+        FfiConverterDouble.lower(timestampS),
+        FfiConverterSequenceFloat.lower(rays),
+        FfiConverterDouble.lower(forwardM),
+        FfiConverterDouble.lower(leftM),
+        FfiConverterDouble.lower(yawRad),
+        FfiConverterDouble.lower(climbM),uniffiCallStatus
+    )
+})
+}
+    
+    /**
+     * Starts level `level_id` from a known pose (metres, radians) with its
+     * uncertainty (σ metres, σ radians).
+     */
+open func setInitialPose(levelId: String, x: Double, y: Double, yaw: Double, sigmaM: Double, sigmaRad: Double)throws   {try rustCallWithError(FfiConverterTypeLocalizerError_lift) {
+        uniffiCallStatus in
+    uniffi_f3loc_fn_method_venuelocalizer_set_initial_pose(
+            self.uniffiCloneHandle(),
+        FfiConverterString.lower(levelId),
+        FfiConverterDouble.lower(x),
+        FfiConverterDouble.lower(y),
+        FfiConverterDouble.lower(yaw),
+        FfiConverterDouble.lower(sigmaM),
+        FfiConverterDouble.lower(sigmaRad),uniffiCallStatus
+    )
+}
+}
+    
+
+    
+}
+
+
+#if swift(>=5.8)
+@_documentation(visibility: private)
+#endif
+public struct FfiConverterTypeVenueLocalizer: FfiConverter {
+    typealias FfiType = UInt64
+    typealias SwiftType = VenueLocalizer
+
+    public static func lift(_ handle: UInt64) throws -> VenueLocalizer {
+        return VenueLocalizer(unsafeFromHandle: handle)
+    }
+
+    public static func lower(_ value: VenueLocalizer) -> UInt64 {
+        return value.uniffiCloneHandle()
+    }
+
+    public static func read(from buf: inout (data: Data, offset: Data.Index)) throws -> VenueLocalizer {
+        let handle: UInt64 = try readInt(&buf)
+        return try lift(handle)
+    }
+
+    public static func write(_ value: VenueLocalizer, into buf: inout [UInt8]) {
+        writeInt(&buf, lower(value))
+    }
+}
+
+
+#if swift(>=5.8)
+@_documentation(visibility: private)
+#endif
+public func FfiConverterTypeVenueLocalizer_lift(_ handle: UInt64) throws -> VenueLocalizer {
+    return try FfiConverterTypeVenueLocalizer.lift(handle)
+}
+
+#if swift(>=5.8)
+@_documentation(visibility: private)
+#endif
+@Sendable public func FfiConverterTypeVenueLocalizer_lower(_ value: VenueLocalizer) -> UInt64 {
+    return FfiConverterTypeVenueLocalizer.lower(value)
+}
+
+
+
+
 /**
  * A camera image with its intrinsics (pixels, OpenCV convention).
  */
@@ -3413,6 +3660,118 @@ public func FfiConverterTypeTrackerPose_lift(_ buf: RustBuffer) throws -> Tracke
 
 
 /**
+ * An estimate over a venue's levels: the active level's estimate and what
+ * is known of the level.
+ */
+public struct VenueEstimate: Equatable, Hashable {
+    /**
+     * The estimate on the active level (its `level` is the level's id).
+     */
+    public var location: LocationEstimate
+    /**
+     * The active level's IMDF ordinal (0 the ground floor, negative below).
+     */
+    public var levelOrdinal: Int32
+    /**
+     * How sure the level is, in [0, 1] (a heuristic: docs/venues.md).
+     */
+    public var levelCertainty: Double
+    /**
+     * True on the frame where the level changed.
+     */
+    public var levelChanged: Bool
+    /**
+     * Levels still evaluated: all before the first fix when created without
+     * an initial level, else 1.
+     */
+    public var levelCandidates: UInt32
+    /**
+     * The tracker's climb since the last level change, metres (up positive).
+     */
+    public var climbM: Double
+
+    // Default memberwise initializers are never public by default, so we
+    // declare one manually.
+    public init(
+        /**
+         * The estimate on the active level (its `level` is the level's id).
+         */location: LocationEstimate, 
+        /**
+         * The active level's IMDF ordinal (0 the ground floor, negative below).
+         */levelOrdinal: Int32, 
+        /**
+         * How sure the level is, in [0, 1] (a heuristic: docs/venues.md).
+         */levelCertainty: Double, 
+        /**
+         * True on the frame where the level changed.
+         */levelChanged: Bool, 
+        /**
+         * Levels still evaluated: all before the first fix when created without
+         * an initial level, else 1.
+         */levelCandidates: UInt32, 
+        /**
+         * The tracker's climb since the last level change, metres (up positive).
+         */climbM: Double) {
+        self.location = location
+        self.levelOrdinal = levelOrdinal
+        self.levelCertainty = levelCertainty
+        self.levelChanged = levelChanged
+        self.levelCandidates = levelCandidates
+        self.climbM = climbM
+    }
+
+    
+
+    
+}
+
+#if compiler(>=6)
+extension VenueEstimate: Sendable {}
+#endif
+
+#if swift(>=5.8)
+@_documentation(visibility: private)
+#endif
+public struct FfiConverterTypeVenueEstimate: FfiConverterRustBuffer {
+    public static func read(from buf: inout (data: Data, offset: Data.Index)) throws -> VenueEstimate {
+        return
+            try VenueEstimate(
+                location: FfiConverterTypeLocationEstimate.read(from: &buf), 
+                levelOrdinal: FfiConverterInt32.read(from: &buf), 
+                levelCertainty: FfiConverterDouble.read(from: &buf), 
+                levelChanged: FfiConverterBool.read(from: &buf), 
+                levelCandidates: FfiConverterUInt32.read(from: &buf), 
+                climbM: FfiConverterDouble.read(from: &buf)
+        )
+    }
+
+    public static func write(_ value: VenueEstimate, into buf: inout [UInt8]) {
+        FfiConverterTypeLocationEstimate.write(value.location, into: &buf)
+        FfiConverterInt32.write(value.levelOrdinal, into: &buf)
+        FfiConverterDouble.write(value.levelCertainty, into: &buf)
+        FfiConverterBool.write(value.levelChanged, into: &buf)
+        FfiConverterUInt32.write(value.levelCandidates, into: &buf)
+        FfiConverterDouble.write(value.climbM, into: &buf)
+    }
+}
+
+
+#if swift(>=5.8)
+@_documentation(visibility: private)
+#endif
+public func FfiConverterTypeVenueEstimate_lift(_ buf: RustBuffer) throws -> VenueEstimate {
+    return try FfiConverterTypeVenueEstimate.lift(buf)
+}
+
+#if swift(>=5.8)
+@_documentation(visibility: private)
+#endif
+@Sendable public func FfiConverterTypeVenueEstimate_lower(_ value: VenueEstimate) -> RustBuffer {
+    return FfiConverterTypeVenueEstimate.lower(value)
+}
+
+
+/**
  * How the likelihood treats a floorplan's doors (no effect on a map without
  * a door layer); see `f3loc::DoorModel`. C: `F3locDoorModel`,
  * `F3LOC_DOOR_MODEL_…`.
@@ -4245,6 +4604,31 @@ fileprivate struct FfiConverterSequenceDouble: FfiConverterRustBuffer {
 #if swift(>=5.8)
 @_documentation(visibility: private)
 #endif
+fileprivate struct FfiConverterSequenceString: FfiConverterRustBuffer {
+    typealias SwiftType = [String]
+
+    public static func write(_ value: [String], into buf: inout [UInt8]) {
+        let len = Int32(value.count)
+        writeInt(&buf, len)
+        for item in value {
+            FfiConverterString.write(item, into: &buf)
+        }
+    }
+
+    public static func read(from buf: inout (data: Data, offset: Data.Index)) throws -> [String] {
+        let len: Int32 = try readInt(&buf)
+        var seq = [String]()
+        seq.reserveCapacity(Int(len))
+        for _ in 0 ..< len {
+            seq.append(try FfiConverterString.read(from: &buf))
+        }
+        return seq
+    }
+}
+
+#if swift(>=5.8)
+@_documentation(visibility: private)
+#endif
 fileprivate struct FfiConverterSequenceTypeCandidate: FfiConverterRustBuffer {
     typealias SwiftType = [Candidate]
 
@@ -4466,6 +4850,21 @@ private let initializationResult: InitializationResult = {
     if (uniffi_f3loc_checksum_method_sessionrecorder_push() != 27762) {
         return InitializationResult.apiChecksumMismatch
     }
+    if (uniffi_f3loc_checksum_method_venuelocalizer_active_level() != 17185) {
+        return InitializationResult.apiChecksumMismatch
+    }
+    if (uniffi_f3loc_checksum_method_venuelocalizer_candidate_levels() != 17846) {
+        return InitializationResult.apiChecksumMismatch
+    }
+    if (uniffi_f3loc_checksum_method_venuelocalizer_push_frame() != 6850) {
+        return InitializationResult.apiChecksumMismatch
+    }
+    if (uniffi_f3loc_checksum_method_venuelocalizer_push_rays() != 55070) {
+        return InitializationResult.apiChecksumMismatch
+    }
+    if (uniffi_f3loc_checksum_method_venuelocalizer_set_initial_pose() != 39606) {
+        return InitializationResult.apiChecksumMismatch
+    }
     if (uniffi_f3loc_checksum_constructor_floorplanlocalizer_from_bytes() != 35774) {
         return InitializationResult.apiChecksumMismatch
     }
@@ -4473,6 +4872,9 @@ private let initializationResult: InitializationResult = {
         return InitializationResult.apiChecksumMismatch
     }
     if (uniffi_f3loc_checksum_constructor_sessionrecorder_new() != 21744) {
+        return InitializationResult.apiChecksumMismatch
+    }
+    if (uniffi_f3loc_checksum_constructor_venuelocalizer_new() != 50912) {
         return InitializationResult.apiChecksumMismatch
     }
 

@@ -459,6 +459,46 @@ void uniffi_f3loc_fn_method_sessionrecorder_finish(uint64_t ptr, RustCallStatus 
 void uniffi_f3loc_fn_method_sessionrecorder_push(uint64_t ptr, double timestamp_s, RustBuffer image, RustBuffer gravity, RustBuffer world_from_camera, RustCallStatus *_Nonnull out_status
 );
 #endif
+#ifndef UNIFFI_FFIDEF_UNIFFI_F3LOC_FN_CLONE_VENUELOCALIZER
+#define UNIFFI_FFIDEF_UNIFFI_F3LOC_FN_CLONE_VENUELOCALIZER
+uint64_t uniffi_f3loc_fn_clone_venuelocalizer(uint64_t handle, RustCallStatus *_Nonnull out_status
+);
+#endif
+#ifndef UNIFFI_FFIDEF_UNIFFI_F3LOC_FN_FREE_VENUELOCALIZER
+#define UNIFFI_FFIDEF_UNIFFI_F3LOC_FN_FREE_VENUELOCALIZER
+void uniffi_f3loc_fn_free_venuelocalizer(uint64_t handle, RustCallStatus *_Nonnull out_status
+);
+#endif
+#ifndef UNIFFI_FFIDEF_UNIFFI_F3LOC_FN_CONSTRUCTOR_VENUELOCALIZER_NEW
+#define UNIFFI_FFIDEF_UNIFFI_F3LOC_FN_CONSTRUCTOR_VENUELOCALIZER_NEW
+uint64_t uniffi_f3loc_fn_constructor_venuelocalizer_new(RustBuffer venue_yaml, RustBuffer settings, RustBuffer initial_level, RustCallStatus *_Nonnull out_status
+);
+#endif
+#ifndef UNIFFI_FFIDEF_UNIFFI_F3LOC_FN_METHOD_VENUELOCALIZER_ACTIVE_LEVEL
+#define UNIFFI_FFIDEF_UNIFFI_F3LOC_FN_METHOD_VENUELOCALIZER_ACTIVE_LEVEL
+RustBuffer uniffi_f3loc_fn_method_venuelocalizer_active_level(uint64_t ptr, RustCallStatus *_Nonnull out_status
+);
+#endif
+#ifndef UNIFFI_FFIDEF_UNIFFI_F3LOC_FN_METHOD_VENUELOCALIZER_CANDIDATE_LEVELS
+#define UNIFFI_FFIDEF_UNIFFI_F3LOC_FN_METHOD_VENUELOCALIZER_CANDIDATE_LEVELS
+RustBuffer uniffi_f3loc_fn_method_venuelocalizer_candidate_levels(uint64_t ptr, RustCallStatus *_Nonnull out_status
+);
+#endif
+#ifndef UNIFFI_FFIDEF_UNIFFI_F3LOC_FN_METHOD_VENUELOCALIZER_PUSH_FRAME
+#define UNIFFI_FFIDEF_UNIFFI_F3LOC_FN_METHOD_VENUELOCALIZER_PUSH_FRAME
+RustBuffer uniffi_f3loc_fn_method_venuelocalizer_push_frame(uint64_t ptr, double timestamp_s, RustBuffer image, double gravity_x, double gravity_y, double gravity_z, RustBuffer motion, RustCallStatus *_Nonnull out_status
+);
+#endif
+#ifndef UNIFFI_FFIDEF_UNIFFI_F3LOC_FN_METHOD_VENUELOCALIZER_PUSH_RAYS
+#define UNIFFI_FFIDEF_UNIFFI_F3LOC_FN_METHOD_VENUELOCALIZER_PUSH_RAYS
+RustBuffer uniffi_f3loc_fn_method_venuelocalizer_push_rays(uint64_t ptr, double timestamp_s, RustBuffer rays, double forward_m, double left_m, double yaw_rad, double climb_m, RustCallStatus *_Nonnull out_status
+);
+#endif
+#ifndef UNIFFI_FFIDEF_UNIFFI_F3LOC_FN_METHOD_VENUELOCALIZER_SET_INITIAL_POSE
+#define UNIFFI_FFIDEF_UNIFFI_F3LOC_FN_METHOD_VENUELOCALIZER_SET_INITIAL_POSE
+void uniffi_f3loc_fn_method_venuelocalizer_set_initial_pose(uint64_t ptr, RustBuffer level_id, double x, double y, double yaw, double sigma_m, double sigma_rad, RustCallStatus *_Nonnull out_status
+);
+#endif
 #ifndef UNIFFI_FFIDEF_UNIFFI_F3LOC_FN_FUNC_DEFAULT_SETTINGS
 #define UNIFFI_FFIDEF_UNIFFI_F3LOC_FN_FUNC_DEFAULT_SETTINGS
 RustBuffer uniffi_f3loc_fn_func_default_settings(RustCallStatus *_Nonnull out_status
@@ -894,6 +934,36 @@ uint16_t uniffi_f3loc_checksum_method_sessionrecorder_push(void
     
 );
 #endif
+#ifndef UNIFFI_FFIDEF_UNIFFI_F3LOC_CHECKSUM_METHOD_VENUELOCALIZER_ACTIVE_LEVEL
+#define UNIFFI_FFIDEF_UNIFFI_F3LOC_CHECKSUM_METHOD_VENUELOCALIZER_ACTIVE_LEVEL
+uint16_t uniffi_f3loc_checksum_method_venuelocalizer_active_level(void
+    
+);
+#endif
+#ifndef UNIFFI_FFIDEF_UNIFFI_F3LOC_CHECKSUM_METHOD_VENUELOCALIZER_CANDIDATE_LEVELS
+#define UNIFFI_FFIDEF_UNIFFI_F3LOC_CHECKSUM_METHOD_VENUELOCALIZER_CANDIDATE_LEVELS
+uint16_t uniffi_f3loc_checksum_method_venuelocalizer_candidate_levels(void
+    
+);
+#endif
+#ifndef UNIFFI_FFIDEF_UNIFFI_F3LOC_CHECKSUM_METHOD_VENUELOCALIZER_PUSH_FRAME
+#define UNIFFI_FFIDEF_UNIFFI_F3LOC_CHECKSUM_METHOD_VENUELOCALIZER_PUSH_FRAME
+uint16_t uniffi_f3loc_checksum_method_venuelocalizer_push_frame(void
+    
+);
+#endif
+#ifndef UNIFFI_FFIDEF_UNIFFI_F3LOC_CHECKSUM_METHOD_VENUELOCALIZER_PUSH_RAYS
+#define UNIFFI_FFIDEF_UNIFFI_F3LOC_CHECKSUM_METHOD_VENUELOCALIZER_PUSH_RAYS
+uint16_t uniffi_f3loc_checksum_method_venuelocalizer_push_rays(void
+    
+);
+#endif
+#ifndef UNIFFI_FFIDEF_UNIFFI_F3LOC_CHECKSUM_METHOD_VENUELOCALIZER_SET_INITIAL_POSE
+#define UNIFFI_FFIDEF_UNIFFI_F3LOC_CHECKSUM_METHOD_VENUELOCALIZER_SET_INITIAL_POSE
+uint16_t uniffi_f3loc_checksum_method_venuelocalizer_set_initial_pose(void
+    
+);
+#endif
 #ifndef UNIFFI_FFIDEF_UNIFFI_F3LOC_CHECKSUM_CONSTRUCTOR_FLOORPLANLOCALIZER_FROM_BYTES
 #define UNIFFI_FFIDEF_UNIFFI_F3LOC_CHECKSUM_CONSTRUCTOR_FLOORPLANLOCALIZER_FROM_BYTES
 uint16_t uniffi_f3loc_checksum_constructor_floorplanlocalizer_from_bytes(void
@@ -909,6 +979,12 @@ uint16_t uniffi_f3loc_checksum_constructor_floorplanlocalizer_new(void
 #ifndef UNIFFI_FFIDEF_UNIFFI_F3LOC_CHECKSUM_CONSTRUCTOR_SESSIONRECORDER_NEW
 #define UNIFFI_FFIDEF_UNIFFI_F3LOC_CHECKSUM_CONSTRUCTOR_SESSIONRECORDER_NEW
 uint16_t uniffi_f3loc_checksum_constructor_sessionrecorder_new(void
+    
+);
+#endif
+#ifndef UNIFFI_FFIDEF_UNIFFI_F3LOC_CHECKSUM_CONSTRUCTOR_VENUELOCALIZER_NEW
+#define UNIFFI_FFIDEF_UNIFFI_F3LOC_CHECKSUM_CONSTRUCTOR_VENUELOCALIZER_NEW
+uint16_t uniffi_f3loc_checksum_constructor_venuelocalizer_new(void
     
 );
 #endif

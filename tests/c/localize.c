@@ -394,6 +394,49 @@ int main(int argc, char **argv) {
     s = f3loc_import_imdf(argv[1], vdir, 0.0, NULL);
     CHECK(s != F3LOC_STATUS_OK, "a YAML file imported as IMDF");
     f3loc_localizer_destroy(onearth);
+    /* The venue localizer over both levels, without an initial level: both
+     * are searched; climbing 2 m moves the ground floor's hypothesis to the
+     * first floor and drops the first floor's (no level above it), so the
+     * first floor is left, and the level changed. */
+    {
+      char venue_yaml[600];
+      F3locVenueLocalizer *vl = NULL;
+      F3locVenueLevel lv;
+      F3locEstimate ve;
+      float flat[11];
+      uint32_t count = 0;
+      const char *id0, *id1;
+      int k;
+      for (k = 0; k < 11; k++) flat[k] = 2.0f;
+      snprintf(venue_yaml, sizeof venue_yaml, "%s/venue.yaml", vdir);
+      s = f3loc_venue_localizer_create(NULL, &bad_config, NULL, &vl);
+      CHECK(s == F3LOC_STATUS_NULL_POINTER && vl == NULL, "venue create without a path gave %d", (int)s);
+      s = f3loc_venue_localizer_create(venue_yaml, &bad_config, "no-such-level", &vl);
+      CHECK(s == F3LOC_STATUS_INVALID_ARGUMENT && strstr(f3loc_last_error(), "initial_level"),
+            "an unknown initial level gave %d: %s", (int)s, f3loc_last_error());
+      s = f3loc_venue_localizer_create(venue_yaml, &bad_config, NULL, &vl);
+      CHECK(s == F3LOC_STATUS_OK && vl != NULL, "venue create: %s", f3loc_last_error());
+      CHECK(f3loc_venue_localizer_level_count(vl, &count) == F3LOC_STATUS_OK && count == 2, "%u levels", count);
+      id0 = f3loc_venue_localizer_level_id(vl, 0);
+      id1 = f3loc_venue_localizer_level_id(vl, 1);
+      CHECK(id0 && id1 && strcmp(id0, id1) != 0 && f3loc_venue_localizer_level_id(vl, 2) == NULL, "level ids");
+      s = f3loc_venue_localizer_push_rays(vl, 0.0, flat, 11, 0, 0, 0, 0.0, &ve, &lv);
+      CHECK(s == F3LOC_STATUS_OK && lv.candidates == 2 && lv.certainty < 1.0,
+            "first scan: %d, %u candidates, certainty %f", (int)s, lv.candidates, lv.certainty);
+      s = f3loc_venue_localizer_push_rays(vl, 0.5, flat, 3, 0, 0, 0, 0.0, &ve, &lv);
+      CHECK(s == F3LOC_STATUS_INVALID_ARGUMENT, "3 rays gave %d", (int)s);
+      s = f3loc_venue_localizer_push_rays(vl, 1.0, flat, 11, 0, 0, 0, 2.0, &ve, &lv);
+      CHECK(s == F3LOC_STATUS_OK && lv.changed == 1 && lv.ordinal == 1 && lv.candidates == 1 &&
+                lv.level_index == 1 && fabs(lv.climb_m + 1.5) < 1e-9,
+            "after the climb: %d, ordinal %d, index %u, %u candidates, climb %f", (int)s, lv.ordinal,
+            lv.level_index, lv.candidates, lv.climb_m);
+      s = f3loc_venue_localizer_to_wgs84(vl, 0.0, 0.0, &lat, &lon);
+      CHECK(s == F3LOC_STATUS_OK && fabs(lat - 47.377) < 0.01, "venue to_wgs84: %f", lat);
+      f3loc_venue_localizer_destroy(vl);
+      f3loc_venue_localizer_destroy(NULL);
+      s = f3loc_venue_localizer_level_count(NULL, &count);
+      CHECK(s == F3LOC_STATUS_NULL_POINTER, "level count on NULL gave %d", (int)s);
+    }
     remove_dir(vdir);
   }
   f3loc_localizer_destroy(loc);

@@ -245,6 +245,32 @@ fun main(args: Array<String>) {
         geoRefused = e.message!!.contains("latitude")
     }
     check(geoRefused) { "a WGS84 fix on a plan without a georeference was not refused" }
+    // The venue localizer over both levels, without an initial level: both
+    // are searched; climbing 2 m leaves only the first floor (the ground
+    // floor's hypothesis moves up, the first floor has none above it).
+    VenueLocalizer(venue.venueYaml, settings.copy(modelPath = "/nonexistent/models", scansOnly = true), null).use { vl ->
+        val flat = List(11) { 2.0f }
+        val first = vl.pushRays(0.0, flat, 0.0, 0.0, 0.0, 0.0)
+        check(first.levelCandidates == 2u && first.levelCertainty < 1.0) { "first scan: $first" }
+        check(vl.candidateLevels().size == 2) { "${vl.candidateLevels()}" }
+        val up = vl.pushRays(1.0, flat, 0.0, 0.0, 0.0, 2.0)
+        check(up.levelChanged && up.levelOrdinal == 1 && up.levelCandidates == 1u) { "after the climb: $up" }
+        check(vl.activeLevel() == venue.levels[1].id && up.location.level == venue.levels[1].id) { "active ${vl.activeLevel()}" }
+        var refusedRays = false
+        try {
+            vl.pushRays(2.0, List(3) { 2.0f }, 0.0, 0.0, 0.0, 0.0)
+        } catch (e: LocalizerException.InvalidArgument) {
+            refusedRays = true
+        }
+        check(refusedRays) { "3 rays were accepted" }
+    }
+    var levelRefused = false
+    try {
+        VenueLocalizer(venue.venueYaml, settings.copy(modelPath = "/nonexistent/models", scansOnly = true), "no-such-level").close()
+    } catch (e: LocalizerException.InvalidArgument) {
+        levelRefused = e.message!!.contains("initial_level")
+    }
+    check(levelRefused) { "an unknown initial level was not refused" }
     try {
         importImdf(args[0], venueDir.path, 0.0)
         error("a YAML file was imported as IMDF")

@@ -51,8 +51,22 @@ enum Command {
     /// Render a synthetic phone recording of a walk through a floorplan.
     Sim {
         /// A map_server YAML, or a PNG with --resolution.
+        #[arg(long, required_unless_present = "venue", conflicts_with = "venue")]
+        map: Option<PathBuf>,
+        /// Walk through a venue's levels instead of one plan: its
+        /// `venue.yaml` (from `f3loc import-imdf`), changing level at its
+        /// stairs, elevators, escalators and ramps (doors stay open).
         #[arg(long)]
-        map: PathBuf,
+        venue: Option<PathBuf>,
+        /// With --venue: how many times the walk changes level.
+        #[arg(long = "level-changes", default_value_t = 2, requires = "venue")]
+        level_changes: usize,
+        /// With --venue: seconds of wandering on a level before walking to a connector.
+        #[arg(long = "wander-s", default_value_t = 12.0, requires = "venue")]
+        wander_s: f64,
+        /// With --venue: the IMDF id of the level to start on (default: chosen by the seed).
+        #[arg(long = "start-level", requires = "venue")]
+        start_level: Option<String>,
         /// Metres per pixel, for a bare PNG.
         #[arg(long)]
         resolution: Option<f64>,
@@ -390,6 +404,12 @@ fn print_summary(s: &f3loc_sim::replay::ReplaySummary) {
         s.rmse_last10_m.map(|v| format!("{v:.3} m")).unwrap_or_else(|| "-".into()),
         s.first_fix_frame.map(|v| format!("frame {v}")).unwrap_or_else(|| "never".into()),
     );
+    if let (Some(f), Some(n)) = (s.right_level_fraction, s.level_frames) {
+        println!(
+            "right level on {:.1} % of the {n} frames from the first fix on",
+            100.0 * f
+        );
+    }
     if s.success_last_frame_1m.is_some() {
         println!(
             "last frame: within 1 m: {}, heading error {}",
@@ -578,6 +598,13 @@ fn run(cli: Cli) -> Result<(), String> {
                     agg.rmse_all_m,
                     agg.ms_per_keyframe
                 );
+                if let Some(f) = agg.right_level_fraction {
+                    println!(
+                        "walks through venues: right level on {:.1} % of the frames from the first fix on ({} walks with a fix)",
+                        100.0 * f,
+                        agg.venue_walks_fixed
+                    );
+                }
             }
             Ok(())
         }
@@ -702,6 +729,10 @@ fn run(cli: Cli) -> Result<(), String> {
         }
         Command::Sim {
             map,
+            venue,
+            level_changes,
+            wander_s,
+            start_level,
             resolution,
             seed,
             frames,
@@ -726,8 +757,6 @@ fn run(cli: Cli) -> Result<(), String> {
                 }
                 Some(other) => return Err(format!("--camera: `{other}` is not `random`")),
             }
-            let fp = Floorplan::load(&map, resolution, &MemoryBudget::default())
-                .map_err(|e| e.to_string())?;
             let cfg = f3loc_sim::sim::SimConfig {
                 seed,
                 frames,
@@ -741,6 +770,32 @@ fn run(cli: Cli) -> Result<(), String> {
                 keep_path_doors_open,
                 ..Default::default()
             };
+            if let Some(venue) = venue {
+                let v = f3loc::Venue::load(&venue, &MemoryBudget::default())
+                    .map_err(|e| e.to_string())?;
+                let walk = f3loc_sim::venue_walk::VenueWalkConfig {
+                    sim: cfg,
+                    level_changes,
+                    wander_s,
+                    start_level,
+                    ..Default::default()
+                };
+                let s = f3loc_sim::venue_walk::record_venue(&v, &walk, &out)
+                    .map_err(|e| e.to_string())?;
+                eprintln!(
+                    "{}: {} frames of {w} x {h}, {:.1} m walked, levels {} (at {}), {:.1} frames per second (render, encode and write)",
+                    out.display(),
+                    s.frames,
+                    s.path_m,
+                    s.levels.join(" -> "),
+                    if s.connectors.is_empty() { "-".into() } else { s.connectors.join(", ") },
+                    s.render_fps
+                );
+                return Ok(());
+            }
+            let map = map.expect("clap requires --map without --venue");
+            let fp = Floorplan::load(&map, resolution, &MemoryBudget::default())
+                .map_err(|e| e.to_string())?;
             let s = f3loc_sim::sim::record(&fp, &cfg, &out).map_err(|e| e.to_string())?;
             eprintln!(
                 "{}: {} frames of {w} x {h}, {:.1} m walked, {:.1} frames per second (render, encode and write)",

@@ -384,22 +384,77 @@ fn null(name: &str) -> Failure {
     (F3locStatus::NullPointer, format!("`{name}` is NULL"))
 }
 
-/// The localizer behind `h`.
+/// An opaque handle type: its magic number (cleared on destroy) and names.
+trait Handle {
+    const MAGIC: u64;
+    /// The argument's name in errors.
+    const ARG: &'static str;
+    /// What it is, in errors.
+    const WHAT: &'static str;
+    fn magic(&self) -> u64;
+    /// Clears the magic number (on destroy).
+    fn clear_magic(&mut self);
+}
+
+impl Handle for F3locLocalizer {
+    const MAGIC: u64 = MAGIC;
+    const ARG: &'static str = "localizer";
+    const WHAT: &'static str = "localizer";
+    fn magic(&self) -> u64 {
+        self.magic
+    }
+    fn clear_magic(&mut self) {
+        self.magic = 0;
+    }
+}
+
+/// The handle `h` points to, checked.
 ///
 /// # Safety
-/// `h` is NULL or points to an `F3locLocalizer` made by
-/// `f3loc_localizer_create*` (a destroyed one is detected by its cleared
-/// magic number only while its memory has not been reused).
-unsafe fn handle<'a>(h: *const F3locLocalizer) -> Result<&'a F3locLocalizer, Failure> {
+/// `h` is NULL or points to a `T` made by its create function (a destroyed
+/// one is detected by its cleared magic number only while its memory has not
+/// been reused).
+unsafe fn live<'a, T: Handle>(h: *const T) -> Result<&'a T, Failure> {
     // SAFETY: the caller's contract: NULL or a live handle.
-    let r = unsafe { h.as_ref() }.ok_or_else(|| null("localizer"))?;
-    if r.magic != MAGIC {
+    let r = unsafe { h.as_ref() }.ok_or_else(|| null(T::ARG))?;
+    if r.magic() != T::MAGIC {
         return Err((
             F3locStatus::InvalidHandle,
-            "not a live localizer (destroyed?)".into(),
+            format!("not a live {} (destroyed?)", T::WHAT),
         ));
     }
     Ok(r)
+}
+
+/// Frees the handle `h` made by `Box::into_raw`; NULL and a detected dead
+/// handle are ignored.
+///
+/// # Safety
+/// `h` is NULL or a live handle that no other call is using and that is not
+/// used again.
+unsafe fn destroy<T: Handle>(h: *mut T) {
+    if h.is_null() {
+        return;
+    }
+    let _ = catch_unwind(AssertUnwindSafe(|| {
+        // SAFETY: a live handle, used by no other call (the contract).
+        let r = unsafe { &mut *h };
+        if r.magic() != T::MAGIC {
+            return; // already destroyed (best effort; undefined behaviour)
+        }
+        r.clear_magic();
+        // SAFETY: made by `Box::into_raw` in its create call, freed once.
+        drop(unsafe { Box::from_raw(h) });
+    }));
+}
+
+/// The localizer behind `h`.
+///
+/// # Safety
+/// As [`live`].
+unsafe fn handle<'a>(h: *const F3locLocalizer) -> Result<&'a F3locLocalizer, Failure> {
+    // SAFETY: the caller's contract.
+    unsafe { live(h) }
 }
 
 /// Runs `f` on the localizer behind `h` (see [`guard`]).
@@ -1013,19 +1068,8 @@ pub unsafe extern "C" fn f3loc_localizer_create_from_file(
 /// other call is using and that is not used again.
 #[no_mangle]
 pub unsafe extern "C" fn f3loc_localizer_destroy(localizer: *mut F3locLocalizer) {
-    if localizer.is_null() {
-        return;
-    }
-    let _ = catch_unwind(AssertUnwindSafe(|| {
-        // SAFETY: a live handle, used by no other call (the contract).
-        let h = unsafe { &mut *localizer };
-        if h.magic != MAGIC {
-            return; // already destroyed (best effort; undefined behaviour)
-        }
-        h.magic = 0;
-        // SAFETY: made by `Box::into_raw` in `create`, freed once.
-        drop(unsafe { Box::from_raw(localizer) });
-    }));
+    // SAFETY: the contract above.
+    unsafe { destroy(localizer) }
 }
 
 /// The message of the calling thread's last failed call (empty if none),
@@ -1469,6 +1513,331 @@ pub unsafe extern "C" fn f3loc_localizer_reset(localizer: *const F3locLocalizer)
             Ok(())
         })
     }
+}
+
+// ---------------------------------------------------------------------------
+// A venue's levels.
+
+/// The level side of an estimate over a venue
+/// (`f3loc_venue_localizer_push_*`).
+#[repr(C)]
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct F3locVenueLevel {
+    /// The active level: its index in `venue.yaml`'s `levels`
+    /// (`f3loc_venue_localizer_level_id` names it).
+    pub level_index: u32,
+    /// Its IMDF ordinal (0 the ground floor, negative below).
+    pub ordinal: i32,
+    /// How sure the level is, in [0, 1] (a heuristic, docs/venues.md).
+    pub certainty: f64,
+    /// 1 on the frame where the level changed.
+    pub changed: u8,
+    /// Levels still evaluated: all of them before the first fix when created
+    /// without an initial level, else 1.
+    pub candidates: u32,
+    /// The tracker's climb since the last level change, metres (up positive).
+    pub climb_m: f64,
+}
+
+const VENUE_MAGIC: u64 = 0x6633_6c6f_635f_7665; // "f3loc_ve"
+
+/// An opaque localizer over a venue's levels.
+pub struct F3locVenueLocalizer {
+    magic: u64,
+    inner: sdk::VenueLocalizer,
+    /// The levels' IMDF ids, in `venue.yaml`'s order.
+    ids: Vec<CString>,
+}
+
+impl Handle for F3locVenueLocalizer {
+    const MAGIC: u64 = VENUE_MAGIC;
+    const ARG: &'static str = "venue_localizer";
+    const WHAT: &'static str = "venue localizer";
+    fn magic(&self) -> u64 {
+        self.magic
+    }
+    fn clear_magic(&mut self) {
+        self.magic = 0;
+    }
+}
+
+/// The venue localizer behind `h`.
+///
+/// # Safety
+/// As [`live`].
+unsafe fn venue_handle<'a>(
+    h: *const F3locVenueLocalizer,
+) -> Result<&'a F3locVenueLocalizer, Failure> {
+    // SAFETY: the caller's contract.
+    unsafe { live(h) }
+}
+
+/// The C view of a venue location, writing the estimate to `out` and the
+/// level to `level_out` (each when not NULL).
+///
+/// # Safety
+/// `out` and `level_out` NULL or valid for writes.
+unsafe fn put_venue(
+    h: &F3locVenueLocalizer,
+    l: &sdk::VenueLocation,
+    out: *mut F3locEstimate,
+    level_out: *mut F3locVenueLevel,
+) {
+    let index = l
+        .location
+        .level
+        .as_deref()
+        .and_then(|id| h.ids.iter().position(|c| c.to_bytes() == id.as_bytes()))
+        .unwrap_or(0) as u32;
+    // SAFETY: the caller's contract.
+    unsafe {
+        put(out, to_c(&l.location));
+        put(
+            level_out,
+            F3locVenueLevel {
+                level_index: index,
+                ordinal: l.level_ordinal,
+                certainty: l.level_certainty,
+                changed: l.level_changed as u8,
+                candidates: l.level_candidates as u32,
+                climb_m: l.climb_m,
+            },
+        );
+    }
+}
+
+/// Creates a localizer over a venue's levels: `venue_yaml` (UTF-8 path) is
+/// the `venue.yaml` that `f3loc_import_imdf` writes; each level gets a
+/// localizer with `config` (NULL: the defaults). `initial_level`: the IMDF id
+/// of the level the camera starts on, or NULL to evaluate every level until
+/// one explains the views. On failure `*out` is NULL and `f3loc_last_error()`
+/// says why. Free it with `f3loc_venue_localizer_destroy`.
+///
+/// # Safety
+/// `venue_yaml` and `initial_level` are NULL or NUL-terminated; `config` as
+/// for `f3loc_localizer_create`; `out` NULL or valid for writes.
+#[no_mangle]
+pub unsafe extern "C" fn f3loc_venue_localizer_create(
+    venue_yaml: *const c_char,
+    config: *const F3locConfig,
+    initial_level: *const c_char,
+    out: *mut *mut F3locVenueLocalizer,
+) -> F3locStatus {
+    guard(|| {
+        if out.is_null() {
+            return Err(null("out"));
+        }
+        // SAFETY: `out` is not NULL and, by the contract, valid for writes.
+        unsafe { *out = std::ptr::null_mut() };
+        crate::logging::install();
+        // SAFETY: the contract on `venue_yaml`.
+        let path =
+            unsafe { opt_path(venue_yaml, "venue_yaml") }?.ok_or_else(|| null("venue_yaml"))?;
+        // SAFETY: the contract on `initial_level`.
+        let initial = unsafe { opt_path(initial_level, "initial_level") }?
+            .map(|p| p.to_string_lossy().into_owned());
+        // SAFETY: the contract on `config`.
+        let cfg = unsafe { settings_of(config) }?.config();
+        let venue = sdk::Venue::load(&path, &sdk::MemoryBudget::default()).map_err(err)?;
+        let inner =
+            sdk::VenueLocalizer::new(&venue, cfg, sdk::LevelPolicy::default(), initial.as_deref())
+                .map_err(err)?;
+        let ids = venue.levels.iter().map(|l| cstring(&l.id)).collect();
+        let h = Box::new(F3locVenueLocalizer {
+            magic: VENUE_MAGIC,
+            inner,
+            ids,
+        });
+        // SAFETY: as above.
+        unsafe { *out = Box::into_raw(h) };
+        Ok(())
+    })
+}
+
+/// Frees a venue localizer. NULL is ignored.
+///
+/// # Safety
+/// `venue_localizer` is NULL or a handle from `f3loc_venue_localizer_create`
+/// that no other call is using and that is not used again.
+#[no_mangle]
+pub unsafe extern "C" fn f3loc_venue_localizer_destroy(venue_localizer: *mut F3locVenueLocalizer) {
+    // SAFETY: the contract above.
+    unsafe { destroy(venue_localizer) }
+}
+
+/// The number of the venue's levels into `*count`.
+///
+/// # Safety
+/// `venue_localizer` is NULL or a live handle; `count` NULL or valid for writes.
+#[no_mangle]
+pub unsafe extern "C" fn f3loc_venue_localizer_level_count(
+    venue_localizer: *const F3locVenueLocalizer,
+    count: *mut u32,
+) -> F3locStatus {
+    guard(|| {
+        // SAFETY: the contract above.
+        let h = unsafe { venue_handle(venue_localizer) }?;
+        if count.is_null() {
+            return Err(null("count"));
+        }
+        // SAFETY: not NULL, valid for writes (the contract).
+        unsafe { *count = h.ids.len() as u32 };
+        Ok(())
+    })
+}
+
+/// The IMDF id of level `index` (in `venue.yaml`'s order), UTF-8, valid as
+/// long as the handle; NULL for an index out of range or a bad handle.
+///
+/// # Safety
+/// `venue_localizer` is NULL or a live handle.
+#[no_mangle]
+pub unsafe extern "C" fn f3loc_venue_localizer_level_id(
+    venue_localizer: *const F3locVenueLocalizer,
+    index: u32,
+) -> *const c_char {
+    catch_unwind(AssertUnwindSafe(|| {
+        // SAFETY: the contract above.
+        match unsafe { venue_handle(venue_localizer) } {
+            Ok(h) => h
+                .ids
+                .get(index as usize)
+                .map_or(std::ptr::null(), |c| c.as_ptr()),
+            Err(_) => std::ptr::null(),
+        }
+    }))
+    .unwrap_or(std::ptr::null())
+}
+
+/// Processes a camera frame on the active level, as
+/// `f3loc_localizer_push_frame`; the motion's component along gravity is the
+/// climb that changes level. `*out` and `*level_out` (each if not NULL)
+/// receive the estimate and its level.
+///
+/// # Safety
+/// As `f3loc_localizer_push_frame`, with `venue_localizer` NULL or a live
+/// venue handle and `level_out` NULL or valid for writes.
+#[no_mangle]
+#[allow(clippy::too_many_arguments)]
+pub unsafe extern "C" fn f3loc_venue_localizer_push_frame(
+    venue_localizer: *const F3locVenueLocalizer,
+    timestamp_s: f64,
+    image: *const F3locImage,
+    intrinsics: *const F3locIntrinsics,
+    gravity: *const f64,
+    motion: *const F3locVioDelta,
+    out: *mut F3locEstimate,
+    level_out: *mut F3locVenueLevel,
+) -> F3locStatus {
+    guard(|| {
+        // SAFETY: the contract above: each pointer is checked for NULL before
+        // it is read, and is valid for what is read when it is not.
+        unsafe {
+            let h = venue_handle(venue_localizer)?;
+            let img = image.as_ref().ok_or_else(|| null("image"))?;
+            let k = intrinsics.as_ref().ok_or_else(|| null("intrinsics"))?;
+            let g = gravity
+                .cast::<[f64; 3]>()
+                .as_ref()
+                .ok_or_else(|| null("gravity"))?;
+            let m = motion.as_ref().ok_or_else(|| null("motion"))?;
+            let frame = CameraFrame {
+                timestamp_s,
+                image: image_view(img)?,
+                camera: k.camera(img.width, img.height),
+                gravity: *g,
+            };
+            let delta = VioDelta {
+                translation: m.translation,
+                rotation: m.rotation,
+            };
+            let l = h.inner.push_frame(&frame, &delta).map_err(err)?;
+            put_venue(h, &l, out, level_out);
+            Ok(())
+        }
+    })
+}
+
+/// Processes a scan on the active level, as `f3loc_localizer_push_rays`,
+/// with the vertical motion since the previous one (`climb_m`, metres, up
+/// positive). `*out` and `*level_out` (each if not NULL) receive the
+/// estimate and its level.
+///
+/// # Safety
+/// `venue_localizer` is NULL or a live venue handle; `rays` NULL or valid
+/// for reads of `rays_len` floats; `out` and `level_out` NULL or valid for
+/// writes.
+#[no_mangle]
+#[allow(clippy::too_many_arguments)]
+pub unsafe extern "C" fn f3loc_venue_localizer_push_rays(
+    venue_localizer: *const F3locVenueLocalizer,
+    timestamp_s: f64,
+    rays: *const f32,
+    rays_len: usize,
+    forward_m: f64,
+    left_m: f64,
+    yaw_rad: f64,
+    climb_m: f64,
+    out: *mut F3locEstimate,
+    level_out: *mut F3locVenueLevel,
+) -> F3locStatus {
+    guard(|| {
+        // SAFETY: the contract above; `rays` is checked for NULL first.
+        unsafe {
+            let h = venue_handle(venue_localizer)?;
+            if rays.is_null() {
+                return Err(null("rays"));
+            }
+            let rays = std::slice::from_raw_parts(rays, rays_len);
+            let l = h
+                .inner
+                .push_rays(
+                    timestamp_s,
+                    rays,
+                    &Motion2::new(forward_m, left_m, yaw_rad),
+                    climb_m,
+                )
+                .map_err(err)?;
+            put_venue(h, &l, out, level_out);
+            Ok(())
+        }
+    })
+}
+
+/// A point of the venue's shared world frame (metres) on Earth: WGS84
+/// degrees into `*latitude` and `*longitude`. `F3LOC_STATUS_INVALID_ARGUMENT`
+/// when the venue is not placed on Earth.
+///
+/// # Safety
+/// `venue_localizer` is NULL or a live venue handle; `latitude` and
+/// `longitude` NULL or valid for writes.
+#[no_mangle]
+pub unsafe extern "C" fn f3loc_venue_localizer_to_wgs84(
+    venue_localizer: *const F3locVenueLocalizer,
+    x: f64,
+    y: f64,
+    latitude: *mut f64,
+    longitude: *mut f64,
+) -> F3locStatus {
+    guard(|| {
+        // SAFETY: the contract above.
+        let h = unsafe { venue_handle(venue_localizer) }?;
+        if latitude.is_null() || longitude.is_null() {
+            return Err(null("latitude/longitude"));
+        }
+        let ll = h.inner.active().floorplan().to_wgs84(x, y).ok_or_else(|| {
+            (
+                F3locStatus::InvalidArgument,
+                "the venue is not placed on Earth (no `georeference`)".to_string(),
+            )
+        })?;
+        // SAFETY: both not NULL and valid for writes (the contract).
+        unsafe {
+            latitude.write(ll.latitude);
+            longitude.write(ll.longitude);
+        }
+        Ok(())
+    })
 }
 
 #[cfg(test)]

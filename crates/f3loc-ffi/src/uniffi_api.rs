@@ -773,6 +773,170 @@ impl Drop for Notifier {
     }
 }
 
+/// The frame and the tracker's motion of a `push_frame` call.
+fn frame_of<'a>(
+    timestamp_s: f64,
+    image: &'a CameraImage,
+    gravity: [f64; 3],
+    motion: &TrackerMotion,
+) -> Result<(CameraFrame<'a>, sdk::VioDelta), LocalizerError> {
+    let (view, camera) = image_parts(image)?;
+    let frame = CameraFrame {
+        timestamp_s,
+        image: view,
+        camera,
+        gravity,
+    };
+    let delta = sdk::VioDelta {
+        translation: [motion.tx, motion.ty, motion.tz],
+        rotation: [motion.qx, motion.qy, motion.qz, motion.qw],
+    };
+    Ok((frame, delta))
+}
+
+/// An estimate over a venue's levels: the active level's estimate and what
+/// is known of the level.
+#[derive(Debug, Clone, uniffi::Record)]
+pub struct VenueEstimate {
+    /// The estimate on the active level (its `level` is the level's id).
+    pub location: LocationEstimate,
+    /// The active level's IMDF ordinal (0 the ground floor, negative below).
+    pub level_ordinal: i32,
+    /// How sure the level is, in [0, 1] (a heuristic: docs/venues.md).
+    pub level_certainty: f64,
+    /// True on the frame where the level changed.
+    pub level_changed: bool,
+    /// Levels still evaluated: all before the first fix when created without
+    /// an initial level, else 1.
+    pub level_candidates: u32,
+    /// The tracker's climb since the last level change, metres (up positive).
+    pub climb_m: f64,
+}
+
+impl From<&sdk::VenueLocation> for VenueEstimate {
+    fn from(l: &sdk::VenueLocation) -> Self {
+        VenueEstimate {
+            location: LocationEstimate::from(&l.location),
+            level_ordinal: l.level_ordinal,
+            level_certainty: l.level_certainty,
+            level_changed: l.level_changed,
+            level_candidates: l.level_candidates as u32,
+            climb_m: l.climb_m,
+        }
+    }
+}
+
+/// A localizer over a venue's levels (the `venue.yaml` that [`import_imdf`]
+/// writes): one floorplan localizer per level, the level changing at the
+/// venue's stairs, elevators, escalators and ramps when the tracker climbs
+/// or descends about a level's height.
+#[derive(uniffi::Object)]
+pub struct VenueLocalizer {
+    inner: sdk::VenueLocalizer,
+}
+
+#[uniffi::export]
+impl VenueLocalizer {
+    /// A localizer over the venue `venue_yaml` with `settings` for every
+    /// level. `initial_level`: the IMDF id of the level the camera starts on
+    /// (the app's last one, the entrance's), or `None` to evaluate every
+    /// level until one explains the views.
+    #[uniffi::constructor]
+    pub fn new(
+        venue_yaml: String,
+        settings: LocalizerSettings,
+        initial_level: Option<String>,
+    ) -> Result<Arc<VenueLocalizer>, LocalizerError> {
+        guarded(|| {
+            crate::logging::install();
+            let cfg = Settings::from(settings).config();
+            let venue = sdk::Venue::load(&venue_yaml, &sdk::MemoryBudget::default())?;
+            let inner = sdk::VenueLocalizer::new(
+                &venue,
+                cfg,
+                sdk::LevelPolicy::default(),
+                initial_level.as_deref(),
+            )?;
+            Ok(Arc::new(VenueLocalizer { inner }))
+        })
+    }
+
+    /// Processes a frame on the active level, as
+    /// [`FloorplanLocalizer::push_frame`]; the motion's component along
+    /// gravity is the climb.
+    pub fn push_frame(
+        &self,
+        timestamp_s: f64,
+        image: CameraImage,
+        gravity_x: f64,
+        gravity_y: f64,
+        gravity_z: f64,
+        motion: TrackerMotion,
+    ) -> Result<VenueEstimate, LocalizerError> {
+        guarded(|| {
+            let (frame, delta) = frame_of(
+                timestamp_s,
+                &image,
+                [gravity_x, gravity_y, gravity_z],
+                &motion,
+            )?;
+            Ok(VenueEstimate::from(&self.inner.push_frame(&frame, &delta)?))
+        })
+    }
+
+    /// Processes a scan on the active level, as
+    /// [`FloorplanLocalizer::push_rays`], with the vertical motion since the
+    /// previous one (`climb_m`, metres, up positive).
+    pub fn push_rays(
+        &self,
+        timestamp_s: f64,
+        rays: Vec<f32>,
+        forward_m: f64,
+        left_m: f64,
+        yaw_rad: f64,
+        climb_m: f64,
+    ) -> Result<VenueEstimate, LocalizerError> {
+        guarded(|| {
+            let motion = sdk::Motion2::new(forward_m, left_m, yaw_rad);
+            Ok(VenueEstimate::from(&self.inner.push_rays(
+                timestamp_s,
+                &rays,
+                &motion,
+                climb_m,
+            )?))
+        })
+    }
+
+    /// The active level's IMDF id.
+    pub fn active_level(&self) -> String {
+        self.inner.active_level()
+    }
+
+    /// The levels still evaluated (IMDF ids).
+    pub fn candidate_levels(&self) -> Vec<String> {
+        self.inner.candidate_levels()
+    }
+
+    /// Starts level `level_id` from a known pose (metres, radians) with its
+    /// uncertainty (σ metres, σ radians).
+    pub fn set_initial_pose(
+        &self,
+        level_id: String,
+        x: f64,
+        y: f64,
+        yaw: f64,
+        sigma_m: f64,
+        sigma_rad: f64,
+    ) -> Result<(), LocalizerError> {
+        guarded(|| {
+            let loc = self.inner.level(&level_id).ok_or_else(|| {
+                sdk::Error::invalid("level_id", format!("{level_id} is no level of the venue"))
+            })?;
+            Ok(loc.set_initial_pose(&sdk::Pose2::new(x, y, yaw), sigma_m, sigma_rad)?)
+        })
+    }
+}
+
 /// Localizes a camera on a floorplan. Thread-safe: one thread pushes frames,
 /// any thread reads the estimate.
 #[derive(uniffi::Object)]
@@ -855,17 +1019,12 @@ impl FloorplanLocalizer {
         motion: TrackerMotion,
     ) -> Result<LocationEstimate, LocalizerError> {
         guarded(|| {
-            let (view, camera) = image_parts(&image)?;
-            let frame = CameraFrame {
+            let (frame, delta) = frame_of(
                 timestamp_s,
-                image: view,
-                camera,
-                gravity: [gravity_x, gravity_y, gravity_z],
-            };
-            let delta = sdk::VioDelta {
-                translation: [motion.tx, motion.ty, motion.tz],
-                rotation: [motion.qx, motion.qy, motion.qz, motion.qw],
-            };
+                &image,
+                [gravity_x, gravity_y, gravity_z],
+                &motion,
+            )?;
             let l = self.inner.push_frame(&frame, &delta)?;
             let e = LocationEstimate::from(&l);
             self.notify(&e);

@@ -1,7 +1,8 @@
 //! # f3loc-sim
 //!
 //! f3loc's lab, kept out of the SDK an app links: procedural floorplans
-//! ([`layout`]), the phone-recording simulator ([`sim`]), replaying and
+//! ([`layout`]), the phone-recording simulator ([`sim`]) and its walks
+//! through a venue's levels ([`venue_walk`]), replaying and
 //! evaluating recordings through the localizer with the paper's metrics
 //! ([`replay`]) and pictures of posteriors and trajectories ([`picture`]).
 //! The `f3loc` command (crate `f3loc-cli`) is its user.
@@ -13,3 +14,4 @@ pub mod layout;
 pub mod picture;
 pub mod replay;
 pub mod sim;
+pub mod venue_walk;

@@ -11,6 +11,7 @@ use f3loc::error::{Error, Result};
 use f3loc::geometry::Pose2;
 use f3loc::localizer::{CameraFrame, Localizer, LocalizerConfig, Location, StageTimes, VioDelta};
 use f3loc::recording::Recording;
+use f3loc::venue_localizer::{LevelPolicy, VenueLocalizer};
 
 /// How to replay.
 #[derive(Debug, Clone, Default)]
@@ -54,6 +55,14 @@ pub struct FrameResult {
     /// from them ([`Localizer::last_observation`]); absent otherwise.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub observation: Option<f3loc::KeyframeColumns>,
+    /// On a walk through a venue: the true level (IMDF id); the estimate's
+    /// is `level`.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub level_truth: Option<String>,
+    /// On a walk through a venue: how sure the localizer is of the level,
+    /// in [0, 1] ([`f3loc::VenueLocation::level_certainty`]).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub level_certainty: Option<f64>,
 }
 
 /// The summary of one recording (the JSON object `f3loc replay --json` ends with).
@@ -89,6 +98,15 @@ pub struct ReplaySummary {
     pub stages_ms: StageTimes,
     /// The final state.
     pub final_state: String,
+    /// On a walk through a venue: the fraction of the frames from the first
+    /// fix on (`first_fix_frame`) whose estimated level is the true one
+    /// (null for one plan, or without a fix).
+    #[serde(default)]
+    pub right_level_fraction: Option<f64>,
+    /// On a walk through a venue: the frames from the first fix on, the
+    /// denominator of `right_level_fraction`.
+    #[serde(default)]
+    pub level_frames: Option<u64>,
 }
 
 /// The floorplan to replay `rec` (at `dir`) on: the options' if given, else
@@ -159,7 +177,43 @@ fn localizer_for(dir: &Path, rec: &Recording, options: &ReplayOptions) -> Result
     )
 }
 
-/// Replays `recording` through a new localizer, calling `each` per frame.
+/// What a replay runs: one plan's localizer, or a venue's over its levels
+/// (a recording whose header names a venue), started without a level hint.
+enum Target {
+    One(Box<Localizer>),
+    Venue(Box<VenueLocalizer>),
+}
+
+impl Target {
+    fn for_recording(dir: &Path, rec: &Recording, options: &ReplayOptions) -> Result<Target> {
+        let Some(venue) = rec.venue_path().filter(|_| options.floorplan.is_none()) else {
+            return localizer_for(dir, rec, options).map(|l| Target::One(Box::new(l)));
+        };
+        if options.oracle_doors {
+            return Err(Error::invalid(
+                "oracle_doors",
+                "not for a walk through a venue (its doors stay open)",
+            ));
+        }
+        let mut config = options.config.clone();
+        config.scans_only |= options.oracle_rays;
+        let venue = f3loc::Venue::load(&venue, &f3loc::MemoryBudget::default())?;
+        VenueLocalizer::new(&venue, config, LevelPolicy::default(), None)
+            .map(|v| Target::Venue(Box::new(v)))
+    }
+
+    /// The localizer of the plan (the active level's).
+    fn localizer(&self) -> &Localizer {
+        match self {
+            Target::One(l) => l,
+            Target::Venue(v) => v.active(),
+        }
+    }
+}
+
+/// Replays `recording` through a new localizer, calling `each` per frame. A
+/// recording through a venue's levels (`f3loc sim --venue`) runs through a
+/// [`VenueLocalizer`] without a level hint.
 pub fn replay(
     recording: impl AsRef<Path>,
     options: &ReplayOptions,
@@ -167,8 +221,8 @@ pub fn replay(
 ) -> Result<(ReplaySummary, Vec<FrameResult>)> {
     let dir = recording.as_ref();
     let rec = Recording::open(dir)?;
-    let loc = localizer_for(dir, &rec, options)?;
-    let map = loc.floorplan();
+    let target = Target::for_recording(dir, &rec, options)?;
+    let map = target.localizer().floorplan();
     let mut results: Vec<FrameResult> = Vec::new();
     let mut between_ms = (0.0, 0u64);
     let mut pending_posteriors: Vec<u64> = options.posterior_frames.clone();
@@ -179,7 +233,8 @@ pub fn replay(
     let mut prev = None;
     for f in rec.frames()? {
         let f = f?;
-        let (l, took_ms) = push_recorded(&loc, &rec, dir, &f, prev, options)?;
+        let (l, took_ms, level_certainty) = push_recorded(&target, &rec, dir, &f, prev, options)?;
+        let loc = target.localizer();
         prev = Some((f.vio, f.gravity));
         if !l.keyframe {
             between_ms.0 += took_ms;
@@ -213,6 +268,8 @@ pub fn replay(
             error_m,
             heading_error_rad,
             observation,
+            level_truth: f.true_level().map(String::from),
+            level_certainty,
         };
         each(&r);
         results.push(r);
@@ -227,16 +284,16 @@ pub fn replay(
 /// Feeds recorded frame `f` (of `rec`, at `dir`) to `loc`: its image, or with
 /// the ray oracle its true rays, with the tracker's motion since the previous
 /// frame (`prev`: that frame's VIO pose and gravity; `None` on the first).
-/// Returns the location and the milliseconds the push took (reading the
-/// image excluded).
+/// Returns the location, the milliseconds the push took (reading the image
+/// excluded) and, on a venue, the level certainty.
 fn push_recorded(
-    loc: &Localizer,
+    target: &Target,
     rec: &Recording,
     dir: &Path,
     f: &f3loc::recording::Frame,
     prev: Option<(f3loc::recording::VioPose, [f64; 3])>,
     options: &ReplayOptions,
-) -> Result<(Location, f64)> {
+) -> Result<(Location, f64, Option<f64>)> {
     let at_frame = |message: String| Error::Recording {
         path: dir.to_path_buf(),
         frame: Some(f.index),
@@ -257,9 +314,18 @@ fn push_recorded(
             None => f3loc::geometry::Motion2::new(0.0, 0.0, 0.0),
         };
         let t0 = std::time::Instant::now();
-        let l = loc.push_rays(f.t, &rays, &motion);
+        let l = match target {
+            Target::One(loc) => loc.push_rays(f.t, &rays, &motion).map(|l| (l, None)),
+            Target::Venue(v) => {
+                let climb = prev.map(|(_, g)| delta.climb_m(g)).unwrap_or(0.0);
+                v.push_rays(f.t, &rays, &motion, climb)
+                    .map(|l| (l.location, Some(l.level_certainty)))
+            }
+        };
         let took = t0.elapsed().as_secs_f64() * 1e3;
-        return l.map(|l| (l, took)).map_err(|e| at_frame(e.to_string()));
+        return l
+            .map(|(l, c)| (l, took, c))
+            .map_err(|e| at_frame(e.to_string()));
     }
     let img = rec.load_image(f)?;
     let frame = CameraFrame {
@@ -269,9 +335,15 @@ fn push_recorded(
         gravity: f.gravity,
     };
     let t0 = std::time::Instant::now();
-    let l = loc.push_frame(&frame, &delta);
+    let l = match target {
+        Target::One(loc) => loc.push_frame(&frame, &delta).map(|l| (l, None)),
+        Target::Venue(v) => v
+            .push_frame(&frame, &delta)
+            .map(|l| (l.location, Some(l.level_certainty))),
+    };
     let took = t0.elapsed().as_secs_f64() * 1e3;
-    l.map(|l| (l, took)).map_err(|e| at_frame(e.to_string()))
+    l.map(|(l, c)| (l, took, c))
+        .map_err(|e| at_frame(e.to_string()))
 }
 
 fn summarise(dir: &Path, results: &[FrameResult], between_ms: (f64, u64)) -> ReplaySummary {
@@ -316,6 +388,17 @@ fn summarise(dir: &Path, results: &[FrameResult], between_ms: (f64, u64)) -> Rep
         _ => (None, None, None, None),
     };
     let last = results.last();
+    // On a venue: the frames from the first fix on, and those on the right level.
+    let on_venue = results.iter().any(|r| r.level_truth.is_some());
+    let level_frames: Option<Vec<&FrameResult>> = (on_venue)
+        .then(|| first.map(|f| results.iter().filter(|r| r.location.frame >= f).collect()))
+        .flatten();
+    let right_level_fraction = level_frames.as_ref().map(|v| {
+        v.iter()
+            .filter(|r| r.level_truth.is_some() && r.level_truth == r.location.level)
+            .count() as f64
+            / v.len().max(1) as f64
+    });
     ReplaySummary {
         recording: dir.display().to_string(),
         frames: n as u64,
@@ -343,6 +426,8 @@ fn summarise(dir: &Path, results: &[FrameResult], between_ms: (f64, u64)) -> Rep
                     .unwrap_or_default()
             })
             .unwrap_or_default(),
+        right_level_fraction,
+        level_frames: level_frames.map(|v| v.len() as u64),
     }
 }
 
@@ -422,6 +507,15 @@ pub struct EvalSummary {
     pub rmse_all_m: f64,
     /// Mean time per keyframe, milliseconds.
     pub ms_per_keyframe: f64,
+    /// Over walks through venues: the fraction of frames from each one's
+    /// first fix on whose estimated level is the true one (pooled over
+    /// frames; null without such walks, or none with a fix).
+    #[serde(default)]
+    pub right_level_fraction: Option<f64>,
+    /// Walks through venues that had a first fix (those
+    /// `right_level_fraction` pools).
+    #[serde(default)]
+    pub venue_walks_fixed: usize,
 }
 
 /// Aggregates per-recording summaries (those with ground truth).
@@ -449,6 +543,14 @@ pub fn aggregate(summaries: &[ReplaySummary]) -> EvalSummary {
         rmse_succeeded_m: pooled(&mut with.iter().filter(|s| s.success_1m == Some(true))),
         rmse_all_m: pooled(&mut with.iter()).unwrap_or(f64::NAN),
         ms_per_keyframe: with.iter().map(|s| s.ms_per_keyframe).sum::<f64>() / n,
+        right_level_fraction: {
+            let (right, all) = with
+                .iter()
+                .filter_map(|s| Some((s.right_level_fraction?, s.level_frames?)))
+                .fold((0.0, 0u64), |(r, a), (f, n)| (r + f * n as f64, a + n));
+            (all > 0).then(|| right / all as f64)
+        },
+        venue_walks_fixed: with.iter().filter(|s| s.level_frames.is_some()).count(),
     }
 }
 
@@ -552,7 +654,15 @@ pub fn single_frame(
     let mut ms = 0.0;
     for dir in recordings {
         let rec = Recording::open(dir)?;
-        let loc = localizer_for(dir, &rec, options)?;
+        if rec.venue_path().is_some() && options.floorplan.is_none() {
+            return Err(Error::Recording {
+                path: dir.clone(),
+                frame: None,
+                message: "walks through a venue's levels have no single-frame evaluation (it takes one plan): replay or eval it without --single-frame".into(),
+            });
+        }
+        let target = Target::One(Box::new(localizer_for(dir, &rec, options)?));
+        let loc = target.localizer();
         let mut prev = None;
         for f in rec.frames()? {
             let f = f?;
@@ -563,7 +673,7 @@ pub fn single_frame(
             if evaluated {
                 loc.relocalize();
             }
-            let (l, took_ms) = push_recorded(&loc, &rec, dir, &f, prev, options)?;
+            let (l, took_ms, _) = push_recorded(&target, &rec, dir, &f, prev, options)?;
             prev = Some((f.vio, f.gravity));
             let Some(truth) = f.truth.filter(|_| evaluated) else {
                 continue;

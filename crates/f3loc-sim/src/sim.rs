@@ -234,14 +234,14 @@ impl Scene {
     /// (x, y), metres: how far a walker standing there is from a wall.
     // 0.5236 rather than π/6: the walks a seed gives depend on it.
     #[allow(clippy::approx_constant)]
-    fn clearance(&self, x: f64, y: f64) -> f64 {
+    pub(crate) fn clearance(&self, x: f64, y: f64) -> f64 {
         (0..12)
             .map(|i| self.wall_distance(x, y, i as f64 * 0.5236, 3.0))
             .fold(f64::INFINITY, f64::min)
     }
 
     /// Whether world (x, y) is more than 0.3 m outside every furniture box.
-    fn clear_of_furniture(&self, x: f64, y: f64) -> bool {
+    pub(crate) fn clear_of_furniture(&self, x: f64, y: f64) -> bool {
         self.furniture
             .iter()
             .all(|f| x < f.x0 - 0.3 || x > f.x1 + 0.3 || y < f.y0 - 0.3 || y > f.y1 + 0.3)
@@ -996,13 +996,109 @@ pub fn vio_pose_of(pose: &CameraPose) -> f3loc::recording::VioPose {
     ))
 }
 
+/// How a simulated phone is held: eye height (metres above the floor) and the
+/// wobble of its roll and pitch (amplitude, radians, and phases).
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct Hold {
+    pub(crate) height: f64,
+    pub(crate) roll_pitch_rad: f64,
+    pub(crate) roll_phase: f64,
+    pub(crate) pitch_phase: f64,
+}
+
+impl Hold {
+    /// The camera of a walker at (`x`, `y`) heading `yaw` at time `t` (s).
+    pub(crate) fn pose(&self, x: f64, y: f64, yaw: f64, t: f64) -> CameraPose {
+        let rp = self.roll_pitch_rad;
+        CameraPose {
+            x,
+            y,
+            z: self.height + 0.02 * (t * 11.0).sin(),
+            yaw,
+            pitch: rp * (0.6 * (t * 0.9 + self.pitch_phase).sin() + 0.4 * (t * 2.3).sin()),
+            roll: rp * (0.6 * (t * 0.7 + self.roll_phase).sin() + 0.4 * (t * 1.9).cos()),
+        }
+    }
+}
+
+/// A standard normal deviate (Box–Muller).
+pub(crate) fn gauss(rng: &mut rand_pcg::Pcg64) -> f64 {
+    let (u1, u2): (f64, f64) = (rng.random_range(1e-12..1.0), rng.random_range(0.0..1.0));
+    (-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos()
+}
+
+/// The pinhole camera of `cfg` (square pixels, centred principal point).
+pub(crate) fn intrinsics_of(cfg: &SimConfig) -> Intrinsics {
+    let fx = cfg.width as f64 / 2.0 / (cfg.hfov_deg.to_radians() / 2.0).tan();
+    Intrinsics {
+        fx,
+        fy: fx,
+        cx: cfg.width as f64 / 2.0,
+        cy: cfg.height as f64 / 2.0,
+        width: cfg.width,
+        height: cfg.height,
+    }
+}
+
+/// The IMU's gravity for `pose` with `cfg`'s noise times the standard
+/// normal deviates `noise`.
+pub(crate) fn imu_gravity(pose: &CameraPose, cfg: &SimConfig, noise: [f64; 3]) -> [f64; 3] {
+    let g = pose.gravity_in_camera();
+    [
+        g[0] + cfg.gravity_noise * noise[0],
+        g[1] + cfg.gravity_noise * noise[1],
+        g[2] + cfg.gravity_noise * noise[2],
+    ]
+}
+
+/// The tracker's planar motion for the true motion `m` over `dt` seconds:
+/// scale error, position noise (times the deviates `noise`) and yaw drift.
+pub(crate) fn vio_motion(
+    m: &f3loc::geometry::Motion2,
+    cfg: &SimConfig,
+    dt: f64,
+    noise: [f64; 2],
+) -> f3loc::geometry::Motion2 {
+    let ns = cfg.vio_noise * dt.sqrt();
+    f3loc::geometry::Motion2::new(
+        m.forward * cfg.vio_scale + ns * noise[0],
+        m.left * cfg.vio_scale + ns * noise[1],
+        m.yaw + cfg.vio_yaw_drift * dt,
+    )
+}
+
+/// Frame `i`'s picture of `scene` from `pose` (exposure `exposure`, the
+/// sideways smear of a 1/60 s exposure while turning `dyaw` radians in `dt`
+/// seconds) and its labels: the floorplan depth of 40 columns and 11 rays
+/// 10° apart, left to right, metres.
+pub(crate) fn shoot(
+    scene: &Scene,
+    pose: &CameraPose,
+    k: &Intrinsics,
+    exposure: f32,
+    i: usize,
+    (dyaw, dt): (f64, f64),
+) -> (RgbImage, Vec<f32>, Vec<f32>) {
+    let mut img = scene.render(pose, k, exposure, 0.015, i as u64);
+    let blur_px = (dyaw.abs() / dt * k.fx / 60.0).round() as usize;
+    motion_blur_horizontal(&mut img, blur_px);
+    let depth = scene.floorplan_depth(pose, k, 40, 15.0);
+    let rays = (0..11)
+        .map(|j| {
+            let a = pose.yaw + (5.0 - j as f64) * 10f64.to_radians();
+            scene.wall_distance(pose.x, pose.y, a, 15.0) as f32
+        })
+        .collect();
+    (img, depth, rays)
+}
+
 /// The simulated walker's pose and behaviour (walk, turn in place, pause,
 /// look around), in world metres and radians (yaw CCW from +x).
 #[derive(Clone)]
-struct Walker {
-    x: f64,
-    y: f64,
-    yaw: f64,
+pub(crate) struct Walker {
+    pub(crate) x: f64,
+    pub(crate) y: f64,
+    pub(crate) yaw: f64,
     /// 0 walk, 1 turn in place, 2 pause, 3 look around.
     mode: u8,
     /// Seconds left in the current mode.
@@ -1014,7 +1110,7 @@ struct Walker {
 }
 
 impl Walker {
-    fn new(x: f64, y: f64, yaw: f64) -> Walker {
+    pub(crate) fn new(x: f64, y: f64, yaw: f64) -> Walker {
         Walker {
             x,
             y,
@@ -1029,7 +1125,13 @@ impl Walker {
     /// Moves one frame of `dt` seconds at time `t` (seconds), steering by
     /// `scene`'s walls, closed doors and furniture; returns the distance
     /// walked forward (metres) and the turn (radians).
-    fn advance(&mut self, rng: &mut rand_pcg::Pcg64, scene: &Scene, t: f64, dt: f64) -> (f64, f64) {
+    pub(crate) fn advance(
+        &mut self,
+        rng: &mut rand_pcg::Pcg64,
+        scene: &Scene,
+        t: f64,
+        dt: f64,
+    ) -> (f64, f64) {
         if self.mode_left <= 0.0 {
             let pick: f64 = rng.random_range(0.0..1.0);
             (self.mode, self.mode_left) = if pick < 0.6 {
@@ -1095,7 +1197,7 @@ pub fn record(
     cfg: &SimConfig,
     out: &std::path::Path,
 ) -> f3loc::Result<SimSummary> {
-    use f3loc::geometry::{Motion2, Pose2};
+    use f3loc::geometry::Pose2;
     use f3loc::recording::{Frame, Header, ImageFormat, RecordingWriter};
     if !(cfg.fps > 0.0 && cfg.fps <= 120.0)
         || cfg.frames == 0
@@ -1164,15 +1266,7 @@ pub fn record(
     // the doors it passes, else the scene it is filmed in.
     let open_scene = keep_path.then(|| Scene::new(map, cfg.seed, cfg.furniture_per_100m2));
     let mut rng = rand_pcg::Pcg64::seed_from_u64(cfg.seed ^ 0x7a1c);
-    let fx = cfg.width as f64 / 2.0 / (cfg.hfov_deg.to_radians() / 2.0).tan();
-    let k = Intrinsics {
-        fx,
-        fy: fx,
-        cx: cfg.width as f64 / 2.0,
-        cy: cfg.height as f64 / 2.0,
-        width: cfg.width,
-        height: cfg.height,
-    };
+    let k = intrinsics_of(cfg);
     // Start: a free spot with clearance.
     let mut start = None;
     {
@@ -1195,8 +1289,13 @@ pub fn record(
     let mut walker = Walker::new(x0, y0, rng.random_range(-3.14..3.14));
     let height = rng.random_range(1.2..1.7);
     let dt = 1.0 / cfg.fps;
-    let rp = cfg.roll_pitch_deg.to_radians();
     let (ph_r, ph_p) = (rng.random_range(0.0..6.28), rng.random_range(0.0..6.28));
+    let hold = Hold {
+        height,
+        roll_pitch_rad: cfg.roll_pitch_deg.to_radians(),
+        roll_phase: ph_r,
+        pitch_phase: ph_p,
+    };
     let mut header = Header::new(k);
     std::fs::create_dir_all(out).map_err(|e| f3loc::Error::io(out, e))?;
     map.save_map_server(out.join("map"), "map")?;
@@ -1212,11 +1311,6 @@ pub fn record(
         rng.random_range(-5.0..5.0),
         rng.random_range(-3.14..3.14),
     );
-    let gauss = |rng: &mut rand_pcg::Pcg64| -> f64 {
-        // Box–Muller.
-        let (u1, u2): (f64, f64) = (rng.random_range(1e-12..1.0), rng.random_range(0.0..1.0));
-        (-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos()
-    };
     // A frame's sensor noise, drawn in one go after its motion (so that a dry
     // run of the walk stays in step): gravity (3 standard normal deviates),
     // the VIO translation (forward, left) and the exposure.
@@ -1265,30 +1359,12 @@ pub fn record(
         let (fwd, dyaw) = walker.advance(&mut rng, open_scene.as_ref().unwrap_or(&scene), t, dt);
         path_m += fwd;
         let (x, y, yaw) = (walker.x, walker.y, walker.yaw);
-        let pose = CameraPose {
-            x,
-            y,
-            z: height + 0.02 * (t * 11.0).sin(),
-            yaw,
-            pitch: rp * (0.6 * (t * 0.9 + ph_p).sin() + 0.4 * (t * 2.3).sin()),
-            roll: rp * (0.6 * (t * 0.7 + ph_r).sin() + 0.4 * (t * 1.9).cos()),
-        };
+        let pose = hold.pose(x, y, yaw, t);
         // Sensors.
         let (g_noise, v_noise, exposure) = sensor_noise(&mut rng);
-        let g = pose.gravity_in_camera();
-        let gravity = [
-            g[0] + cfg.gravity_noise * g_noise[0],
-            g[1] + cfg.gravity_noise * g_noise[1],
-            g[2] + cfg.gravity_noise * g_noise[2],
-        ];
+        let gravity = imu_gravity(&pose, cfg, g_noise);
         let truth = Pose2::new(x, y, yaw);
-        let m = last_truth.motion_to(&truth);
-        let ns = cfg.vio_noise * dt.sqrt();
-        let mv = Motion2::new(
-            m.forward * cfg.vio_scale + ns * v_noise[0],
-            m.left * cfg.vio_scale + ns * v_noise[1],
-            m.yaw + cfg.vio_yaw_drift * dt,
-        );
+        let mv = vio_motion(&last_truth.motion_to(&truth), cfg, dt, v_noise);
         vio = if i == 0 { offset } else { vio.compose(&mv) };
         last_truth = truth;
         let vio_pose = vio_pose_of(&CameraPose {
@@ -1297,16 +1373,7 @@ pub fn record(
             yaw: vio.yaw,
             ..pose
         });
-        let mut img = scene.render(&pose, &k, exposure, 0.015, i as u64);
-        // Motion blur of a 1/60 s exposure: turning smears the image sideways.
-        let blur_px = (dyaw.abs() / dt * k.fx / 60.0).round() as usize;
-        motion_blur_horizontal(&mut img, blur_px);
-        let depth = scene.floorplan_depth(&pose, &k, 40, 15.0);
-        let rays: Vec<f32> = (0..11)
-            .map(|j| {
-                scene.wall_distance(x, y, yaw + (5.0 - j as f64) * 10f64.to_radians(), 15.0) as f32
-            })
-            .collect();
+        let (img, depth, rays) = shoot(&scene, &pose, &k, exposure, i, (dyaw, dt));
         let frame = Frame {
             index: 0,
             t,

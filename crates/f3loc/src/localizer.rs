@@ -501,6 +501,22 @@ impl VioDelta {
         Ok(())
     }
 
+    /// The camera's climb: the component of the translation along up, metres
+    /// (positive up), with the previous camera's gravity (IMU, OpenCV camera
+    /// frame, any magnitude) `gravity_cv`; 0 without gravity.
+    pub fn climb_m(&self, gravity_cv: [f64; 3]) -> f64 {
+        let g = gravity_cv;
+        let n = (g[0] * g[0] + g[1] * g[1] + g[2] * g[2]).sqrt();
+        if !(n > 0.0) {
+            return 0.0;
+        }
+        // Up in the previous camera's GL axes (x right, y up, z backwards):
+        // −gravity with y and z flipped.
+        let up = [-g[0] / n, g[1] / n, g[2] / n];
+        let t = &self.translation;
+        t[0] * up[0] + t[1] * up[1] + t[2] * up[2]
+    }
+
     /// The planar motion (forward, left, yaw) of the camera in the level frame
     /// of the previous camera, whose gravity (IMU, OpenCV camera frame) was
     /// `gravity_cv`. `None` when the previous camera looked (nearly) straight
@@ -671,6 +687,13 @@ pub struct Location {
     /// Mean absolute difference between the observed rays and the floorplan's
     /// at the estimate, metres (keyframes only).
     pub ray_misfit_m: Option<f64>,
+    /// How well this keyframe's rays fit the belief before they were applied:
+    /// the likelihood averaged over the predicted belief, Σ p·L (1 a perfect
+    /// fit, falling as the views stop fitting; observed keyframes only). The
+    /// product over keyframes is the plan's evidence for the views: a
+    /// [`crate::VenueLocalizer`] weighs levels by it.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub evidence: Option<f64>,
     /// Stage times of this frame, milliseconds.
     pub times: StageTimes,
     /// Where the floorplan lies in the tracker's world, for a frame pushed
@@ -1373,7 +1396,7 @@ fn check_motion(m: &Motion2, max_step_m: f64) -> Result<()> {
 }
 
 /// `a` then `b`, both body-frame motions.
-fn compose(a: &Motion2, b: &Motion2) -> Motion2 {
+pub(crate) fn compose(a: &Motion2, b: &Motion2) -> Motion2 {
     let p = Pose2::new(0.0, 0.0, 0.0).compose(a).compose(b);
     Motion2::new(p.x, p.y, wrap_angle(a.yaw + b.yaw))
 }
@@ -1550,6 +1573,7 @@ impl Inner {
         self.pending = Motion2::new(0.0, 0.0, 0.0);
         self.last_keyframe_t = Some(t);
         let mut restarted = false;
+        let evidence = update.map(|r| r.evidence);
         if let Some(report) = update {
             times.likelihood_ms = ms(t0);
             restarted = report.collapsed;
@@ -1654,6 +1678,7 @@ impl Inner {
             keyframe: true,
             fused,
             ray_misfit_m: misfit,
+            evidence,
             times,
             tracker_from_map: None,
             latitude: None,
@@ -1700,6 +1725,7 @@ impl Inner {
         loc.keyframe = keyframe;
         loc.fused = false;
         loc.ray_misfit_m = None;
+        loc.evidence = None;
         loc.times = times;
         self.place_on_earth(&mut loc);
         Some(loc)

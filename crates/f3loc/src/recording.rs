@@ -51,6 +51,11 @@ pub struct Header {
     /// The floorplan's map_server YAML, relative to the recording's directory.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub floorplan: Option<String>,
+    /// The venue's `venue.yaml` (several levels, [`crate::Venue::load`]),
+    /// relative to the recording's directory, for a walk through a venue;
+    /// `floorplan` is then the level it starts on.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub venue: Option<String>,
     /// Free text: the device, the app, the simulator and its seed.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub source: Option<String>,
@@ -67,6 +72,7 @@ impl Header {
             version: VERSION,
             camera,
             floorplan: None,
+            venue: None,
             source: None,
             extra: None,
         }
@@ -188,6 +194,13 @@ impl Frame {
     pub fn true_rays(&self) -> Option<Vec<f32>> {
         let rays = self.labels.as_ref()?.get("rays")?.as_array()?;
         rays.iter().map(|r| r.as_f64().map(|r| r as f32)).collect()
+    }
+
+    /// The ground truth's venue level (the `level` label of `f3loc sim
+    /// --venue`: the IMDF id of the level whose floor is nearest below the
+    /// camera). `None` without that label.
+    pub fn true_level(&self) -> Option<&str> {
+        self.labels.as_ref()?.get("level")?.as_str()
     }
 
     /// Checks the frame's own values (not the image).
@@ -320,6 +333,12 @@ impl Recording {
     /// The floorplan's YAML path, when the header names one.
     pub fn floorplan_path(&self) -> Option<PathBuf> {
         self.header.floorplan.as_ref().map(|f| self.dir.join(f))
+    }
+
+    /// The venue's `venue.yaml` the header names (a walk through a venue's
+    /// levels), as a path.
+    pub fn venue_path(&self) -> Option<PathBuf> {
+        self.header.venue.as_ref().map(|f| self.dir.join(f))
     }
 
     /// The frames, parsed lazily from `frames.jsonl`. Each item is checked:

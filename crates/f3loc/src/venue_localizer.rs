@@ -14,14 +14,26 @@
 //!   estimate was wrong, and the new level starts from its connectors'
 //!   neighbourhood unknown: a uniform belief (`Localizing`, then recovery as on
 //!   one floorplan) and a certainty of one half;
-//! - mass never moves between levels otherwise.
+//! - otherwise no belief moves between levels (the search below weighs
+//!   levels; it moves no belief).
 //!
-//! The level certainty ([`VenueLocation::level_certainty`]) is a heuristic
-//! today: 1 with a level hint, after a change at a connector and whenever the
-//! active level's localizer tracks (its plan explains the views); ½ after a
-//! change away from connectors and 1/levels without a hint, until it tracks.
-//! It is not a posterior over levels: only the active level's belief is
-//! evaluated.
+//! Without a level hint, and when the active level's localizer has been
+//! lost for [`REOPEN_AFTER_LOST_KEYFRAMES`] keyframes, the level is
+//! searched: the network runs once per keyframe on the active level, its
+//! rays update every level's belief, and each level's evidence for the views
+//! (the likelihood averaged over its predicted belief, [`Location::evidence`])
+//! multiplies into a posterior over levels (uniform to begin; after a loss
+//! [`REOPEN_PRIOR`] of it on the level that lost). The search ends when the
+//! most probable level holds [`DECIDE_POSTERIOR`] of the posterior after at
+//! least [`DECIDE_KEYFRAMES`] keyframes and its localizer tracks; it becomes
+//! the active level. Until then the first search shows the most probable
+//! level, a search after a loss the level that lost. A climb during the
+//! search moves every hypothesis a level, with its weight.
+//!
+//! The level certainty ([`VenueLocation::level_certainty`]) is that
+//! posterior while searching; 1 with a level hint, after a change at a
+//! connector and whenever the active level's localizer tracks after the
+//! search; ½ after a change away from connectors until it tracks again.
 
 use std::sync::{Arc, Mutex};
 
@@ -30,6 +42,7 @@ use crate::geometry::{Motion2, Pose2};
 use crate::localizer::{
     CameraFrame, Localizer, LocalizerConfig, Location, TrackingState, VioDelta,
 };
+use crate::observation::KeyframeColumns;
 use f3loc_core::venue::{Connector, Venue};
 
 /// How levels change.
@@ -39,8 +52,12 @@ pub struct LevelPolicy {
     /// The height between consecutive levels, metres (default 3.5).
     pub level_height_m: f64,
     /// The share of `level_height_m` the camera must climb (or descend)
-    /// before the level changes (default 0.6).
+    /// before the level changes (default 0.5: the level is the one whose
+    /// floor is nearest the camera's).
     pub climb_fraction: f64,
+    /// A change back the other way needs this much more climb, metres
+    /// (default 0.15): no flicker on a landing half-way between two floors.
+    pub reverse_margin_m: f64,
     /// How far outside a connector's outline the estimate may be and still
     /// count as at it, metres, on top of the estimate's accuracy (default 1.5).
     pub connector_slack_m: f64,
@@ -50,7 +67,8 @@ impl Default for LevelPolicy {
     fn default() -> Self {
         LevelPolicy {
             level_height_m: 3.5,
-            climb_fraction: 0.6,
+            climb_fraction: 0.5,
+            reverse_margin_m: 0.15,
             connector_slack_m: 1.5,
         }
     }
@@ -60,7 +78,8 @@ impl Default for LevelPolicy {
 /// set) and what is known of the level.
 #[derive(Debug, Clone, PartialEq, serde::Serialize)]
 pub struct VenueLocation {
-    /// The estimate on the active level.
+    /// The estimate on the active level; its `frame` counts the frames
+    /// the venue localizer accepted (over every level).
     #[serde(flatten)]
     pub location: Location,
     /// The active level's ordinal.
@@ -71,6 +90,9 @@ pub struct VenueLocation {
     pub level_changed: bool,
     /// The tracker's climb since the last level change, metres (up positive).
     pub climb_m: f64,
+    /// How many levels are still evaluated: all of them before the first
+    /// fix when started without a level hint, else 1.
+    pub level_candidates: usize,
 }
 
 struct LevelSlot {
@@ -84,6 +106,30 @@ struct State {
     active: usize,
     climb_m: f64,
     certainty: f64,
+    /// Without a level hint: the levels still in the running (the active
+    /// one among them) until one of them tracks; empty once decided.
+    candidates: Vec<usize>,
+    /// Per level: the log of its evidence for the views since the search
+    /// began (the prior's log plus Σ ln Σ p·L over keyframes), while
+    /// undecided.
+    log_w: Vec<f64>,
+    /// Keyframes since the search began.
+    searched: u32,
+    /// Keyframes in a row the active level's localizer was lost.
+    lost_keyframes: u32,
+    /// The search is one after a loss: the active level changes only when
+    /// another one wins.
+    sticky: bool,
+    /// The direction of the last level change (true up), if any.
+    last_change_up: Option<bool>,
+    /// Frames accepted over every level (the venue's frame index).
+    frames: u64,
+    /// The planar motion since the candidates' last scan.
+    pending: Motion2,
+    /// The previous camera frame's gravity (for the planar motion).
+    last_gravity: Option<[f64; 3]>,
+    /// The active level's last observation (scratch).
+    seen: KeyframeColumns,
 }
 
 /// A localizer over a venue's levels. Thread-safe as [`Localizer`] is: one
@@ -94,13 +140,45 @@ pub struct VenueLocalizer {
     state: Mutex<State>,
 }
 
+/// The level search ends when the most probable level holds this share of
+/// the posterior over levels (and has been searched [`DECIDE_KEYFRAMES`]
+/// keyframes, and its localizer tracks).
+pub const DECIDE_POSTERIOR: f64 = 0.999;
+
+/// The fewest keyframes a level search runs.
+pub const DECIDE_KEYFRAMES: u32 = 5;
+
+/// Keyframes in a row the active level must be lost before its level is
+/// searched again.
+pub const REOPEN_AFTER_LOST_KEYFRAMES: u32 = 5;
+
+/// The share of the prior the level that lost keeps in the search after a
+/// loss.
+pub const REOPEN_PRIOR: f64 = 0.8;
+
+/// ln(eᵃ + eᵇ).
+fn log_add(a: f64, b: f64) -> f64 {
+    let m = a.max(b);
+    if m == f64::NEG_INFINITY {
+        return m;
+    }
+    m + ((a - m).exp() + (b - m).exp()).ln()
+}
+
+const STILL: Motion2 = Motion2 {
+    forward: 0.0,
+    left: 0.0,
+    yaw: 0.0,
+};
+
 impl VenueLocalizer {
     /// A localizer over `venue`'s levels, each with `config` (its DESDF built,
     /// or loaded from `config.desdf_cache_dir`, per level; the observation
     /// model loaded once per level). `initial_level`: the IMDF id of the
     /// level the camera starts on, when known (an app's last level, the
-    /// entrance's); `None`: the ground floor (ordinal 0, else the lowest) with
-    /// a certainty of 1/levels.
+    /// entrance's). `None`: the level is searched (see the module
+    /// documentation), starting on the ground floor (ordinal 0, else the
+    /// lowest) with a certainty of 1/levels.
     pub fn new(
         venue: &Venue,
         config: LocalizerConfig,
@@ -113,11 +191,12 @@ impl VenueLocalizer {
         if !(policy.level_height_m > 0.0
             && policy.climb_fraction > 0.0
             && policy.climb_fraction < 1.0
+            && policy.reverse_margin_m >= 0.0
             && policy.connector_slack_m >= 0.0)
         {
             return Err(Error::invalid(
                 "policy",
-                "level_height_m > 0, climb_fraction in (0, 1), connector_slack_m >= 0",
+                "level_height_m > 0, climb_fraction in (0, 1), reverse_margin_m >= 0, connector_slack_m >= 0",
             ));
         }
         let mut levels = Vec::with_capacity(venue.levels.len());
@@ -130,12 +209,13 @@ impl VenueLocalizer {
             });
         }
         let n = levels.len();
-        let (active, certainty) = match initial_level {
+        let (active, certainty, candidates) = match initial_level {
             Some(id) => (
                 levels.iter().position(|l| l.id == id).ok_or_else(|| {
                     Error::invalid("initial_level", format!("{id} is no level of the venue"))
                 })?,
                 1.0,
+                Vec::new(),
             ),
             None => (
                 levels
@@ -143,6 +223,7 @@ impl VenueLocalizer {
                     .position(|l| l.ordinal == 0)
                     .unwrap_or_else(|| (0..n).min_by_key(|&k| levels[k].ordinal).unwrap_or(0)),
                 1.0 / n as f64,
+                if n > 1 { (0..n).collect() } else { Vec::new() },
             ),
         };
         Ok(VenueLocalizer {
@@ -152,6 +233,16 @@ impl VenueLocalizer {
                 active,
                 climb_m: 0.0,
                 certainty,
+                candidates,
+                log_w: vec![-(n as f64).ln(); n],
+                searched: 0,
+                lost_keyframes: 0,
+                sticky: false,
+                last_change_up: None,
+                frames: 0,
+                pending: STILL,
+                last_gravity: None,
+                seen: KeyframeColumns::default(),
             }),
         })
     }
@@ -167,16 +258,51 @@ impl VenueLocalizer {
 
     /// The active level's IMDF id.
     pub fn active_level(&self) -> String {
-        let s = self.state.lock().unwrap_or_else(|e| e.into_inner());
-        self.levels[s.active].id.clone()
+        self.levels[self.lock().active].id.clone()
+    }
+
+    /// The active level's localizer (its posterior, its last observation).
+    pub fn active(&self) -> &Localizer {
+        &self.levels[self.lock().active].localizer
+    }
+
+    /// The levels still evaluated (IMDF ids): every level until the first
+    /// fix when started without a level hint, else only the active one.
+    pub fn candidate_levels(&self) -> Vec<String> {
+        let s = self.lock();
+        if s.candidates.is_empty() {
+            vec![self.levels[s.active].id.clone()]
+        } else {
+            s.candidates
+                .iter()
+                .map(|&k| self.levels[k].id.clone())
+                .collect()
+        }
+    }
+
+    fn lock(&self) -> std::sync::MutexGuard<'_, State> {
+        self.state.lock().unwrap_or_else(|e| e.into_inner())
     }
 
     /// Processes a camera frame with the tracker's 6-DoF motion since the
     /// previous frame (as [`Localizer::push_frame`]); its component along
     /// gravity is the climb.
     pub fn push_frame(&self, frame: &CameraFrame, vio_delta: &VioDelta) -> Result<VenueLocation> {
-        let climb = vertical(&vio_delta.translation, &frame.gravity);
-        self.step(climb, |loc| loc.push_frame(frame, vio_delta))
+        let (climb, planar) = {
+            let s = self.lock();
+            let g = s.last_gravity.unwrap_or(frame.gravity);
+            (
+                vio_delta.climb_m(g),
+                s.last_gravity
+                    .and_then(|g| vio_delta.planar(g))
+                    .unwrap_or(STILL),
+            )
+        };
+        let l = self.step(climb, planar, frame.timestamp_s, None, |loc| {
+            loc.push_frame(frame, vio_delta)
+        })?;
+        self.lock().last_gravity = Some(frame.gravity);
+        Ok(l)
     }
 
     /// Processes a scan (as [`Localizer::push_rays`]) with the vertical
@@ -191,26 +317,88 @@ impl VenueLocalizer {
         if !climb_m.is_finite() {
             return Err(Error::invalid("climb_m", "must be finite"));
         }
-        self.step(climb_m, |loc| loc.push_rays(timestamp_s, rays, motion))
+        self.step(climb_m, *motion, timestamp_s, Some(rays), |loc| {
+            loc.push_rays(timestamp_s, rays, motion)
+        })
     }
 
     fn step(
         &self,
         climb: f64,
+        planar: Motion2,
+        timestamp_s: f64,
+        rays: Option<&[f32]>,
         push: impl FnOnce(&Localizer) -> Result<Location>,
     ) -> Result<VenueLocation> {
-        let mut s = self.state.lock().unwrap_or_else(|e| e.into_inner());
-        let slot = &self.levels[s.active];
-        let loc = push(&slot.localizer)?;
+        let mut s = self.lock();
+        let mut loc = push(&self.levels[s.active].localizer)?;
         if climb.is_finite() {
             s.climb_m += climb;
         }
+        if !s.candidates.is_empty() {
+            if let Some(best) = self.follow_candidates(&mut s, &loc, planar, timestamp_s, rays) {
+                loc = best;
+            }
+        }
+        let slot = &self.levels[s.active];
         let mut changed = false;
-        let need = self.policy.climb_fraction * self.policy.level_height_m;
+        let up = s.climb_m > 0.0;
+        // Back the way the last change came needs the margin on top.
+        let need = self.policy.climb_fraction * self.policy.level_height_m
+            + if s.last_change_up == Some(!up) {
+                self.policy.reverse_margin_m
+            } else {
+                0.0
+            };
         if s.climb_m.abs() >= need {
-            let up = s.climb_m > 0.0;
-            let want = slot.ordinal + if up { 1 } else { -1 };
-            if let Some(next) = self.levels.iter().position(|l| l.ordinal == want) {
+            let step = if up { 1 } else { -1 };
+            let next_of = |k: usize| {
+                self.levels
+                    .iter()
+                    .position(|l| l.ordinal == self.levels[k].ordinal + step)
+            };
+            if !s.candidates.is_empty() {
+                // Searching: every hypothesis moves a level with its
+                // weight, and starts over there (its position was not
+                // known); one with no level beyond drops out.
+                let mut moved: Vec<(usize, f64)> = Vec::new();
+                for &k in &s.candidates {
+                    let Some(j) = next_of(k) else { continue };
+                    let w = s.log_w[k];
+                    match moved.iter_mut().find(|(m, _)| *m == j) {
+                        Some((_, acc)) => *acc = log_add(*acc, w),
+                        None => moved.push((j, w)),
+                    }
+                }
+                if !moved.is_empty() {
+                    let top = moved.iter().map(|m| m.1).fold(f64::NEG_INFINITY, f64::max);
+                    let z: f64 = moved.iter().map(|m| (m.1 - top).exp()).sum();
+                    let mut best = moved[0];
+                    for &(j, w) in &moved {
+                        self.levels[j].localizer.reset();
+                        s.log_w[j] = w;
+                        if w > best.1 {
+                            best = (j, w);
+                        }
+                    }
+                    s.active = best.0;
+                    s.certainty = (best.1 - top).exp() / z;
+                    s.candidates = if moved.len() > 1 {
+                        moved.iter().map(|m| m.0).collect()
+                    } else {
+                        Vec::new()
+                    };
+                    s.pending = STILL;
+                    s.climb_m -= step as f64 * self.policy.level_height_m;
+                    changed = true;
+                    s.last_change_up = Some(up);
+                    log::info!(
+                        "level change ({} m climbed) before the first fix: {} level(s) in the running",
+                        need,
+                        s.candidates.len().max(1)
+                    );
+                }
+            } else if let Some(next) = next_of(s.active) {
                 let slack = self.policy.connector_slack_m + loc.horizontal_accuracy_m.min(5.0);
                 let at_connector = matches!(loc.state, TrackingState::Tracking)
                     && slot
@@ -231,7 +419,7 @@ impl VenueLocalizer {
                 log::info!(
                     "level {} -> {} (climb {:.1} m{})",
                     slot.ordinal,
-                    want,
+                    slot.ordinal + step,
                     s.climb_m,
                     if at_connector {
                         ", at a connector"
@@ -240,16 +428,28 @@ impl VenueLocalizer {
                     }
                 );
                 s.active = next;
-                s.climb_m -= if up { 1.0 } else { -1.0 } * self.policy.level_height_m;
+                s.climb_m -= step as f64 * self.policy.level_height_m;
                 changed = true;
+                s.last_change_up = Some(up);
             }
         }
-        if !changed && matches!(loc.state, TrackingState::Tracking) {
+        if !changed && s.candidates.is_empty() && matches!(loc.state, TrackingState::Tracking) {
             // The level's plan explains the views.
             s.certainty = 1.0;
         }
+        if matches!(loc.state, TrackingState::Lost) {
+            s.lost_keyframes += loc.keyframe as u32;
+        } else {
+            s.lost_keyframes = 0;
+        }
+        if s.lost_keyframes >= REOPEN_AFTER_LOST_KEYFRAMES && s.candidates.is_empty() && !changed {
+            self.reopen_search(&mut s);
+        }
         let active = &self.levels[s.active];
         let mut location = loc;
+        // Each level's localizer counts its own frames: the venue's count.
+        location.frame = s.frames;
+        s.frames += 1;
         if changed {
             // Measured on the old level; the pose carries over (the levels
             // share the world frame).
@@ -261,22 +461,123 @@ impl VenueLocalizer {
             level_certainty: s.certainty,
             level_changed: changed,
             climb_m: s.climb_m,
+            level_candidates: s.candidates.len().max(1),
         })
     }
-}
 
-/// The component of `t` (the tracker's translation, previous camera axes:
-/// x right, y up, z backwards) along up, from `gravity` (camera axes x right,
-/// y down, z forward); 0 without gravity.
-fn vertical(t: &[f64; 3], gravity: &[f64; 3]) -> f64 {
-    let n = (gravity[0] * gravity[0] + gravity[1] * gravity[1] + gravity[2] * gravity[2]).sqrt();
-    if !(n > 0.0) {
-        return 0.0;
+    /// While the level is searched: the active level's rays (`rays`, or its
+    /// network's on this keyframe) update every other candidate level with
+    /// the motion since their last scan, and each level's evidence for the
+    /// views (Σ p·L, [`Location::evidence`]) updates the posterior over
+    /// levels. The active level is the most probable one; once it holds
+    /// [`DECIDE_POSTERIOR`] after [`DECIDE_KEYFRAMES`] keyframes and its
+    /// localizer tracks, the search ends. Returns the location of the
+    /// active level when it changed.
+    fn follow_candidates(
+        &self,
+        s: &mut State,
+        loc: &Location,
+        planar: Motion2,
+        timestamp_s: f64,
+        rays: Option<&[f32]>,
+    ) -> Option<Location> {
+        s.pending = crate::localizer::compose(&s.pending, &planar);
+        if !loc.keyframe || loc.evidence.is_none() {
+            return None;
+        }
+        let rays: Vec<f32> = match rays {
+            Some(r) => r.to_vec(),
+            None => {
+                let active = &self.levels[s.active].localizer;
+                if !(active.last_observation(&mut s.seen) && s.seen.frame == loc.frame) {
+                    return None;
+                }
+                s.seen.rays_m.clone()
+            }
+        };
+        let motion = std::mem::replace(&mut s.pending, STILL);
+        let mut results: Vec<(usize, Location)> = Vec::with_capacity(s.candidates.len());
+        for &k in &s.candidates {
+            if k == s.active {
+                results.push((k, loc.clone()));
+                continue;
+            }
+            match self.levels[k]
+                .localizer
+                .push_rays(timestamp_s, &rays, &motion)
+            {
+                Ok(l) => results.push((k, l)),
+                Err(e) => log::warn!("level {}: {e}", self.levels[k].id),
+            }
+        }
+        for (k, l) in &results {
+            if let Some(e) = l.evidence {
+                s.log_w[*k] += e.max(1e-300).ln();
+            }
+        }
+        s.searched += 1;
+        let top = results
+            .iter()
+            .map(|(k, _)| s.log_w[*k])
+            .fold(f64::NEG_INFINITY, f64::max);
+        let z: f64 = results.iter().map(|(k, _)| (s.log_w[*k] - top).exp()).sum();
+        let (best, best_loc) = results
+            .iter()
+            .max_by(|a, b| s.log_w[a.0].total_cmp(&s.log_w[b.0]))?;
+        let posterior = 1.0 / z;
+        let decided = posterior >= DECIDE_POSTERIOR
+            && s.searched >= DECIDE_KEYFRAMES
+            && matches!(best_loc.state, TrackingState::Tracking);
+        // The first search follows the most probable level; one after a
+        // loss keeps the level that lost until another one wins.
+        if s.sticky && !decided {
+            s.certainty = (s.log_w[s.active] - top).exp() / z;
+            return None;
+        }
+        s.certainty = posterior;
+        let changed = *best != s.active;
+        s.active = *best;
+        if decided {
+            log::info!(
+                "level {} explains the views (posterior {posterior:.4} after {} keyframes)",
+                self.levels[*best].id,
+                s.searched
+            );
+            s.candidates.clear();
+        }
+        changed.then(|| best_loc.clone())
     }
-    // Up in the tracker's camera axes: gravity (x, y, z) is (x, −y, −z)
-    // there, and up is its opposite.
-    let up = [-gravity[0] / n, gravity[1] / n, gravity[2] / n];
-    t[0] * up[0] + t[1] * up[1] + t[2] * up[2]
+
+    /// Starts the search over every level again (the active level lost
+    /// track: the level may be wrong), the active level holding
+    /// [`REOPEN_PRIOR`] of the prior and keeping its belief, the others
+    /// from uniform.
+    fn reopen_search(&self, s: &mut State) {
+        let n = self.levels.len();
+        if n < 2 {
+            return;
+        }
+        for (k, l) in self.levels.iter().enumerate() {
+            if k != s.active {
+                l.localizer.reset();
+            }
+            s.log_w[k] = if k == s.active {
+                REOPEN_PRIOR.ln()
+            } else {
+                ((1.0 - REOPEN_PRIOR) / (n - 1) as f64).ln()
+            };
+        }
+        s.candidates = (0..n).collect();
+        s.searched = 0;
+        s.sticky = true;
+        s.lost_keyframes = 0;
+        s.pending = STILL;
+        s.certainty = REOPEN_PRIOR;
+        log::info!(
+            "level {} lost track: searching every level again",
+            self.levels[s.active].id
+        );
+    }
 }
 
 #[cfg(test)]
@@ -285,13 +586,17 @@ mod tests {
 
     #[test]
     fn climb_is_the_motion_along_up() {
+        let d = |t: [f64; 3]| VioDelta {
+            translation: t,
+            ..VioDelta::IDENTITY
+        };
         // An upright camera: gravity along +y (down) in camera axes; the
         // tracker's +y is up.
-        assert!((vertical(&[0.0, 0.3, 0.0], &[0.0, 9.81, 0.0]) - 0.3).abs() < 1e-12);
-        assert!((vertical(&[0.5, 0.0, -1.0], &[0.0, 9.81, 0.0])).abs() < 1e-12);
+        assert!((d([0.0, 0.3, 0.0]).climb_m([0.0, 9.81, 0.0]) - 0.3).abs() < 1e-12);
+        assert!(d([0.5, 0.0, -1.0]).climb_m([0.0, 9.81, 0.0]).abs() < 1e-12);
         // Looking straight down (gravity along +z forward): up is the
         // tracker's +z (backwards).
-        assert!((vertical(&[0.0, 0.0, 0.2], &[0.0, 0.0, 9.81]) - 0.2).abs() < 1e-12);
-        assert_eq!(vertical(&[1.0, 1.0, 1.0], &[0.0, 0.0, 0.0]), 0.0);
+        assert!((d([0.0, 0.0, 0.2]).climb_m([0.0, 0.0, 9.81]) - 0.2).abs() < 1e-12);
+        assert_eq!(d([1.0, 1.0, 1.0]).climb_m([0.0, 0.0, 0.0]), 0.0);
     }
 }

@@ -851,11 +851,23 @@ internal object IntegrityCheckingUniffiLib {
     ): Int
     external fun uniffi_f3loc_checksum_method_sessionrecorder_push(
     ): Int
+    external fun uniffi_f3loc_checksum_method_venuelocalizer_active_level(
+    ): Int
+    external fun uniffi_f3loc_checksum_method_venuelocalizer_candidate_levels(
+    ): Int
+    external fun uniffi_f3loc_checksum_method_venuelocalizer_push_frame(
+    ): Int
+    external fun uniffi_f3loc_checksum_method_venuelocalizer_push_rays(
+    ): Int
+    external fun uniffi_f3loc_checksum_method_venuelocalizer_set_initial_pose(
+    ): Int
     external fun uniffi_f3loc_checksum_constructor_floorplanlocalizer_from_bytes(
     ): Int
     external fun uniffi_f3loc_checksum_constructor_floorplanlocalizer_new(
     ): Int
     external fun uniffi_f3loc_checksum_constructor_sessionrecorder_new(
+    ): Int
+    external fun uniffi_f3loc_checksum_constructor_venuelocalizer_new(
     ): Int
     external fun ffi_f3loc_uniffi_contract_version(
     ): Int
@@ -944,6 +956,22 @@ internal object UniffiLib {
     external fun uniffi_f3loc_fn_method_sessionrecorder_finish(`ptr`: Long,uniffi_out_err: Pointer, 
     ): Unit
     external fun uniffi_f3loc_fn_method_sessionrecorder_push(`ptr`: Long,`timestampS`: Double,`image`: RustBuffer.ByValue,`gravity`: RustBuffer.ByValue,`worldFromCamera`: RustBuffer.ByValue,uniffi_out_err: Pointer, 
+    ): Unit
+    external fun uniffi_f3loc_fn_clone_venuelocalizer(`handle`: Long,uniffi_out_err: Pointer, 
+    ): Long
+    external fun uniffi_f3loc_fn_free_venuelocalizer(`handle`: Long,uniffi_out_err: Pointer, 
+    ): Unit
+    external fun uniffi_f3loc_fn_constructor_venuelocalizer_new(`venueYaml`: RustBuffer.ByValue,`settings`: RustBuffer.ByValue,`initialLevel`: RustBuffer.ByValue,uniffi_out_err: Pointer, 
+    ): Long
+    external fun uniffi_f3loc_fn_method_venuelocalizer_active_level(`ptr`: Long,uniffi_out_err: Pointer, 
+    ): RustBuffer.ByValue
+    external fun uniffi_f3loc_fn_method_venuelocalizer_candidate_levels(`ptr`: Long,uniffi_out_err: Pointer, 
+    ): RustBuffer.ByValue
+    external fun uniffi_f3loc_fn_method_venuelocalizer_push_frame(`ptr`: Long,`timestampS`: Double,`image`: RustBuffer.ByValue,`gravityX`: Double,`gravityY`: Double,`gravityZ`: Double,`motion`: RustBuffer.ByValue,uniffi_out_err: Pointer, 
+    ): RustBuffer.ByValue
+    external fun uniffi_f3loc_fn_method_venuelocalizer_push_rays(`ptr`: Long,`timestampS`: Double,`rays`: RustBuffer.ByValue,`forwardM`: Double,`leftM`: Double,`yawRad`: Double,`climbM`: Double,uniffi_out_err: Pointer, 
+    ): RustBuffer.ByValue
+    external fun uniffi_f3loc_fn_method_venuelocalizer_set_initial_pose(`ptr`: Long,`levelId`: RustBuffer.ByValue,`x`: Double,`y`: Double,`yaw`: Double,`sigmaM`: Double,`sigmaRad`: Double,uniffi_out_err: Pointer, 
     ): Unit
     external fun uniffi_f3loc_fn_func_default_settings(uniffi_out_err: Pointer, 
     ): RustBuffer.ByValue
@@ -1147,6 +1175,21 @@ private fun uniffiCheckApiChecksums(lib: IntegrityCheckingUniffiLib) {
     if ((lib.uniffi_f3loc_checksum_method_sessionrecorder_push() and 0xFFFF) != 27762) {
         throw RuntimeException("UniFFI API checksum mismatch: try cleaning and rebuilding your project")
     }
+    if ((lib.uniffi_f3loc_checksum_method_venuelocalizer_active_level() and 0xFFFF) != 17185) {
+        throw RuntimeException("UniFFI API checksum mismatch: try cleaning and rebuilding your project")
+    }
+    if ((lib.uniffi_f3loc_checksum_method_venuelocalizer_candidate_levels() and 0xFFFF) != 17846) {
+        throw RuntimeException("UniFFI API checksum mismatch: try cleaning and rebuilding your project")
+    }
+    if ((lib.uniffi_f3loc_checksum_method_venuelocalizer_push_frame() and 0xFFFF) != 6850) {
+        throw RuntimeException("UniFFI API checksum mismatch: try cleaning and rebuilding your project")
+    }
+    if ((lib.uniffi_f3loc_checksum_method_venuelocalizer_push_rays() and 0xFFFF) != 55070) {
+        throw RuntimeException("UniFFI API checksum mismatch: try cleaning and rebuilding your project")
+    }
+    if ((lib.uniffi_f3loc_checksum_method_venuelocalizer_set_initial_pose() and 0xFFFF) != 39606) {
+        throw RuntimeException("UniFFI API checksum mismatch: try cleaning and rebuilding your project")
+    }
     if ((lib.uniffi_f3loc_checksum_constructor_floorplanlocalizer_from_bytes() and 0xFFFF) != 35774) {
         throw RuntimeException("UniFFI API checksum mismatch: try cleaning and rebuilding your project")
     }
@@ -1154,6 +1197,9 @@ private fun uniffiCheckApiChecksums(lib: IntegrityCheckingUniffiLib) {
         throw RuntimeException("UniFFI API checksum mismatch: try cleaning and rebuilding your project")
     }
     if ((lib.uniffi_f3loc_checksum_constructor_sessionrecorder_new() and 0xFFFF) != 21744) {
+        throw RuntimeException("UniFFI API checksum mismatch: try cleaning and rebuilding your project")
+    }
+    if ((lib.uniffi_f3loc_checksum_constructor_venuelocalizer_new() and 0xFFFF) != 50912) {
         throw RuntimeException("UniFFI API checksum mismatch: try cleaning and rebuilding your project")
     }
 }
@@ -3528,6 +3574,415 @@ public object FfiConverterTypeSessionRecorder: FfiConverter<SessionRecorder, Lon
 }
 
 
+// This template implements a class for working with a Rust struct via a handle
+// to the live Rust struct on the other side of the FFI.
+//
+// There's some subtlety here, because we have to be careful not to operate on a Rust
+// struct after it has been dropped, and because we must expose a public API for freeing
+// theq Kotlin wrapper object in lieu of reliable finalizers. The core requirements are:
+//
+//   * Each instance holds an opaque handle to the underlying Rust struct.
+//     Method calls need to read this handle from the object's state and pass it in to
+//     the Rust FFI.
+//
+//   * When an instance is no longer needed, its handle should be passed to a
+//     special destructor function provided by the Rust FFI, which will drop the
+//     underlying Rust struct.
+//
+//   * Given an instance, calling code is expected to call the special
+//     `destroy` method in order to free it after use, either by calling it explicitly
+//     or by using a higher-level helper like the `use` method. Failing to do so risks
+//     leaking the underlying Rust struct.
+//
+//   * We can't assume that calling code will do the right thing, and must be prepared
+//     to handle Kotlin method calls executing concurrently with or even after a call to
+//     `destroy`, and to handle multiple (possibly concurrent!) calls to `destroy`.
+//
+//   * We must never allow Rust code to operate on the underlying Rust struct after
+//     the destructor has been called, and must never call the destructor more than once.
+//     Doing so may trigger memory unsafety.
+//
+//   * To mitigate many of the risks of leaking memory and use-after-free unsafety, a `Cleaner`
+//     is implemented to call the destructor when the Kotlin object becomes unreachable.
+//     This is done in a background thread. This is not a panacea, and client code should be aware that
+//      1. the thread may starve if some there are objects that have poorly performing
+//     `drop` methods or do significant work in their `drop` methods.
+//      2. the thread is shared across the whole library. This can be tuned by using `android_cleaner = true`,
+//         or `android = true` in the [`kotlin` section of the `uniffi.toml` file](https://mozilla.github.io/uniffi-rs/kotlin/configuration.html).
+//
+// If we try to implement this with mutual exclusion on access to the handle, there is the
+// possibility of a race between a method call and a concurrent call to `destroy`:
+//
+//    * Thread A starts a method call, reads the value of the handle, but is interrupted
+//      before it can pass the handle over the FFI to Rust.
+//    * Thread B calls `destroy` and frees the underlying Rust struct.
+//    * Thread A resumes, passing the already-read handle value to Rust and triggering
+//      a use-after-free.
+//
+// One possible solution would be to use a `ReadWriteLock`, with each method call taking
+// a read lock (and thus allowed to run concurrently) and the special `destroy` method
+// taking a write lock (and thus blocking on live method calls). However, we aim not to
+// generate methods with any hidden blocking semantics, and a `destroy` method that might
+// block if called incorrectly seems to meet that bar.
+//
+// So, we achieve our goals by giving each instance an associated `AtomicLong` counter to track
+// the number of in-flight method calls, and an `AtomicBoolean` flag to indicate whether `destroy`
+// has been called. These are updated according to the following rules:
+//
+//    * The initial value of the counter is 1, indicating a live object with no in-flight calls.
+//      The initial value for the flag is false.
+//
+//    * At the start of each method call, we atomically check the counter.
+//      If it is 0 then the underlying Rust struct has already been destroyed and the call is aborted.
+//      If it is nonzero them we atomically increment it by 1 and proceed with the method call.
+//
+//    * At the end of each method call, we atomically decrement and check the counter.
+//      If it has reached zero then we destroy the underlying Rust struct.
+//
+//    * When `destroy` is called, we atomically flip the flag from false to true.
+//      If the flag was already true we silently fail.
+//      Otherwise we atomically decrement and check the counter.
+//      If it has reached zero then we destroy the underlying Rust struct.
+//
+// Astute readers may observe that this all sounds very similar to the way that Rust's `Arc<T>` works,
+// and indeed it is, with the addition of a flag to guard against multiple calls to `destroy`.
+//
+// The overall effect is that the underlying Rust struct is destroyed only when `destroy` has been
+// called *and* all in-flight method calls have completed, avoiding violating any of the expectations
+// of the underlying Rust code.
+//
+// This makes a cleaner a better alternative to _not_ calling `destroy()` as
+// and when the object is finished with, but the abstraction is not perfect: if the Rust object's `drop`
+// method is slow, and/or there are many objects to cleanup, and it's on a low end Android device, then the cleaner
+// thread may be starved, and the app will leak memory.
+//
+// In this case, `destroy`ing manually may be a better solution.
+//
+// The cleaner can live side by side with the manual calling of `destroy`. In the order of responsiveness, uniffi objects
+// with Rust peers are reclaimed:
+//
+// 1. By calling the `destroy` method of the object, which calls `rustObject.free()`. If that doesn't happen:
+// 2. When the object becomes unreachable, AND the Cleaner thread gets to call `rustObject.free()`. If the thread is starved then:
+// 3. The memory is reclaimed when the process terminates.
+//
+// [1] https://stackoverflow.com/questions/24376768/can-java-finalize-an-object-when-it-is-still-in-scope/24380219
+//
+
+
+/**
+ * A localizer over a venue's levels (the `venue.yaml` that [`import_imdf`]
+ * writes): one floorplan localizer per level, the level changing at the
+ * venue's stairs, elevators, escalators and ramps when the tracker climbs
+ * or descends about a level's height.
+ */
+public interface VenueLocalizerInterface {
+    
+    /**
+     * The active level's IMDF id.
+     */
+    fun `activeLevel`(): kotlin.String
+    
+    /**
+     * The levels still evaluated (IMDF ids).
+     */
+    fun `candidateLevels`(): List<kotlin.String>
+    
+    /**
+     * Processes a frame on the active level, as
+     * [`FloorplanLocalizer::push_frame`]; the motion's component along
+     * gravity is the climb.
+     */
+    fun `pushFrame`(`timestampS`: kotlin.Double, `image`: CameraImage, `gravityX`: kotlin.Double, `gravityY`: kotlin.Double, `gravityZ`: kotlin.Double, `motion`: TrackerMotion): VenueEstimate
+    
+    /**
+     * Processes a scan on the active level, as
+     * [`FloorplanLocalizer::push_rays`], with the vertical motion since the
+     * previous one (`climb_m`, metres, up positive).
+     */
+    fun `pushRays`(`timestampS`: kotlin.Double, `rays`: List<kotlin.Float>, `forwardM`: kotlin.Double, `leftM`: kotlin.Double, `yawRad`: kotlin.Double, `climbM`: kotlin.Double): VenueEstimate
+    
+    /**
+     * Starts level `level_id` from a known pose (metres, radians) with its
+     * uncertainty (σ metres, σ radians).
+     */
+    fun `setInitialPose`(`levelId`: kotlin.String, `x`: kotlin.Double, `y`: kotlin.Double, `yaw`: kotlin.Double, `sigmaM`: kotlin.Double, `sigmaRad`: kotlin.Double)
+    
+    companion object
+}
+
+/**
+ * A localizer over a venue's levels (the `venue.yaml` that [`import_imdf`]
+ * writes): one floorplan localizer per level, the level changing at the
+ * venue's stairs, elevators, escalators and ramps when the tracker climbs
+ * or descends about a level's height.
+ */
+open class VenueLocalizer: Disposable, AutoCloseable, VenueLocalizerInterface
+{
+
+    @Suppress("UNUSED_PARAMETER")
+    /**
+     * @suppress
+     */
+    constructor(withHandle: UniffiWithHandle, handle: Long) {
+        this.handle = handle
+        this.cleanable = UniffiLib.CLEANER.register(this, UniffiCleanAction(handle))
+    }
+
+    /**
+     * @suppress
+     *
+     * This constructor can be used to instantiate a fake object. Only used for tests. Any
+     * attempt to actually use an object constructed this way will fail as there is no
+     * connected Rust object.
+     */
+    @Suppress("UNUSED_PARAMETER")
+    constructor(noHandle: NoHandle) {
+        this.handle = 0
+        this.cleanable = null
+    }
+    /**
+     * A localizer over the venue `venue_yaml` with `settings` for every
+     * level. `initial_level`: the IMDF id of the level the camera starts on
+     * (the app's last one, the entrance's), or `None` to evaluate every
+     * level until one explains the views.
+     */
+    constructor(`venueYaml`: kotlin.String, `settings`: LocalizerSettings, `initialLevel`: kotlin.String?) :
+        this(UniffiWithHandle, 
+    uniffiRustCallWithError(LocalizerException) { _status ->
+    UniffiLib.uniffi_f3loc_fn_constructor_venuelocalizer_new(
+    
+        
+        FfiConverterString.lower(`venueYaml`),
+        FfiConverterTypeLocalizerSettings.lower(`settings`),
+        FfiConverterOptionalString.lower(`initialLevel`),_status)
+}
+    )
+
+    protected val handle: Long
+    protected val cleanable: UniffiCleaner.Cleanable?
+
+    private val wasDestroyed = AtomicBoolean(false)
+    private val callCounter = AtomicLong(1)
+
+    /**
+     * Whether the current object has been destroyed and its reference is gone in the Rust side.
+     */
+    val uniffiIsDestroyed: Boolean get() = wasDestroyed.get()
+
+    override fun destroy() {
+        // Only allow a single call to this method.
+        // TODO: maybe we should log a warning if called more than once?
+        if (this.wasDestroyed.compareAndSet(false, true)) {
+            // This decrement always matches the initial count of 1 given at creation time.
+            if (this.callCounter.decrementAndGet() == 0L) {
+                cleanable?.clean()
+            }
+        }
+    }
+
+    @Synchronized
+    override fun close() {
+        this.destroy()
+    }
+
+    internal inline fun <R> callWithHandle(block: (handle: Long) -> R): R {
+        // Check and increment the call counter, to keep the object alive.
+        // This needs a compare-and-set retry loop in case of concurrent updates.
+        do {
+            val c = this.callCounter.get()
+            if (c == 0L) {
+                throw IllegalStateException("${this.javaClass.simpleName} object has already been destroyed")
+            }
+            if (c == Long.MAX_VALUE) {
+                throw IllegalStateException("${this.javaClass.simpleName} call counter would overflow")
+            }
+        } while (! this.callCounter.compareAndSet(c, c + 1L))
+        // Now we can safely do the method call without the handle being freed concurrently.
+        try {
+            return block(this.uniffiCloneHandle())
+        } finally {
+            // This decrement always matches the increment we performed above.
+            if (this.callCounter.decrementAndGet() == 0L) {
+                cleanable?.clean()
+            }
+        }
+    }
+
+    // Use a static inner class instead of a closure so as not to accidentally
+    // capture `this` as part of the cleanable's action.
+    private class UniffiCleanAction(private val handle: Long) : Runnable {
+        override fun run() {
+            if (handle == 0.toLong()) {
+                // Fake object created with `NoHandle`, don't try to free.
+                return;
+            }
+            uniffiRustCall { status ->
+                UniffiLib.uniffi_f3loc_fn_free_venuelocalizer(handle, status)
+            }
+        }
+    }
+
+    /**
+     * @suppress
+     */
+    fun uniffiCloneHandle(): Long {
+        if (handle == 0.toLong()) {
+            throw InternalException("uniffiCloneHandle() called on NoHandle object");
+        }
+        return uniffiRustCall() { status ->
+            UniffiLib.uniffi_f3loc_fn_clone_venuelocalizer(handle, status).also {
+                // Use a reachability fence to ensure this object isn't finalized while `handle` is
+                // "in-flight" to the Rust side of things.  Otherwise, it's possible that the GC could
+                // finalize this object and free the handle before Rust can clone it.
+                java.lang.ref.Reference.reachabilityFence(this)
+            }
+        }
+    }
+
+    
+    /**
+     * The active level's IMDF id.
+     */override fun `activeLevel`(): kotlin.String {
+            return FfiConverterString.lift(
+    callWithHandle {
+    uniffiRustCall() { _status ->
+    UniffiLib.uniffi_f3loc_fn_method_venuelocalizer_active_level(
+        it,
+        _status)
+}
+    }
+    )
+    }
+    
+
+    
+    /**
+     * The levels still evaluated (IMDF ids).
+     */override fun `candidateLevels`(): List<kotlin.String> {
+            return FfiConverterSequenceString.lift(
+    callWithHandle {
+    uniffiRustCall() { _status ->
+    UniffiLib.uniffi_f3loc_fn_method_venuelocalizer_candidate_levels(
+        it,
+        _status)
+}
+    }
+    )
+    }
+    
+
+    
+    /**
+     * Processes a frame on the active level, as
+     * [`FloorplanLocalizer::push_frame`]; the motion's component along
+     * gravity is the climb.
+     */
+    @Throws(LocalizerException::class)override fun `pushFrame`(`timestampS`: kotlin.Double, `image`: CameraImage, `gravityX`: kotlin.Double, `gravityY`: kotlin.Double, `gravityZ`: kotlin.Double, `motion`: TrackerMotion): VenueEstimate {
+            return FfiConverterTypeVenueEstimate.lift(
+    callWithHandle {
+    uniffiRustCallWithError(LocalizerException) { _status ->
+    UniffiLib.uniffi_f3loc_fn_method_venuelocalizer_push_frame(
+        it,
+        
+        FfiConverterDouble.lower(`timestampS`),
+        FfiConverterTypeCameraImage.lower(`image`),
+        FfiConverterDouble.lower(`gravityX`),
+        FfiConverterDouble.lower(`gravityY`),
+        FfiConverterDouble.lower(`gravityZ`),
+        FfiConverterTypeTrackerMotion.lower(`motion`),_status)
+}
+    }
+    )
+    }
+    
+
+    
+    /**
+     * Processes a scan on the active level, as
+     * [`FloorplanLocalizer::push_rays`], with the vertical motion since the
+     * previous one (`climb_m`, metres, up positive).
+     */
+    @Throws(LocalizerException::class)override fun `pushRays`(`timestampS`: kotlin.Double, `rays`: List<kotlin.Float>, `forwardM`: kotlin.Double, `leftM`: kotlin.Double, `yawRad`: kotlin.Double, `climbM`: kotlin.Double): VenueEstimate {
+            return FfiConverterTypeVenueEstimate.lift(
+    callWithHandle {
+    uniffiRustCallWithError(LocalizerException) { _status ->
+    UniffiLib.uniffi_f3loc_fn_method_venuelocalizer_push_rays(
+        it,
+        
+        FfiConverterDouble.lower(`timestampS`),
+        FfiConverterSequenceFloat.lower(`rays`),
+        FfiConverterDouble.lower(`forwardM`),
+        FfiConverterDouble.lower(`leftM`),
+        FfiConverterDouble.lower(`yawRad`),
+        FfiConverterDouble.lower(`climbM`),_status)
+}
+    }
+    )
+    }
+    
+
+    
+    /**
+     * Starts level `level_id` from a known pose (metres, radians) with its
+     * uncertainty (σ metres, σ radians).
+     */
+    @Throws(LocalizerException::class)override fun `setInitialPose`(`levelId`: kotlin.String, `x`: kotlin.Double, `y`: kotlin.Double, `yaw`: kotlin.Double, `sigmaM`: kotlin.Double, `sigmaRad`: kotlin.Double)
+        = 
+    callWithHandle {
+    uniffiRustCallWithError(LocalizerException) { _status ->
+    UniffiLib.uniffi_f3loc_fn_method_venuelocalizer_set_initial_pose(
+        it,
+        
+        FfiConverterString.lower(`levelId`),
+        FfiConverterDouble.lower(`x`),
+        FfiConverterDouble.lower(`y`),
+        FfiConverterDouble.lower(`yaw`),
+        FfiConverterDouble.lower(`sigmaM`),
+        FfiConverterDouble.lower(`sigmaRad`),_status)
+}
+    }
+    
+    
+
+    
+
+    
+
+
+    
+    
+    /**
+     * @suppress
+     */
+    companion object
+    
+}
+
+
+/**
+ * @suppress
+ */
+public object FfiConverterTypeVenueLocalizer: FfiConverter<VenueLocalizer, Long> {
+    override fun lower(value: VenueLocalizer): Long {
+        return value.uniffiCloneHandle()
+    }
+
+    override fun lift(value: Long): VenueLocalizer {
+        return VenueLocalizer(UniffiWithHandle, value)
+    }
+
+    override fun read(buf: ByteBuffer): VenueLocalizer {
+        return lift(buf.getLong())
+    }
+
+    override fun allocationSize(value: VenueLocalizer) = 8UL
+
+    override fun write(value: VenueLocalizer, buf: ByteBuffer) {
+        buf.putLong(lower(value))
+    }
+}
+
+
 
 /**
  * A camera image with its intrinsics (pixels, OpenCV convention).
@@ -4626,6 +5081,87 @@ public object FfiConverterTypeTrackerPose: FfiConverterRustBuffer<TrackerPose> {
 
 
 /**
+ * An estimate over a venue's levels: the active level's estimate and what
+ * is known of the level.
+ */
+data class VenueEstimate (
+    /**
+     * The estimate on the active level (its `level` is the level's id).
+     */
+    var `location`: LocationEstimate
+    , 
+    /**
+     * The active level's IMDF ordinal (0 the ground floor, negative below).
+     */
+    var `levelOrdinal`: kotlin.Int
+    , 
+    /**
+     * How sure the level is, in [0, 1] (a heuristic: docs/venues.md).
+     */
+    var `levelCertainty`: kotlin.Double
+    , 
+    /**
+     * True on the frame where the level changed.
+     */
+    var `levelChanged`: kotlin.Boolean
+    , 
+    /**
+     * Levels still evaluated: all before the first fix when created without
+     * an initial level, else 1.
+     */
+    var `levelCandidates`: kotlin.UInt
+    , 
+    /**
+     * The tracker's climb since the last level change, metres (up positive).
+     */
+    var `climbM`: kotlin.Double
+    
+){
+    
+
+    
+
+    
+    companion object
+}
+
+/**
+ * @suppress
+ */
+public object FfiConverterTypeVenueEstimate: FfiConverterRustBuffer<VenueEstimate> {
+    override fun read(buf: ByteBuffer): VenueEstimate {
+        return VenueEstimate(
+            FfiConverterTypeLocationEstimate.read(buf),
+            FfiConverterInt.read(buf),
+            FfiConverterDouble.read(buf),
+            FfiConverterBoolean.read(buf),
+            FfiConverterUInt.read(buf),
+            FfiConverterDouble.read(buf),
+        )
+    }
+
+    override fun allocationSize(value: VenueEstimate) = (
+            FfiConverterTypeLocationEstimate.allocationSize(value.`location`) +
+            FfiConverterInt.allocationSize(value.`levelOrdinal`) +
+            FfiConverterDouble.allocationSize(value.`levelCertainty`) +
+            FfiConverterBoolean.allocationSize(value.`levelChanged`) +
+            FfiConverterUInt.allocationSize(value.`levelCandidates`) +
+            FfiConverterDouble.allocationSize(value.`climbM`)
+    )
+
+    override fun write(value: VenueEstimate, buf: ByteBuffer) {
+            FfiConverterTypeLocationEstimate.write(value.`location`, buf)
+            FfiConverterInt.write(value.`levelOrdinal`, buf)
+            FfiConverterDouble.write(value.`levelCertainty`, buf)
+            FfiConverterBoolean.write(value.`levelChanged`, buf)
+            FfiConverterUInt.write(value.`levelCandidates`, buf)
+            FfiConverterDouble.write(value.`climbM`, buf)
+    }
+}
+
+
+
+/**
  * How the likelihood treats a floorplan's doors (no effect on a map without
  * a door layer); see `f3loc::DoorModel`. C: `F3locDoorModel`,
  * `F3LOC_DOOR_MODEL_…`.
@@ -5365,6 +5901,34 @@ public object FfiConverterSequenceDouble: FfiConverterRustBuffer<List<kotlin.Dou
         buf.putInt(value.size)
         value.iterator().forEach {
             FfiConverterDouble.write(it, buf)
+        }
+    }
+}
+
+
+
+
+/**
+ * @suppress
+ */
+public object FfiConverterSequenceString: FfiConverterRustBuffer<List<kotlin.String>> {
+    override fun read(buf: ByteBuffer): List<kotlin.String> {
+        val len = buf.getInt()
+        return List<kotlin.String>(len) {
+            FfiConverterString.read(buf)
+        }
+    }
+
+    override fun allocationSize(value: List<kotlin.String>): ULong {
+        val sizeForLength = 4UL
+        val sizeForItems = value.map { FfiConverterString.allocationSize(it) }.sum()
+        return sizeForLength + sizeForItems
+    }
+
+    override fun write(value: List<kotlin.String>, buf: ByteBuffer) {
+        buf.putInt(value.size)
+        value.iterator().forEach {
+            FfiConverterString.write(it, buf)
         }
     }
 }

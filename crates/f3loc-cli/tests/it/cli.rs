@@ -477,3 +477,63 @@ fn import_imdf_writes_levels_a_simulated_walk_localizes_on() {
     let (ok, _, err) = f3loc(&["import-imdf", "tests/data/imdf/nowhere", "--out", outs]);
     assert!(!ok && err.contains("nowhere"), "{err}");
 }
+
+/// A simulated walk through the test venue's two levels (`f3loc sim
+/// --venue`: up the stairs or the elevator and back) evaluates with the
+/// right-level fraction; with the plans' own rays the level is right on
+/// nearly every frame from the first fix on, starting without a level hint.
+#[test]
+fn a_walk_through_a_venue_keeps_the_right_level() {
+    let dir = tempfile::tempdir().unwrap();
+    let venue = dir.path().join("venue");
+    let (ok, _, err) = f3loc(&[
+        "import-imdf",
+        "tests/data/imdf/two_levels",
+        "--out",
+        venue.to_str().unwrap(),
+    ]);
+    assert!(ok, "{err}");
+    let rec = dir.path().join("walk");
+    let (ok, _, err) = f3loc(&[
+        "sim",
+        "--venue",
+        venue.join("venue.yaml").to_str().unwrap(),
+        "--seed",
+        "40001",
+        "--frames",
+        "900",
+        "--fps",
+        "10",
+        "--image-size",
+        "160x120",
+        "--wander-s",
+        "10",
+        "--out",
+        rec.to_str().unwrap(),
+    ]);
+    assert!(ok, "{err}");
+    assert!(err.contains(" -> "), "the walk changed no level: {err}");
+    let (ok, out, err) = f3loc(&["eval", rec.to_str().unwrap(), "--oracle-rays", "--json"]);
+    assert!(ok, "{err}");
+    let lines: Vec<&str> = out.lines().collect();
+    let per: serde_json::Value = serde_json::from_str(lines[0]).unwrap();
+    let agg: serde_json::Value = serde_json::from_str(lines[lines.len() - 1]).unwrap();
+    assert_eq!(per["success_1m"], true, "{per}");
+    assert!(
+        per["right_level_fraction"].as_f64().unwrap() >= 0.98,
+        "{per}"
+    );
+    assert_eq!(agg["venue_walks_fixed"], 1, "{agg}");
+    assert_eq!(
+        agg["right_level_fraction"], per["right_level_fraction"],
+        "{agg}"
+    );
+    // One plan's single-frame evaluation refuses a walk through levels.
+    let (ok, _, err) = f3loc(&[
+        "eval",
+        rec.to_str().unwrap(),
+        "--single-frame",
+        "--oracle-rays",
+    ]);
+    assert!(!ok && err.contains("venue"), "{err}");
+}

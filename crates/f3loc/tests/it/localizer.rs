@@ -1094,8 +1094,9 @@ fn a_venue_localizer_changes_level_at_the_stairs_when_the_tracker_climbs() {
         }
     }
     let k = changed_at.expect("the level never changed");
+    // Half-way up: the first floor's floor is the nearer.
     assert!(
-        k >= 10,
+        k >= 9,
         "changed after {} m of climb",
         (k - 3) as f64 * 3.5 / 12.0
     );
@@ -1156,4 +1157,65 @@ fn a_venue_localizer_changes_level_at_the_stairs_when_the_tracker_climbs() {
             ..
         })
     ));
+}
+
+/// Without a level hint the venue localizer searches both levels: scans
+/// taken on the first floor's open-plan office (the ground floor has three
+/// rooms there) move the posterior over levels to the first floor, which
+/// becomes the active level and tracks; the ground floor, the starting guess,
+/// does not stay.
+#[test]
+fn without_a_level_hint_the_venue_localizer_finds_the_level_the_views_come_from() {
+    let venue = test_venue();
+    let cfg = LocalizerConfig {
+        scans_only: true,
+        ..Default::default()
+    };
+    let first = &venue.levels[1];
+    assert_eq!(first.ordinal, 1);
+    let vl = VenueLocalizer::new(&venue, cfg, LevelPolicy::default(), None).unwrap();
+    assert_eq!(vl.candidate_levels().len(), 2);
+    // Along the open plan (world y 8..14 of the building is 1..7 here),
+    // east then back west, 0.3 m a scan.
+    let (mut x, y) = (-12.0, 4.0);
+    let mut yaw = 0.0f64;
+    let mut t = 0.0;
+    let mut l = None;
+    let mut certainties = Vec::new();
+    for k in 0..120 {
+        let step = if k == 0 { 0.0 } else { 0.3 };
+        let mut motion = Motion2::new(step, 0.0, 0.0);
+        if k == 60 {
+            yaw = std::f64::consts::PI;
+            motion = Motion2::new(0.0, 0.0, std::f64::consts::PI);
+        } else {
+            x += step * yaw.cos();
+        }
+        let r = vl
+            .push_rays(t, &cast_fan(&first.floorplan, x, y, yaw), &motion, 0.0)
+            .unwrap();
+        certainties.push(r.level_certainty);
+        t += 0.5;
+        l = Some(r);
+    }
+    let l = l.unwrap();
+    assert_eq!(vl.active_level(), first.id, "{certainties:?}");
+    assert_eq!(
+        (l.level_ordinal, l.level_candidates),
+        (1, 1),
+        "{certainties:?}"
+    );
+    assert_eq!(l.location.state, TrackingState::Tracking);
+    assert!(
+        (l.location.pose.x - x).hypot(l.location.pose.y - y) < 1.0,
+        "{:?} vs ({x}, {y})",
+        l.location.pose
+    );
+    // The certainty was the posterior during the search: below the
+    // decision's share at first, rising from there.
+    assert!(certainties[0] < 0.99, "{certainties:?}");
+    assert!(
+        certainties.windows(2).take(8).all(|w| w[1] >= w[0]),
+        "{certainties:?}"
+    );
 }
