@@ -19,7 +19,11 @@ use f3loc::geometry::GridMotion;
 pub struct Figure {
     /// The map's file name.
     pub map: String,
-    /// `desdf`, `step` (belief spread over the whole map) or `step_converged`.
+    /// `desdf` (the build), `desdf_cached` (loading it from its cache file),
+    /// `step` (belief spread over the whole map) or `step_converged`; on a
+    /// floor too large for one dense belief (`run_large`) `open`,
+    /// `open_cached`, `step` and `step_converged` of the coarse-to-fine
+    /// localizer.
     pub what: &'static str,
     /// Worker threads.
     pub threads: usize,
@@ -205,6 +209,23 @@ pub fn run(
         );
     }
     let desdf = Arc::new(desdf.expect("built at least once"));
+    // Every later open: the DESDF from its cache file.
+    {
+        let dir = tempfile::tempdir().map_err(|e| Error::io(std::env::temp_dir(), e))?;
+        let file = dir.path().join("desdf.bin");
+        desdf.save_cache(&file)?;
+        let mut times = Vec::new();
+        reset_peak_memory();
+        for _ in 0..opts.desdf_runs.max(1) {
+            let t = Instant::now();
+            std::hint::black_box(Desdf::load_cache(&file, &budget)?);
+            times.push(t.elapsed().as_secs_f64() * 1e3);
+        }
+        push(
+            Figure::from_times(map, "desdf_cached", 1, times, None, None, None),
+            &mut figures,
+        );
+    }
     let mask = MassMask::free_space(map, &desdf, 0.0);
     let g = *desdf.geometry();
     // A free cell near the middle to observe from.
@@ -313,6 +334,178 @@ pub fn run(
                 Some(voxels),
                 bound,
             ),
+            &mut figures,
+        );
+    }
+    Ok(figures)
+}
+
+/// The rays of a camera at world (`x`, `y`) facing `yaw` on `map`: 11
+/// distances to the first cell that is not free, 10° apart left to right,
+/// marched at a fifth of a cell, metres (at most 10).
+fn cast_rays(map: &Floorplan, x: f64, y: f64, yaw: f64) -> Vec<f32> {
+    let step = map.resolution() / 5.0;
+    (0..11)
+        .map(|k| {
+            let a = yaw + (5.0 - k as f64) * 10f64.to_radians();
+            let mut d = 0.0;
+            while d < 10.0 {
+                match map.world_to_cell(x + d * a.cos(), y + d * a.sin()) {
+                    Some((r, c)) if map.cell(r, c) == f3loc::Cell::Free => d += step,
+                    _ => break,
+                }
+            }
+            d as f32
+        })
+        .collect()
+}
+
+/// A free spot near the middle of `map` with 1 m clearance (world metres).
+fn middle_spot(map: &Floorplan) -> Result<(f64, f64)> {
+    let (h, w) = (map.height(), map.width());
+    let mut best = None;
+    let mut bd = f64::INFINITY;
+    let stride = (1.0 / map.resolution()).round().max(1.0) as usize;
+    for r in (0..h).step_by(stride) {
+        for c in (0..w).step_by(stride) {
+            let d = (r as f64 - h as f64 / 2.0).powi(2) + (c as f64 - w as f64 / 2.0).powi(2);
+            if d >= bd || map.cell(r, c) != f3loc::Cell::Free {
+                continue;
+            }
+            let (x, y) = map.cell_center(r, c);
+            let clear = (0..12).all(|k| {
+                let a = k as f64 * std::f64::consts::PI / 6.0;
+                matches!(map.world_to_cell(x + a.cos(), y + a.sin()),
+                    Some((rr, cc)) if map.cell(rr, cc) == f3loc::Cell::Free)
+            });
+            if clear {
+                bd = d;
+                best = Some((x, y));
+            }
+        }
+    }
+    best.ok_or_else(|| Error::invalid("map", "no free spot with 1 m clearance"))
+}
+
+/// Measures a floor too large for one dense belief on the coarse-to-fine
+/// localizer ([`f3loc::LargeFloorLocalizer`], scans only, default policy):
+/// `open` (the first open: the coarse DESDF built into an empty cache
+/// directory), `open_cached` (every later open), `step` (a keyframe from a
+/// belief spread over the whole floor) and `step_converged` (a keyframe
+/// while tracking: the coarse belief converged and the fine window's step),
+/// each at the thread counts of `opts`; `peak_mb` the process's resident
+/// high-water mark since that thread count's first open (the floorplan
+/// included).
+pub fn run_large(
+    map: &Arc<Floorplan>,
+    opts: &BenchOptions,
+    mut emit: impl FnMut(&Figure),
+) -> Result<Vec<Figure>> {
+    use f3loc::geometry::{Motion2, Pose2};
+    use f3loc::{LargeFloorLocalizer, LargeFloorPolicy, LocalizerConfig};
+    let mut figures = Vec::new();
+    let mut push = |f: Figure, figures: &mut Vec<Figure>| {
+        emit(&f);
+        figures.push(f);
+    };
+    let (x, y) = middle_spot(map)?;
+    for &threads in &opts.threads {
+        // From here: this thread count's localizers (the floorplan, loaded
+        // before, stays resident).
+        reset_peak_memory();
+        let p = pool(threads)?;
+        let cache = tempfile::tempdir().map_err(|e| Error::io(std::env::temp_dir(), e))?;
+        let config = LocalizerConfig {
+            scans_only: true,
+            desdf_cache_dir: Some(cache.path().to_path_buf()),
+            ..LocalizerConfig::default()
+        };
+        let open = || {
+            p.install(|| {
+                LargeFloorLocalizer::new(map.clone(), config.clone(), LargeFloorPolicy::default())
+            })
+        };
+        let t = Instant::now();
+        let lf = open()?;
+        let first = vec![t.elapsed().as_secs_f64() * 1e3];
+        push(
+            Figure::from_times(map, "open", threads, first, None, None, None),
+            &mut figures,
+        );
+        drop(lf);
+        let mut times = Vec::new();
+        let mut lf = None;
+        for _ in 0..opts.desdf_runs.max(1) {
+            drop(lf.take());
+            let t = Instant::now();
+            lf = Some(open()?);
+            times.push(t.elapsed().as_secs_f64() * 1e3);
+        }
+        push(
+            Figure::from_times(map, "open_cached", threads, times, None, None, None),
+            &mut figures,
+        );
+        let lf = lf.expect("opened at least once");
+        let still = Motion2::new(0.0, 0.0, 0.0);
+        let mut ts = 0.0;
+        // Spread: every step from a uniform coarse belief.
+        let mut times = Vec::new();
+        p.install(|| -> Result<()> {
+            for k in 0..opts.step_runs + 2 {
+                lf.coarse().relocalize();
+                let rays = cast_rays(map, x, y, k as f64 * 0.3);
+                ts += 1.0;
+                let t = Instant::now();
+                std::hint::black_box(lf.push_rays(ts, &rays, &still)?);
+                if k >= 2 {
+                    times.push(t.elapsed().as_secs_f64() * 1e3);
+                }
+            }
+            Ok(())
+        })?;
+        push(
+            Figure::from_times(map, "step", threads, times, None, None, None),
+            &mut figures,
+        );
+        // Converged: the coarse belief started at the camera, then a walk
+        // of 0.3 m keyframes turning 10° each; timed once the fine window
+        // tracks.
+        let mut times = Vec::new();
+        let (mut px, mut py, mut yaw) = (x, y, 0.0f64);
+        lf.coarse().reset();
+        lf.coarse()
+            .set_initial_pose(&Pose2::new(px, py, yaw), 0.3, 0.1)?;
+        p.install(|| -> Result<()> {
+            let mut fine_steps = 0;
+            for k in 0..opts.step_runs * 4 + 20 {
+                // Back and forth along a metre, turning.
+                let fwd = if (k / 4) % 2 == 0 { 0.25 } else { -0.25 };
+                let m = Motion2::new(fwd, 0.0, 10f64.to_radians());
+                px += fwd * yaw.cos();
+                py += fwd * yaw.sin();
+                yaw += 10f64.to_radians();
+                let rays = cast_rays(map, px, py, yaw);
+                ts += 1.0;
+                let t = Instant::now();
+                let l = lf.push_rays(ts, &rays, &m)?;
+                let dt = t.elapsed().as_secs_f64() * 1e3;
+                if l.fine && l.location.keyframe {
+                    fine_steps += 1;
+                    if fine_steps > 2 && times.len() < opts.step_runs {
+                        times.push(dt);
+                    }
+                }
+            }
+            Ok(())
+        })?;
+        if times.is_empty() {
+            return Err(Error::invalid(
+                "map",
+                "the fine window never tracked the benchmark's walk",
+            ));
+        }
+        push(
+            Figure::from_times(map, "step_converged", threads, times, None, None, None),
             &mut figures,
         );
     }

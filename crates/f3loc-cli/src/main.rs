@@ -794,8 +794,14 @@ fn run(cli: Cli) -> Result<(), String> {
                 return Ok(());
             }
             let map = map.expect("clap requires --map without --venue");
-            let fp = Floorplan::load(&map, resolution, &MemoryBudget::default())
-                .map_err(|e| e.to_string())?;
+            // Rendering needs no DESDF: floors of any size the coarse-to-fine
+            // localizer takes load.
+            let fp = Floorplan::load(
+                &map,
+                resolution,
+                &f3loc::LargeFloorPolicy::default().budget(),
+            )
+            .map_err(|e| e.to_string())?;
             let s = f3loc_sim::sim::record(&fp, &cfg, &out).map_err(|e| e.to_string())?;
             eprintln!(
                 "{}: {} frames of {w} x {h}, {:.1} m walked, {:.1} frames per second (render, encode and write)",
@@ -896,8 +902,10 @@ fn run(cli: Cli) -> Result<(), String> {
             step_runs,
             doors,
         } => {
-            let fp = Floorplan::load(&map, resolution, &MemoryBudget::default())
-                .map_err(|e| e.to_string())?;
+            let policy = f3loc::LargeFloorPolicy::default();
+            let fp =
+                Floorplan::load(&map, resolution, &policy.budget()).map_err(|e| e.to_string())?;
+            let large = f3loc::large_floor::is_large(&fp, &f3loc::LocalizerConfig::default());
             let mut opts = bench::BenchOptions {
                 desdf_runs,
                 step_runs,
@@ -923,7 +931,7 @@ fn run(cli: Cli) -> Result<(), String> {
                     "speedup"
                 );
             }
-            bench::run(&fp, &opts, |f| {
+            let print = |f: &bench::Figure| {
                 if json {
                     println!("{}", serde_json::to_string(f).expect("figure serialises"));
                 } else {
@@ -952,7 +960,21 @@ fn run(cli: Cli) -> Result<(), String> {
                         );
                     }
                 }
-            })
+            };
+            if large {
+                if !json {
+                    println!(
+                        "{}: {:.0} m², too large for one dense belief: coarse to fine ({} m coarse cells, {} m fine windows)",
+                        fp.name(),
+                        fp.width_m() * fp.height_m(),
+                        policy.coarse_cell_m,
+                        policy.window_m
+                    );
+                }
+                bench::run_large(&std::sync::Arc::new(fp), &opts, print)
+            } else {
+                bench::run(&fp, &opts, print)
+            }
             .map_err(|e| e.to_string())?;
             Ok(())
         }

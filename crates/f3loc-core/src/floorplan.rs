@@ -42,6 +42,10 @@ pub struct MemoryBudget {
     /// The number of orientations assumed when estimating a DESDF's and a
     /// filter's size at load time (the DESDF builder checks again with its own).
     pub orientations: usize,
+    /// The DESDF cell size, metres, assumed at load time (default 0.1; never
+    /// finer than the map's resolution): a floor localized on a coarse grid
+    /// (`f3loc::large_floor`) loads with its coarse cell.
+    pub desdf_cell_m: f64,
 }
 
 impl Default for MemoryBudget {
@@ -50,6 +54,7 @@ impl Default for MemoryBudget {
         MemoryBudget {
             max_bytes: 1 << 30,
             orientations: 36,
+            desdf_cell_m: 0.1,
         }
     }
 }
@@ -323,6 +328,63 @@ impl Floorplan {
             }
         }
         out
+    }
+
+    /// The part of this floorplan in image rows `row0 .. row0 + height` and
+    /// columns `col0 .. col0 + width` (clipped to the map), in the same world
+    /// frame: a world point has the same coordinates on the crop. Its door
+    /// layer keeps the doors it holds (renumbered in image order of their
+    /// first cell); georeference and level carry over. `None` when the window
+    /// misses the map.
+    pub fn crop(&self, row0: usize, col0: usize, height: usize, width: usize) -> Option<Floorplan> {
+        let (r1, c1) = (
+            (row0 + height).min(self.height),
+            (col0 + width).min(self.width),
+        );
+        if row0 >= r1 || col0 >= c1 {
+            return None;
+        }
+        let (h, w) = (r1 - row0, c1 - col0);
+        let mut cells = Vec::with_capacity(w * h);
+        for r in row0..r1 {
+            cells.extend_from_slice(&self.cells[r * self.width + col0..r * self.width + c1]);
+        }
+        // The crop's lower-left corner: `self.height - r1` rows up, `col0` right.
+        let (x, y) = self.local_to_world(
+            col0 as f64 * self.resolution,
+            (self.height - r1) as f64 * self.resolution,
+        );
+        let mut out = Floorplan {
+            name: format!("{} [{row0}+{h}, {col0}+{w}]", self.name),
+            width: w,
+            height: h,
+            resolution: self.resolution,
+            origin: Pose2::new(x, y, self.origin.yaw),
+            cells,
+            door_ids: Vec::new(),
+            doors: 0,
+            georeference: self.georeference,
+            level: self.level.clone(),
+        };
+        if self.doors > 0 {
+            let mut renumber = vec![0u32; self.doors + 1];
+            let mut n = 0u32;
+            let mut ids = Vec::with_capacity(w * h);
+            for r in row0..r1 {
+                for &id in &self.door_ids[r * self.width + col0..r * self.width + c1] {
+                    if id > 0 && renumber[id as usize] == 0 {
+                        n += 1;
+                        renumber[id as usize] = n;
+                    }
+                    ids.push(renumber[id as usize]);
+                }
+            }
+            if n > 0 {
+                out.door_ids = ids;
+                out.doors = n as usize;
+            }
+        }
+        Some(out)
     }
 
     /// Loads a map from a map_server YAML, or from a PNG when `png_resolution`
@@ -833,7 +895,11 @@ fn decode_image(path: &Path, bytes: &[u8], budget: &MemoryBudget) -> Result<Grey
         return Err(bad(format!("the image is empty ({w} x {h})")));
     }
     // Decoding needs up to 8 bytes a pixel (RGBA16); the DESDF and filter come after.
-    let needed = cells * 8 + budget.bytes_for(cells, cells, budget.orientations);
+    // DESDF cells at the assumed cell size (the resolution is not known
+    // yet: one map cell of 0.1 m, the finest the defaults use).
+    let per = (budget.desdf_cell_m / 0.1).max(1.0);
+    let desdf_cells = (cells as f64 / (per * per)).ceil() as u64;
+    let needed = cells * 8 + budget.bytes_for(cells, desdf_cells, budget.orientations);
     budget.check(
         || format!("the floorplan {} ({w} x {h} cells)", path.display()),
         needed,
@@ -893,6 +959,49 @@ mod tests {
         assert_eq!(m.cell_center(2, 0), (1.25, 2.25));
         assert_eq!(m.world_to_cell(1.25, 2.25), Some((2, 0)));
         assert_eq!(m.world_to_cell(0.9, 2.25), None);
+    }
+
+    /// A crop keeps every cell where it was in the world (rotated origin
+    /// included), with its doors renumbered and the ones outside dropped.
+    #[test]
+    fn a_crop_keeps_the_world_frame_and_its_doors() {
+        let (w, h) = (12, 9);
+        let cells: Vec<Cell> = (0..w * h)
+            .map(|k| match k % 7 {
+                0 => Cell::Occupied,
+                3 => Cell::Unknown,
+                _ => Cell::Free,
+            })
+            .collect();
+        // Doors: one at columns 1..3 of row 1 (outside the crop), one at
+        // row 4 columns 5..7 (inside), one at row 7 column 9 (inside).
+        let mut mask = vec![false; w * h];
+        for (r, c) in [(1, 1), (1, 2), (4, 5), (4, 6), (7, 9)] {
+            mask[r * w + c] = true;
+        }
+        let m = Floorplan::from_cells("m", w, h, 0.25, Pose2::new(3.0, -2.0, 0.4), cells)
+            .unwrap()
+            .with_door_mask(&mask)
+            .unwrap()
+            .with_level("L1");
+        assert_eq!(m.door_count(), 3);
+        let c = m.crop(3, 4, 5, 20).unwrap();
+        assert_eq!((c.width(), c.height()), (8, 5));
+        assert_eq!(c.door_count(), 2);
+        assert_eq!(c.level(), Some("L1"));
+        for r in 0..c.height() {
+            for k in 0..c.width() {
+                let (x, y) = c.cell_center(r, k);
+                let (x0, y0) = m.cell_center(r + 3, k + 4);
+                assert!((x - x0).abs() < 1e-9 && (y - y0).abs() < 1e-9, "({r}, {k})");
+                assert_eq!(m.world_to_cell(x, y), Some((r + 3, k + 4)));
+                assert_eq!(c.cell(r, k), m.cell(r + 3, k + 4));
+                assert_eq!(c.door_at(r, k).is_some(), m.door_at(r + 3, k + 4).is_some());
+            }
+        }
+        assert_eq!(c.door_at(1, 1), Some(0));
+        assert_eq!(c.door_at(4, 5), Some(1));
+        assert!(m.crop(9, 0, 3, 3).is_none() && m.crop(0, 12, 3, 3).is_none());
     }
 
     #[test]
@@ -960,7 +1069,7 @@ mod tests {
         let p = write_png(dir.path(), "big.png", 2000, 1000, |_, _| 255);
         let tight = MemoryBudget {
             max_bytes: 10_000_000,
-            orientations: 36,
+            ..Default::default()
         };
         let e = Floorplan::from_png(&p, 0.1, &tight).unwrap_err();
         match e {

@@ -45,6 +45,7 @@ pub use nalgebra;
 
 pub mod camera;
 pub mod gravity;
+pub mod large_floor;
 pub mod localizer;
 pub mod model;
 pub mod observation;
@@ -60,6 +61,7 @@ pub use f3loc_core::{
     ImdfOptions, LatLon, Level, MassMask, MemoryBudget, Motion2, MotionNoise, Pose2, Progress,
     Result, TransitionModel, Venue,
 };
+pub use large_floor::{LargeFloorLocalizer, LargeFloorLocation, LargeFloorPolicy};
 pub use localizer::{
     desdf_cache_file, CameraFrame, DesdfProgress, ImageObserver, Localizer, LocalizerConfig,
     Location, StateReason, TrackingState, VioDelta,

@@ -98,7 +98,46 @@ fn bench_json_has_the_contract_fields() {
         assert!(v["peak_mb"].is_number() || v["peak_mb"].is_null());
         whats.push(v["what"].as_str().unwrap().to_string());
     }
-    for w in ["desdf", "step", "step_converged"] {
+    for w in ["desdf", "desdf_cached", "step", "step_converged"] {
+        assert!(whats.iter().any(|x| x == w), "{w} missing from {whats:?}");
+    }
+}
+
+/// On a floor too large for one dense belief (a generated 180 × 160 m
+/// building) `f3loc bench` measures the coarse-to-fine localizer: the first
+/// and a cached open, a spread and a converged step, with peak memory.
+#[test]
+fn bench_on_a_large_floor_measures_coarse_to_fine() {
+    let dir = tempfile::tempdir().unwrap();
+    let (ok, _, err) = f3loc(&[
+        "sim-map",
+        "--seed",
+        "3",
+        "--size",
+        "180x160",
+        "--out",
+        dir.path().to_str().unwrap(),
+    ]);
+    assert!(ok, "{err}");
+    let map = dir.path().join("map.yaml");
+    let (ok, out, err) = f3loc(&[
+        "bench",
+        "--map",
+        map.to_str().unwrap(),
+        "--json",
+        "--desdf-runs",
+        "1",
+        "--step-runs",
+        "2",
+    ]);
+    assert!(ok, "{err}");
+    let mut whats = Vec::new();
+    for line in out.lines() {
+        let v: serde_json::Value = serde_json::from_str(line).unwrap();
+        assert!(v["median_ms"].as_f64().unwrap() > 0.0, "{v}");
+        whats.push(v["what"].as_str().unwrap().to_string());
+    }
+    for w in ["open", "open_cached", "step", "step_converged"] {
         assert!(whats.iter().any(|x| x == w), "{w} missing from {whats:?}");
     }
 }

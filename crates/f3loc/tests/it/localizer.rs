@@ -1219,3 +1219,134 @@ fn without_a_level_hint_the_venue_localizer_finds_the_level_the_views_come_from(
         "{certainties:?}"
     );
 }
+
+/// A 160 × 120 m floor (too large for one dense belief at 0.1 m): rooms of
+/// irregular sizes off a corridor along y = 60 m, each with a door.
+fn large_floor() -> Floorplan {
+    let (w, h, res) = (1600usize, 1200usize, 0.1);
+    let mut cells = vec![Cell::Free; w * h];
+    let mut wall = |c0: usize, r0: usize, c1: usize, r1: usize| {
+        for r in r0..r1 {
+            for c in c0..c1 {
+                cells[r * w + c] = Cell::Occupied;
+            }
+        }
+    };
+    // The outline.
+    wall(0, 0, w, 2);
+    wall(0, h - 2, w, h);
+    wall(0, 0, 2, h);
+    wall(w - 2, 0, w, h);
+    // The corridor's walls (rows 580 and 620, 4 m apart), doors cut below.
+    wall(0, 578, w, 582);
+    wall(0, 618, w, 622);
+    // Room walls across, at irregular spacing, and doors into the corridor.
+    let mut x = 2usize;
+    let mut k = 0usize;
+    while x < w - 60 {
+        let width = 50 + (k * 37) % 70; // 5–12 m rooms
+        x += width;
+        if x >= w - 2 {
+            break;
+        }
+        wall(x, 2, x + 3, 578);
+        wall(x + 20, 622, x + 23, h - 2);
+        k += 1;
+    }
+    let mut cells_out = cells;
+    // Doors: 1 m gaps in the corridor walls, one per room, at irregular places.
+    let mut x = 2usize;
+    let mut k = 0usize;
+    while x < w - 60 {
+        let width = 50 + (k * 37) % 70;
+        let d = x + 10 + (k * 13) % (width - 20);
+        for r in 578..582 {
+            for c in d..d + 10 {
+                cells_out[r * w + c] = Cell::Free;
+            }
+        }
+        for r in 618..622 {
+            for c in d + 25..d + 35 {
+                if c < w - 2 {
+                    cells_out[r * w + c] = Cell::Free;
+                }
+            }
+        }
+        x += width;
+        k += 1;
+    }
+    Floorplan::from_cells("large", w, h, res, Pose2::new(0.0, 0.0, 0.0), cells_out).unwrap()
+}
+
+/// On a floor too large for one dense belief the coarse-to-fine localizer
+/// starts a fine window where the coarse estimate tracks, keeps the
+/// estimate within 0.3 m along a 40 m walk down the corridor (the window
+/// moving with it) and caches every window's DESDF: a second walk builds
+/// nothing.
+#[test]
+fn a_large_floor_tracks_in_fine_windows_that_move_with_the_camera() {
+    let map = Arc::new(large_floor());
+    let cfg = LocalizerConfig {
+        scans_only: true,
+        ..Default::default()
+    };
+    assert!(f3loc::large_floor::is_large(&map, &cfg));
+    let cache = tempfile::tempdir().unwrap();
+    let walk = |lf: &LargeFloorLocalizer| {
+        let (mut x, y, yaw) = (20.0, 60.0, 0.0);
+        lf.coarse()
+            .set_initial_pose(&Pose2::new(x, y, yaw), 0.5, 0.1)
+            .unwrap();
+        let mut worst: f64 = 0.0;
+        let mut fine = 0;
+        let mut last = None;
+        for k in 0..160 {
+            let step = if k == 0 { 0.0 } else { 0.25 };
+            x += step;
+            let l = lf
+                .push_rays(
+                    k as f64 * 0.5,
+                    &cast_fan(&map, x, y, yaw),
+                    &Motion2::new(step, 0.0, 0.0),
+                )
+                .unwrap();
+            if l.fine {
+                fine += 1;
+                worst = worst.max((l.location.pose.x - x).hypot(l.location.pose.y - y));
+            }
+            last = Some(l);
+        }
+        (worst, fine, last.unwrap())
+    };
+    let config = LocalizerConfig {
+        desdf_cache_dir: Some(cache.path().to_path_buf()),
+        ..cfg
+    };
+    let lf =
+        LargeFloorLocalizer::new(map.clone(), config.clone(), LargeFloorPolicy::default()).unwrap();
+    let (worst, fine, last) = walk(&lf);
+    assert!(fine > 140, "the fine window tracked {fine} of 160 scans");
+    assert!(worst < 0.3, "{worst} m off in the fine window");
+    assert!(last.windows >= 3, "{} windows for 40 m", last.windows);
+    let files = std::fs::read_dir(cache.path()).unwrap().count();
+    // The coarse DESDF and one per window.
+    assert!(files > 3, "{files} cached DESDFs");
+    // Again: every DESDF comes from the cache.
+    let lf = LargeFloorLocalizer::new(map.clone(), config, LargeFloorPolicy::default()).unwrap();
+    let (worst2, _, _) = walk(&lf);
+    assert_eq!(std::fs::read_dir(cache.path()).unwrap().count(), files);
+    assert!(worst2 < 0.3);
+    // A cache file instead of a directory is refused by name.
+    let one_file = LocalizerConfig {
+        desdf_cache: Some(cache.path().join("x.bin")),
+        scans_only: true,
+        ..Default::default()
+    };
+    assert!(matches!(
+        LargeFloorLocalizer::new(map, one_file, LargeFloorPolicy::default()),
+        Err(Error::InvalidArgument {
+            name: "desdf_cache",
+            ..
+        })
+    ));
+}
