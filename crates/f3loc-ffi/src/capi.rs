@@ -1146,6 +1146,43 @@ unsafe fn image_view<'a>(img: &F3locImage) -> Result<ImageView<'a>, Failure> {
     }
 }
 
+/// The frame and the tracker motion of a `push_frame` call, each pointer
+/// checked for NULL.
+///
+/// # Safety
+/// `image`, `intrinsics` and `motion` are NULL or valid for reads, and
+/// `image`'s planes valid for their lengths, for `'a`; `gravity` is NULL or
+/// valid for reads of 3 doubles.
+unsafe fn frame_args<'a>(
+    timestamp_s: f64,
+    image: *const F3locImage,
+    intrinsics: *const F3locIntrinsics,
+    gravity: *const f64,
+    motion: *const F3locVioDelta,
+) -> Result<(CameraFrame<'a>, VioDelta), Failure> {
+    // SAFETY: the contract above; each pointer is checked for NULL first.
+    unsafe {
+        let img = image.as_ref().ok_or_else(|| null("image"))?;
+        let k = intrinsics.as_ref().ok_or_else(|| null("intrinsics"))?;
+        let g = gravity
+            .cast::<[f64; 3]>()
+            .as_ref()
+            .ok_or_else(|| null("gravity"))?;
+        let m = motion.as_ref().ok_or_else(|| null("motion"))?;
+        let frame = CameraFrame {
+            timestamp_s,
+            image: image_view(img)?,
+            camera: k.camera(img.width, img.height),
+            gravity: *g,
+        };
+        let delta = VioDelta {
+            translation: m.translation,
+            rotation: m.rotation,
+        };
+        Ok((frame, delta))
+    }
+}
+
 /// Processes a frame. `gravity`: 3 doubles, IMU gravity in the image's camera
 /// frame (x right, y down, z forward), any magnitude. `motion`: the tracker's
 /// motion since the previous frame (ignored on the first). On success `*out`
@@ -1170,23 +1207,7 @@ pub unsafe extern "C" fn f3loc_localizer_push_frame(
     // is read, and is valid for what is read when it is not.
     unsafe {
         with_handle(localizer, |loc| {
-            let img = image.as_ref().ok_or_else(|| null("image"))?;
-            let k = intrinsics.as_ref().ok_or_else(|| null("intrinsics"))?;
-            let g = gravity
-                .cast::<[f64; 3]>()
-                .as_ref()
-                .ok_or_else(|| null("gravity"))?;
-            let m = motion.as_ref().ok_or_else(|| null("motion"))?;
-            let frame = CameraFrame {
-                timestamp_s,
-                image: image_view(img)?,
-                camera: k.camera(img.width, img.height),
-                gravity: *g,
-            };
-            let delta = VioDelta {
-                translation: m.translation,
-                rotation: m.rotation,
-            };
+            let (frame, delta) = frame_args(timestamp_s, image, intrinsics, gravity, motion)?;
             let l = loc.push_frame(&frame, &delta).map_err(err)?;
             put(out, to_c(&l));
             Ok(())
@@ -1734,23 +1755,7 @@ pub unsafe extern "C" fn f3loc_venue_localizer_push_frame(
         // it is read, and is valid for what is read when it is not.
         unsafe {
             let h = venue_handle(venue_localizer)?;
-            let img = image.as_ref().ok_or_else(|| null("image"))?;
-            let k = intrinsics.as_ref().ok_or_else(|| null("intrinsics"))?;
-            let g = gravity
-                .cast::<[f64; 3]>()
-                .as_ref()
-                .ok_or_else(|| null("gravity"))?;
-            let m = motion.as_ref().ok_or_else(|| null("motion"))?;
-            let frame = CameraFrame {
-                timestamp_s,
-                image: image_view(img)?,
-                camera: k.camera(img.width, img.height),
-                gravity: *g,
-            };
-            let delta = VioDelta {
-                translation: m.translation,
-                rotation: m.rotation,
-            };
+            let (frame, delta) = frame_args(timestamp_s, image, intrinsics, gravity, motion)?;
             let l = h.inner.push_frame(&frame, &delta).map_err(err)?;
             put_venue(h, &l, out, level_out);
             Ok(())
