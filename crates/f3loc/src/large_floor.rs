@@ -204,15 +204,14 @@ impl LargeFloorLocalizer {
             .and_then(|g| vio_delta.planar(g))
             .unwrap_or_default();
         s.last_gravity = Some(frame.gravity);
-        let rays = if loc.keyframe
-            && self.coarse.last_observation(&mut s.seen)
-            && s.seen.frame == loc.frame
-        {
-            Some(s.seen.rays_m.clone())
-        } else {
-            None
-        };
-        self.follow(&mut s, loc, planar, rays.as_deref())
+        let observed =
+            loc.keyframe && self.coarse.last_observation(&mut s.seen) && s.seen.frame == loc.frame;
+        // The rays lent out of the scratch buffer (and put back: no
+        // allocation per keyframe).
+        let rays = std::mem::take(&mut s.seen.rays_m);
+        let l = self.follow(&mut s, loc, planar, observed.then_some(rays.as_slice()));
+        s.seen.rays_m = rays;
+        l
     }
 
     /// Processes a scan (as [`Localizer::push_rays`]).

@@ -485,14 +485,14 @@ impl VenueLocalizer {
         if !loc.keyframe || loc.evidence.is_none() {
             return None;
         }
-        let rays: Vec<f32> = match rays {
-            Some(r) => r.to_vec(),
+        let rays: &[f32] = match rays {
+            Some(r) => r,
             None => {
                 let active = &self.levels[s.active].localizer;
                 if !(active.last_observation(&mut s.seen) && s.seen.frame == loc.frame) {
                     return None;
                 }
-                s.seen.rays_m.clone()
+                &s.seen.rays_m
             }
         };
         let motion = std::mem::replace(&mut s.pending, STILL);
@@ -504,7 +504,7 @@ impl VenueLocalizer {
             }
             match self.levels[k]
                 .localizer
-                .push_rays(timestamp_s, &rays, &motion)
+                .push_rays(timestamp_s, rays, &motion)
             {
                 Ok(l) => results.push((k, l)),
                 Err(e) => log::warn!("level {}: {e}", self.levels[k].id),
