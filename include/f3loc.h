@@ -215,6 +215,25 @@ typedef struct F3locMultiViewPolicy {
 // orientation planes; `done` reaches `total` at the end.
 typedef void (*F3locProgressCallback)(uint64_t done, uint64_t total, void *user);
 
+// How a floor too large for one dense belief is localized: a coarse belief
+// over the whole floor and fine windows around its estimate (see
+// `f3loc::LargeFloorPolicy` and docs/venues.md). C: `F3locLargeFloor`.
+typedef struct F3locLargeFloor {
+  // The coarse grid's cell, metres (default 0.5; between the fine cell
+  // and 2 m).
+  double coarse_cell_m;
+  // The side of a fine window, metres (default 40; at least twice the
+  // rays' reach and 4 m).
+  double window_m;
+  // A floor whose dense belief and DESDF would need more than this many
+  // megabytes goes coarse to fine (default 268, about 11 500 m² at
+  // 0.1 m); lower it on a device with less memory to spare.
+  double dense_max_mb;
+  // The coarse belief's λ is the configured one times this (default 1;
+  // above 1 flatter).
+  double coarse_lambda_scale;
+} F3locLargeFloor;
+
 // Settings of a localizer: `f3loc_config_default(&config, sizeof config)`
 // fills the defaults, then change fields. Later versions append fields, and
 // `struct_size` tells the library how many the caller knows.
@@ -271,6 +290,15 @@ typedef struct F3locConfig {
   F3locProgressCallback desdf_progress;
   // Passed to `desdf_progress` as is.
   void *desdf_progress_user;
+  // 1 (the default): a floor too large for one dense belief is localized
+  // coarse to fine as `large_floor` says (see
+  // `f3loc_localizer_large_floor`); 0: always densely (the memory budget
+  // may then refuse a large floor).
+  uint8_t large_floor_enabled;
+  // How floors too large for one dense belief are localized (out-of-range
+  // values are refused with `F3LOC_STATUS_INVALID_ARGUMENT`, naming the
+  // field).
+  struct F3locLargeFloor large_floor;
 } F3locConfig;
 
 // A read-only byte buffer: `len` bytes at `data` (NULL with `len` 0: none).
@@ -348,6 +376,28 @@ typedef struct F3locTrackerFromMap {
   // See `camera_x`.
   double camera_y;
 } F3locTrackerFromMap;
+
+// Where a localizer on a large floor stands (`f3loc::LargeFloorStatus`):
+// which stage gave the last estimate and the fine windows so far. C:
+// `F3locLargeFloorState`.
+typedef struct F3locLargeFloorState {
+  // The floor is localized coarse to fine; false: densely (the other
+  // fields are then false and zero).
+  bool coarse_to_fine;
+  // The last estimate was a fine window's (the configured cell, 0.1 m),
+  // not the coarse belief's.
+  bool fine;
+  // A fine window is open, centred at (`window_x`, `window_y`).
+  bool window_open;
+  // The open window's centre, world metres (0 when none is open).
+  double window_x;
+  // See `window_x`.
+  double window_y;
+  // Fine windows opened so far.
+  uint64_t windows;
+  // Of those, the ones whose DESDF was ready from the background build.
+  uint64_t windows_ahead;
+} F3locLargeFloorState;
 
 // The level side of an estimate over a venue
 // (`f3loc_venue_localizer_push_*`).
@@ -622,6 +672,16 @@ enum F3locStatus f3loc_localizer_push_motion(const struct F3locLocalizer *locali
 // `localizer` is NULL or a live handle; `out` is NULL or valid for writes.
 enum F3locStatus f3loc_localizer_estimate(const struct F3locLocalizer *localizer,
                                           struct F3locEstimate *out);
+
+// Where the localizer stands on a floor too large for one dense belief:
+// whether the last estimate was a fine window's, the open window and the
+// windows so far. On a floor localized densely `out->coarse_to_fine` is 0
+// and the rest zero.
+//
+// # Safety
+// `localizer` is NULL or a live handle; `out` is NULL or valid for writes.
+enum F3locStatus f3loc_localizer_large_floor(const struct F3locLocalizer *localizer,
+                                             struct F3locLargeFloorState *out);
 
 // Starts from a known pose (world frame) with position σ (metres) and heading σ (radians).
 //

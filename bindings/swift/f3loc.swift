@@ -925,6 +925,13 @@ public protocol FloorplanLocalizerProtocol: AnyObject, Sendable {
     func estimate()  -> LocationEstimate?
     
     /**
+     * On a floor too large for one dense belief: whether the last estimate
+     * was a fine window's, the open window and the windows so far
+     * (`coarse_to_fine` false, the rest zero, on a floor localized densely).
+     */
+    func largeFloor()  -> LargeFloorState
+    
+    /**
      * Processes a frame: the image, IMU gravity (camera frame, x right, y down,
      * z forward; any magnitude) and the tracker's motion since the previous frame.
      */
@@ -1116,6 +1123,20 @@ open func estimate() -> LocationEstimate?  {
     return try!  FfiConverterOptionTypeLocationEstimate.lift(try! rustCall() {
         uniffiCallStatus in
     uniffi_f3loc_fn_method_floorplanlocalizer_estimate(
+            self.uniffiCloneHandle(),uniffiCallStatus
+    )
+})
+}
+    
+    /**
+     * On a floor too large for one dense belief: whether the last estimate
+     * was a fine window's, the open window and the windows so far
+     * (`coarse_to_fine` false, the rest zero, on a floor localized densely).
+     */
+open func largeFloor() -> LargeFloorState  {
+    return try!  FfiConverterTypeLargeFloorState_lift(try! rustCall() {
+        uniffiCallStatus in
+    uniffi_f3loc_fn_method_floorplanlocalizer_large_floor(
             self.uniffiCloneHandle(),uniffiCallStatus
     )
 })
@@ -2633,6 +2654,232 @@ public func FfiConverterTypeImportedVenue_lift(_ buf: RustBuffer) throws -> Impo
 
 
 /**
+ * How a floor too large for one dense belief is localized: a coarse belief
+ * over the whole floor and fine windows around its estimate (see
+ * `f3loc::LargeFloorPolicy` and docs/venues.md). C: `F3locLargeFloor`.
+ */
+public struct LargeFloorSettings: Equatable, Hashable {
+    /**
+     * The coarse grid's cell, metres (default 0.5; between the fine cell
+     * and 2 m).
+     */
+    public var coarseCellM: Double
+    /**
+     * The side of a fine window, metres (default 40; at least twice the
+     * rays' reach and 4 m).
+     */
+    public var windowM: Double
+    /**
+     * A floor whose dense belief and DESDF would need more than this many
+     * megabytes goes coarse to fine (default 268, about 11 500 m² at
+     * 0.1 m); lower it on a device with less memory to spare.
+     */
+    public var denseMaxMb: Double
+    /**
+     * The coarse belief's λ is the configured one times this (default 1;
+     * above 1 flatter).
+     */
+    public var coarseLambdaScale: Double
+
+    // Default memberwise initializers are never public by default, so we
+    // declare one manually.
+    public init(
+        /**
+         * The coarse grid's cell, metres (default 0.5; between the fine cell
+         * and 2 m).
+         */coarseCellM: Double, 
+        /**
+         * The side of a fine window, metres (default 40; at least twice the
+         * rays' reach and 4 m).
+         */windowM: Double, 
+        /**
+         * A floor whose dense belief and DESDF would need more than this many
+         * megabytes goes coarse to fine (default 268, about 11 500 m² at
+         * 0.1 m); lower it on a device with less memory to spare.
+         */denseMaxMb: Double, 
+        /**
+         * The coarse belief's λ is the configured one times this (default 1;
+         * above 1 flatter).
+         */coarseLambdaScale: Double) {
+        self.coarseCellM = coarseCellM
+        self.windowM = windowM
+        self.denseMaxMb = denseMaxMb
+        self.coarseLambdaScale = coarseLambdaScale
+    }
+
+    
+
+    
+}
+
+#if compiler(>=6)
+extension LargeFloorSettings: Sendable {}
+#endif
+
+#if swift(>=5.8)
+@_documentation(visibility: private)
+#endif
+public struct FfiConverterTypeLargeFloorSettings: FfiConverterRustBuffer {
+    public static func read(from buf: inout (data: Data, offset: Data.Index)) throws -> LargeFloorSettings {
+        return
+            try LargeFloorSettings(
+                coarseCellM: FfiConverterDouble.read(from: &buf), 
+                windowM: FfiConverterDouble.read(from: &buf), 
+                denseMaxMb: FfiConverterDouble.read(from: &buf), 
+                coarseLambdaScale: FfiConverterDouble.read(from: &buf)
+        )
+    }
+
+    public static func write(_ value: LargeFloorSettings, into buf: inout [UInt8]) {
+        FfiConverterDouble.write(value.coarseCellM, into: &buf)
+        FfiConverterDouble.write(value.windowM, into: &buf)
+        FfiConverterDouble.write(value.denseMaxMb, into: &buf)
+        FfiConverterDouble.write(value.coarseLambdaScale, into: &buf)
+    }
+}
+
+
+#if swift(>=5.8)
+@_documentation(visibility: private)
+#endif
+public func FfiConverterTypeLargeFloorSettings_lift(_ buf: RustBuffer) throws -> LargeFloorSettings {
+    return try FfiConverterTypeLargeFloorSettings.lift(buf)
+}
+
+#if swift(>=5.8)
+@_documentation(visibility: private)
+#endif
+@Sendable public func FfiConverterTypeLargeFloorSettings_lower(_ value: LargeFloorSettings) -> RustBuffer {
+    return FfiConverterTypeLargeFloorSettings.lower(value)
+}
+
+
+/**
+ * Where a localizer on a large floor stands (`f3loc::LargeFloorStatus`):
+ * which stage gave the last estimate and the fine windows so far. C:
+ * `F3locLargeFloorState`.
+ */
+public struct LargeFloorState: Equatable, Hashable {
+    /**
+     * The floor is localized coarse to fine; false: densely (the other
+     * fields are then false and zero).
+     */
+    public var coarseToFine: Bool
+    /**
+     * The last estimate was a fine window's (the configured cell, 0.1 m),
+     * not the coarse belief's.
+     */
+    public var fine: Bool
+    /**
+     * A fine window is open, centred at (`window_x`, `window_y`).
+     */
+    public var windowOpen: Bool
+    /**
+     * The open window's centre, world metres (0 when none is open).
+     */
+    public var windowX: Double
+    /**
+     * See `window_x`.
+     */
+    public var windowY: Double
+    /**
+     * Fine windows opened so far.
+     */
+    public var windows: UInt64
+    /**
+     * Of those, the ones whose DESDF was ready from the background build.
+     */
+    public var windowsAhead: UInt64
+
+    // Default memberwise initializers are never public by default, so we
+    // declare one manually.
+    public init(
+        /**
+         * The floor is localized coarse to fine; false: densely (the other
+         * fields are then false and zero).
+         */coarseToFine: Bool, 
+        /**
+         * The last estimate was a fine window's (the configured cell, 0.1 m),
+         * not the coarse belief's.
+         */fine: Bool, 
+        /**
+         * A fine window is open, centred at (`window_x`, `window_y`).
+         */windowOpen: Bool, 
+        /**
+         * The open window's centre, world metres (0 when none is open).
+         */windowX: Double, 
+        /**
+         * See `window_x`.
+         */windowY: Double, 
+        /**
+         * Fine windows opened so far.
+         */windows: UInt64, 
+        /**
+         * Of those, the ones whose DESDF was ready from the background build.
+         */windowsAhead: UInt64) {
+        self.coarseToFine = coarseToFine
+        self.fine = fine
+        self.windowOpen = windowOpen
+        self.windowX = windowX
+        self.windowY = windowY
+        self.windows = windows
+        self.windowsAhead = windowsAhead
+    }
+
+    
+
+    
+}
+
+#if compiler(>=6)
+extension LargeFloorState: Sendable {}
+#endif
+
+#if swift(>=5.8)
+@_documentation(visibility: private)
+#endif
+public struct FfiConverterTypeLargeFloorState: FfiConverterRustBuffer {
+    public static func read(from buf: inout (data: Data, offset: Data.Index)) throws -> LargeFloorState {
+        return
+            try LargeFloorState(
+                coarseToFine: FfiConverterBool.read(from: &buf), 
+                fine: FfiConverterBool.read(from: &buf), 
+                windowOpen: FfiConverterBool.read(from: &buf), 
+                windowX: FfiConverterDouble.read(from: &buf), 
+                windowY: FfiConverterDouble.read(from: &buf), 
+                windows: FfiConverterUInt64.read(from: &buf), 
+                windowsAhead: FfiConverterUInt64.read(from: &buf)
+        )
+    }
+
+    public static func write(_ value: LargeFloorState, into buf: inout [UInt8]) {
+        FfiConverterBool.write(value.coarseToFine, into: &buf)
+        FfiConverterBool.write(value.fine, into: &buf)
+        FfiConverterBool.write(value.windowOpen, into: &buf)
+        FfiConverterDouble.write(value.windowX, into: &buf)
+        FfiConverterDouble.write(value.windowY, into: &buf)
+        FfiConverterUInt64.write(value.windows, into: &buf)
+        FfiConverterUInt64.write(value.windowsAhead, into: &buf)
+    }
+}
+
+
+#if swift(>=5.8)
+@_documentation(visibility: private)
+#endif
+public func FfiConverterTypeLargeFloorState_lift(_ buf: RustBuffer) throws -> LargeFloorState {
+    return try FfiConverterTypeLargeFloorState.lift(buf)
+}
+
+#if swift(>=5.8)
+@_documentation(visibility: private)
+#endif
+@Sendable public func FfiConverterTypeLargeFloorState_lower(_ value: LargeFloorState) -> RustBuffer {
+    return FfiConverterTypeLargeFloorState.lower(value)
+}
+
+
+/**
  * Settings of a localizer.
  */
 public struct LocalizerSettings {
@@ -2705,6 +2952,12 @@ public struct LocalizerSettings {
      * loads no network and needs no ONNX Runtime, and refuses camera frames.
      */
     public var scansOnly: Bool
+    /**
+     * How a floor too large for one dense belief (an airport, a mall) is
+     * localized, coarse to fine; `None`: always densely (the memory budget
+     * may then refuse a large floor).
+     */
+    public var largeFloor: LargeFloorSettings?
 
     // Default memberwise initializers are never public by default, so we
     // declare one manually.
@@ -2762,7 +3015,12 @@ public struct LocalizerSettings {
         /**
          * No observation model: the localizer takes scans (`push_rays`) only,
          * loads no network and needs no ONNX Runtime, and refuses camera frames.
-         */scansOnly: Bool) {
+         */scansOnly: Bool, 
+        /**
+         * How a floor too large for one dense belief (an airport, a mall) is
+         * localized, coarse to fine; `None`: always densely (the memory budget
+         * may then refuse a large floor).
+         */largeFloor: LargeFloorSettings?) {
         self.modelPath = modelPath
         self.multiViewPath = multiViewPath
         self.onnxruntimePath = onnxruntimePath
@@ -2778,6 +3036,7 @@ public struct LocalizerSettings {
         self.motionNoise = motionNoise
         self.multiView = multiView
         self.scansOnly = scansOnly
+        self.largeFloor = largeFloor
     }
 
     
@@ -2810,7 +3069,8 @@ public struct FfiConverterTypeLocalizerSettings: FfiConverterRustBuffer {
                 doorPriorClosed: FfiConverterDouble.read(from: &buf), 
                 motionNoise: FfiConverterTypeMotionNoiseSettings.read(from: &buf), 
                 multiView: FfiConverterTypeMultiViewSettings.read(from: &buf), 
-                scansOnly: FfiConverterBool.read(from: &buf)
+                scansOnly: FfiConverterBool.read(from: &buf), 
+                largeFloor: FfiConverterOptionTypeLargeFloorSettings.read(from: &buf)
         )
     }
 
@@ -2830,6 +3090,7 @@ public struct FfiConverterTypeLocalizerSettings: FfiConverterRustBuffer {
         FfiConverterTypeMotionNoiseSettings.write(value.motionNoise, into: &buf)
         FfiConverterTypeMultiViewSettings.write(value.multiView, into: &buf)
         FfiConverterBool.write(value.scansOnly, into: &buf)
+        FfiConverterOptionTypeLargeFloorSettings.write(value.largeFloor, into: &buf)
     }
 }
 
@@ -4482,6 +4743,30 @@ fileprivate struct FfiConverterOptionTypeLogListener: FfiConverterRustBuffer {
 #if swift(>=5.8)
 @_documentation(visibility: private)
 #endif
+fileprivate struct FfiConverterOptionTypeLargeFloorSettings: FfiConverterRustBuffer {
+    typealias SwiftType = LargeFloorSettings?
+
+    public static func write(_ value: SwiftType, into buf: inout [UInt8]) {
+        guard let value = value else {
+            writeInt(&buf, Int8(0))
+            return
+        }
+        writeInt(&buf, Int8(1))
+        FfiConverterTypeLargeFloorSettings.write(value, into: &buf)
+    }
+
+    public static func read(from buf: inout (data: Data, offset: Data.Index)) throws -> SwiftType {
+        switch try readInt(&buf) as Int8 {
+        case 0: return nil
+        case 1: return try FfiConverterTypeLargeFloorSettings.read(from: &buf)
+        default: throw UniffiInternalError.unexpectedOptionalTag
+        }
+    }
+}
+
+#if swift(>=5.8)
+@_documentation(visibility: private)
+#endif
 fileprivate struct FfiConverterOptionTypeLocationEstimate: FfiConverterRustBuffer {
     typealias SwiftType = LocationEstimate?
 
@@ -4815,6 +5100,9 @@ private let initializationResult: InitializationResult = {
         return InitializationResult.apiChecksumMismatch
     }
     if (uniffi_f3loc_checksum_method_floorplanlocalizer_estimate() != 58654) {
+        return InitializationResult.apiChecksumMismatch
+    }
+    if (uniffi_f3loc_checksum_method_floorplanlocalizer_large_floor() != 40589) {
         return InitializationResult.apiChecksumMismatch
     }
     if (uniffi_f3loc_checksum_method_floorplanlocalizer_push_frame() != 18230) {

@@ -359,6 +359,11 @@ uint64_t uniffi_f3loc_fn_method_floorplanlocalizer_camera_handle(uint64_t ptr, R
 RustBuffer uniffi_f3loc_fn_method_floorplanlocalizer_estimate(uint64_t ptr, RustCallStatus *_Nonnull out_status
 );
 #endif
+#ifndef UNIFFI_FFIDEF_UNIFFI_F3LOC_FN_METHOD_FLOORPLANLOCALIZER_LARGE_FLOOR
+#define UNIFFI_FFIDEF_UNIFFI_F3LOC_FN_METHOD_FLOORPLANLOCALIZER_LARGE_FLOOR
+RustBuffer uniffi_f3loc_fn_method_floorplanlocalizer_large_floor(uint64_t ptr, RustCallStatus *_Nonnull out_status
+);
+#endif
 #ifndef UNIFFI_FFIDEF_UNIFFI_F3LOC_FN_METHOD_FLOORPLANLOCALIZER_PUSH_FRAME
 #define UNIFFI_FFIDEF_UNIFFI_F3LOC_FN_METHOD_FLOORPLANLOCALIZER_PUSH_FRAME
 RustBuffer uniffi_f3loc_fn_method_floorplanlocalizer_push_frame(uint64_t ptr, double timestamp_s, RustBuffer image, double gravity_x, double gravity_y, double gravity_z, RustBuffer motion, RustCallStatus *_Nonnull out_status
@@ -865,6 +870,12 @@ uint16_t uniffi_f3loc_checksum_method_floorplanlocalizer_camera_handle(void
 #ifndef UNIFFI_FFIDEF_UNIFFI_F3LOC_CHECKSUM_METHOD_FLOORPLANLOCALIZER_ESTIMATE
 #define UNIFFI_FFIDEF_UNIFFI_F3LOC_CHECKSUM_METHOD_FLOORPLANLOCALIZER_ESTIMATE
 uint16_t uniffi_f3loc_checksum_method_floorplanlocalizer_estimate(void
+    
+);
+#endif
+#ifndef UNIFFI_FFIDEF_UNIFFI_F3LOC_CHECKSUM_METHOD_FLOORPLANLOCALIZER_LARGE_FLOOR
+#define UNIFFI_FFIDEF_UNIFFI_F3LOC_CHECKSUM_METHOD_FLOORPLANLOCALIZER_LARGE_FLOOR
+uint16_t uniffi_f3loc_checksum_method_floorplanlocalizer_large_floor(void
     
 );
 #endif

@@ -148,6 +148,7 @@ int main(int argc, char **argv) {
   F3locTrackerFromMap tfm;
   F3locConfig config, bad_config;
   F3locEstimate est;
+  F3locLargeFloorState large;
   F3locStatus s;
   uint32_t i, within = 0, fused = 0, early_fused = 0, alone_fused = 0, differ = 0;
   int loops = argc > 3 ? atoi(argv[3]) : 0;
@@ -199,6 +200,15 @@ int main(int argc, char **argv) {
   s = f3loc_localizer_create(argv[1], &bad_config, &alone);
   CHECK(s == F3LOC_STATUS_OK && alone != NULL, "create: %s", f3loc_last_error());
   CHECK(f3loc_localizer_estimate(loc, &est) == F3LOC_STATUS_INVALID_ARGUMENT, "estimate before any frame");
+  /* Large floors go coarse to fine by default; this small one is dense. */
+  CHECK(config.large_floor_enabled == 1 && config.large_floor.coarse_cell_m == 0.5 &&
+            config.large_floor.window_m == 40.0,
+        "large-floor defaults");
+  memset(&large, 0xff, sizeof large);
+  CHECK(f3loc_localizer_large_floor(loc, &large) == F3LOC_STATUS_OK && !large.coarse_to_fine && !large.fine &&
+            large.windows == 0,
+        "large floor state of a small floor");
+  CHECK(f3loc_localizer_large_floor(loc, NULL) == F3LOC_STATUS_NULL_POINTER, "large floor NULL out");
   if (record_dir) {
     /* Record the first 20 frames as an app would, for f3loc replay. */
     F3locIntrinsics rk = {frames.fx, frames.fy, frames.cx, frames.cy};

@@ -210,7 +210,22 @@ fun main(args: Array<String>) {
     // For scans only: no model is loaded (this path does not exist).
     val scansOnly = FloorplanLocalizer(args[0], settings.copy(modelPath = "/nonexistent/models", scansOnly = true))
     check(scansOnly.pushRays(0.0, scan, 0.0, 0.0, 0.0).keyframe) { "the first scan is a keyframe" }
+    // Floors too large for one dense belief go coarse to fine by default;
+    // this one is small: dense, with or without the policy.
+    check(settings.largeFloor?.coarseCellM == 0.5 && settings.largeFloor?.windowM == 40.0) { "${settings.largeFloor}" }
+    check(!scansOnly.largeFloor().coarseToFine) { "${scansOnly.largeFloor()}" }
     scansOnly.close()
+    FloorplanLocalizer(args[0], settings.copy(modelPath = "/nonexistent/models", scansOnly = true, largeFloor = null)).use {
+        check(it.largeFloor() == LargeFloorState(false, false, false, 0.0, 0.0, 0UL, 0UL)) { "${it.largeFloor()}" }
+    }
+    // A policy out of range is refused, naming its field.
+    try {
+        FloorplanLocalizer(args[0], settings.copy(modelPath = "/nonexistent/models", scansOnly = true,
+            largeFloor = settings.largeFloor!!.copy(windowM = 5.0)))
+        error("a 5 m window was accepted")
+    } catch (e: LocalizerException.InvalidArgument) {
+        check(e.message!!.contains("large_floor.window_m")) { e.message!! }
+    }
     // A DESDF cache directory and the build's progress: the first localizer
     // builds it (progress up to its total) and caches it, the second loads it.
     val cacheDir = java.nio.file.Files.createTempDirectory("f3loc-desdf").toFile()

@@ -388,7 +388,7 @@ fn middle_spot(map: &Floorplan) -> Result<(f64, f64)> {
 }
 
 /// Measures a floor too large for one dense belief on the coarse-to-fine
-/// localizer ([`f3loc::LargeFloorLocalizer`], scans only, default policy):
+/// localizer ([`f3loc::large_floor`], scans only, default policy):
 /// `open` (the first open: the coarse DESDF built into an empty cache
 /// directory), `open_cached` (every later open), `step` (a keyframe from a
 /// belief spread over the whole floor) and `step_converged` (a keyframe
@@ -402,7 +402,7 @@ pub fn run_large(
     mut emit: impl FnMut(&Figure),
 ) -> Result<Vec<Figure>> {
     use f3loc::geometry::{Motion2, Pose2};
-    use f3loc::{LargeFloorLocalizer, LargeFloorPolicy, LocalizerConfig};
+    use f3loc::{Localizer, LocalizerConfig};
     let mut figures = Vec::new();
     let mut push = |f: Figure, figures: &mut Vec<Figure>| {
         emit(&f);
@@ -420,11 +420,7 @@ pub fn run_large(
             desdf_cache_dir: Some(cache.path().to_path_buf()),
             ..LocalizerConfig::default()
         };
-        let open = || {
-            p.install(|| {
-                LargeFloorLocalizer::new(map.clone(), config.clone(), LargeFloorPolicy::default())
-            })
-        };
+        let open = || p.install(|| Localizer::new(map.clone(), config.clone()));
         let t = Instant::now();
         let lf = open()?;
         let first = vec![t.elapsed().as_secs_f64() * 1e3];
@@ -452,7 +448,7 @@ pub fn run_large(
         let mut times = Vec::new();
         p.install(|| -> Result<()> {
             for k in 0..opts.step_runs + 2 {
-                lf.coarse().relocalize();
+                lf.relocalize();
                 let rays = cast_rays(map, x, y, k as f64 * 0.3);
                 ts += 1.0;
                 let t = Instant::now();
@@ -472,9 +468,8 @@ pub fn run_large(
         // tracks.
         let mut times = Vec::new();
         let (mut px, mut py, mut yaw) = (x, y, 0.0f64);
-        lf.coarse().reset();
-        lf.coarse()
-            .set_initial_pose(&Pose2::new(px, py, yaw), 0.3, 0.1)?;
+        lf.reset();
+        lf.set_initial_pose(&Pose2::new(px, py, yaw), 0.3, 0.1)?;
         p.install(|| -> Result<()> {
             let mut fine_steps = 0;
             for k in 0..opts.step_runs * 4 + 20 {
@@ -489,7 +484,8 @@ pub fn run_large(
                 let t = Instant::now();
                 let l = lf.push_rays(ts, &rays, &m)?;
                 let dt = t.elapsed().as_secs_f64() * 1e3;
-                if l.fine && l.location.keyframe {
+                let fine = lf.large_floor().is_some_and(|s| s.fine);
+                if fine && l.keyframe {
                     fine_steps += 1;
                     if fine_steps > 2 && times.len() < opts.step_runs {
                         times.push(dt);

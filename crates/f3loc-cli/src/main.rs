@@ -771,7 +771,7 @@ fn run(cli: Cli) -> Result<(), String> {
                 ..Default::default()
             };
             if let Some(venue) = venue {
-                let v = f3loc::Venue::load(&venue, &MemoryBudget::default())
+                let v = f3loc::Venue::load(&venue, &f3loc::LargeFloorPolicy::default().budget())
                     .map_err(|e| e.to_string())?;
                 let walk = f3loc_sim::venue_walk::VenueWalkConfig {
                     sim: cfg,
@@ -858,9 +858,12 @@ fn run(cli: Cli) -> Result<(), String> {
                 strict,
                 ..Default::default()
             };
-            let (venue, report) =
-                f3loc::Venue::from_imdf(&imdf, &options, &MemoryBudget::default())
-                    .map_err(|e| e.to_string())?;
+            let (venue, report) = f3loc::Venue::from_imdf(
+                &imdf,
+                &options,
+                &f3loc::LargeFloorPolicy::default().budget(),
+            )
+            .map_err(|e| e.to_string())?;
             let yaml = venue.save(&out).map_err(|e| e.to_string())?;
             let levels: Vec<_> = venue
                 .levels

@@ -43,8 +43,8 @@ use sdk::geometry::{Motion2, Pose2};
 use sdk::localizer::{CameraFrame, Localizer, LocalizerConfig, Location, VioDelta};
 
 use crate::convert::{
-    state_of, DoorHandling, ErrorClass, LocalizationReason, LocalizationState, MotionNoiseSettings,
-    Settings, TrackerFromMapSettings,
+    state_of, DoorHandling, ErrorClass, LargeFloorSettings, LargeFloorState, LocalizationReason,
+    LocalizationState, MotionNoiseSettings, Settings, TrackerFromMapSettings,
 };
 
 /// What a call did.
@@ -313,6 +313,17 @@ pub struct F3locConfig {
     pub desdf_progress: F3locProgressCallback,
     /// Passed to `desdf_progress` as is.
     pub desdf_progress_user: *mut std::ffi::c_void,
+    // Version 3: the fields below. A caller compiled against an earlier
+    // version gets their defaults.
+    /// 1 (the default): a floor too large for one dense belief is localized
+    /// coarse to fine as `large_floor` says (see
+    /// `f3loc_localizer_large_floor`); 0: always densely (the memory budget
+    /// may then refuse a large floor).
+    pub large_floor_enabled: u8,
+    /// How floors too large for one dense belief are localized (out-of-range
+    /// values are refused with `F3LOC_STATUS_INVALID_ARGUMENT`, naming the
+    /// field).
+    pub large_floor: LargeFloorSettings,
 }
 
 /// A DESDF build's progress: `(done, total, user)`, rows of the grid's
@@ -745,7 +756,8 @@ pub unsafe extern "C" fn f3loc_import_imdf(
             ..Default::default()
         };
         let (venue, _) =
-            sdk::Venue::from_imdf(&imdf, &options, &sdk::MemoryBudget::default()).map_err(err)?;
+            sdk::Venue::from_imdf(&imdf, &options, &sdk::LargeFloorPolicy::default().budget())
+                .map_err(err)?;
         venue.save(&out).map_err(err)?;
         if !levels_out.is_null() {
             // SAFETY: not NULL, valid for writes (the contract).
@@ -840,6 +852,10 @@ fn config_of(d: &Settings, struct_size: usize) -> F3locConfig {
         desdf_cache_dir: std::ptr::null(),
         desdf_progress: None,
         desdf_progress_user: std::ptr::null_mut(),
+        large_floor_enabled: d.large_floor.is_some() as u8,
+        large_floor: d
+            .large_floor
+            .unwrap_or_else(|| sdk::LargeFloorPolicy::default().into()),
     }
 }
 
@@ -929,6 +945,7 @@ unsafe fn settings_of(config: *const F3locConfig) -> Result<Settings, Failure> {
         motion_noise: c.motion_noise,
         multi_view: c.multi_view.into(),
         scans_only: c.scans_only != 0,
+        large_floor: (c.large_floor_enabled != 0).then_some(c.large_floor),
     })
 }
 
@@ -1420,6 +1437,30 @@ pub unsafe extern "C" fn f3loc_localizer_estimate(
     }
 }
 
+/// Where the localizer stands on a floor too large for one dense belief:
+/// whether the last estimate was a fine window's, the open window and the
+/// windows so far. On a floor localized densely `out->coarse_to_fine` is 0
+/// and the rest zero.
+///
+/// # Safety
+/// `localizer` is NULL or a live handle; `out` is NULL or valid for writes.
+#[no_mangle]
+pub unsafe extern "C" fn f3loc_localizer_large_floor(
+    localizer: *const F3locLocalizer,
+    out: *mut LargeFloorState,
+) -> F3locStatus {
+    // SAFETY: the contract above; `out` is checked for NULL first.
+    unsafe {
+        with_handle(localizer, |loc| {
+            if out.is_null() {
+                return Err(null("out"));
+            }
+            put(out, LargeFloorState::of(loc.large_floor()));
+            Ok(())
+        })
+    }
+}
+
 /// Starts from a known pose (world frame) with position σ (metres) and heading σ (radians).
 ///
 /// # Safety
@@ -1659,7 +1700,7 @@ pub unsafe extern "C" fn f3loc_venue_localizer_create(
             .map(|p| p.to_string_lossy().into_owned());
         // SAFETY: the contract on `config`.
         let cfg = unsafe { settings_of(config) }?.config();
-        let venue = sdk::Venue::load(&path, &sdk::MemoryBudget::default()).map_err(err)?;
+        let venue = sdk::Venue::load(&path, &cfg.floorplan_budget()).map_err(err)?;
         let inner =
             sdk::VenueLocalizer::new(&venue, cfg, sdk::LevelPolicy::default(), initial.as_deref())
                 .map_err(err)?;

@@ -176,8 +176,20 @@ fn config_struct_size_lets_old_and_new_callers_in_and_refuses_short_ones() {
     // CONFIG_V1_SIZE are the caller's struct.
     let s = unsafe { settings_of(p) }.unwrap();
     assert!(s.desdf_cache_dir.is_none() && s.desdf_progress.is_none());
+    assert_eq!(s.large_floor, Settings::default().large_floor);
     let h = create(p).unwrap();
     destroy(h);
+    // One built against version 2 (up to the progress callback): the
+    // large-floor policy is the default, whatever follows.
+    let v2 = std::mem::offset_of!(F3locConfig, large_floor_enabled);
+    let mut old = vec![0xffu64; size.div_ceil(8)];
+    let p = old.as_mut_ptr().cast::<F3locConfig>();
+    // SAFETY: `old` is 8-aligned and writable for `size` bytes, more than asked.
+    assert_eq!(unsafe { f3loc_config_default(p, v2) }, F3locStatus::Ok);
+    // SAFETY: as above; only the first `v2` bytes are the caller's.
+    let s = unsafe { settings_of(p) }.unwrap();
+    assert!(s.large_floor.is_some());
+    assert_eq!(s.large_floor, Settings::default().large_floor);
     // Too small a size is refused by both calls, naming the field.
     let mut small = default_config();
     // SAFETY: `small` is writable for `size` bytes, more than asked.
@@ -227,4 +239,113 @@ fn errors_are_per_thread_and_statuses_have_names() {
     // SAFETY: as above.
     let text = unsafe { CStr::from_ptr(f3loc_status_string(77)) };
     assert_eq!(text.to_bytes(), b"unknown status");
+}
+
+/// A floor too large for one dense belief (160 × 120 m) opens through
+/// `f3loc_localizer_create` and is localized coarse to fine: from a given
+/// pose, a 7.5 m walk of scans ends within 0.3 m of the truth, as the Rust
+/// `Localizer` on the same scans.
+#[test]
+fn a_large_floor_opens_and_tracks_through_the_c_abi() {
+    let plan = f3loc_testkit::large_floor();
+    let dir = tempfile::tempdir().unwrap();
+    let yaml = plan.save_map_server(dir.path(), "large").unwrap();
+    let path = CString::new(yaml.to_str().unwrap()).unwrap();
+    let mut config = default_config();
+    config.scans_only = 1;
+    let mut h: *mut F3locLocalizer = std::ptr::null_mut();
+    // SAFETY: `path` is NUL-terminated, `config` filled by
+    // f3loc_config_default, `h` writable.
+    let s = unsafe { f3loc_localizer_create(path.as_ptr(), &config, &mut h) };
+    assert_eq!(s, F3locStatus::Ok, "{}", last_error());
+    let rust = sdk::Localizer::from_map_file(
+        &yaml,
+        sdk::LocalizerConfig {
+            scans_only: true,
+            ..Default::default()
+        },
+    )
+    .unwrap();
+    assert!(rust.large_floor().is_some());
+    let (mut x, y) = (20.0, 60.0);
+    // SAFETY: `h` is live.
+    let s = unsafe { f3loc_localizer_set_initial_pose(h, x, y, 0.0, 0.5, 0.1) };
+    assert_eq!(s, F3locStatus::Ok);
+    rust.set_initial_pose(&sdk::Pose2::new(x, y, 0.0), 0.5, 0.1)
+        .unwrap();
+    let mut est = std::mem::MaybeUninit::<F3locEstimate>::zeroed();
+    for k in 0..30 {
+        let step = if k == 0 { 0.0 } else { 0.25 };
+        x += step;
+        let plan = rust.floorplan();
+        let rays = f3loc_testkit::cast_fan(&plan, x, y, 0.0);
+        let t = k as f64 * 0.5;
+        // SAFETY: `h` is live, `rays` valid for its length, `est` writable.
+        let s = unsafe {
+            f3loc_localizer_push_rays(
+                h,
+                t,
+                rays.as_ptr(),
+                rays.len(),
+                step,
+                0.0,
+                0.0,
+                est.as_mut_ptr(),
+            )
+        };
+        assert_eq!(s, F3locStatus::Ok, "{}", last_error());
+        rust.push_rays(t, &rays, &sdk::Motion2::new(step, 0.0, 0.0))
+            .unwrap();
+    }
+    // SAFETY: the last push filled it.
+    let est = unsafe { est.assume_init() };
+    let r = rust.estimate().unwrap();
+    assert!(rust.large_floor().unwrap().fine, "the fine window tracks");
+    assert!(
+        (est.x - x).hypot(est.y - y) < 0.3,
+        "({}, {}) for ({x}, {y})",
+        est.x,
+        est.y
+    );
+    assert!((est.x - r.pose.x).hypot(est.y - r.pose.y) < 1e-6);
+    assert_eq!(est.state, LocalizationState::Tracking);
+    let mut state = LargeFloorState::default();
+    // SAFETY: `h` is live, `state` writable.
+    let s = unsafe { f3loc_localizer_large_floor(h, &mut state) };
+    assert_eq!(s, F3locStatus::Ok);
+    assert_eq!(state, LargeFloorState::of(rust.large_floor()));
+    assert!(state.coarse_to_fine && state.fine && state.window_open && state.windows >= 1);
+    // SAFETY: NULL `out` is refused.
+    let s = unsafe { f3loc_localizer_large_floor(h, std::ptr::null_mut()) };
+    assert_eq!(s, F3locStatus::NullPointer);
+    destroy(h);
+    // A policy out of range is refused, naming its field.
+    let mut bad = config;
+    bad.large_floor.window_m = 5.0;
+    let mut h: *mut F3locLocalizer = std::ptr::null_mut();
+    // SAFETY: as above.
+    let s = unsafe { f3loc_localizer_create(path.as_ptr(), &bad, &mut h) };
+    assert_eq!(s, F3locStatus::InvalidArgument);
+    assert!(
+        h.is_null() && last_error().contains("large_floor.window_m"),
+        "{}",
+        last_error()
+    );
+    // The demo's small floor is localized densely, and so is any floor
+    // with `large_floor_enabled` 0.
+    let mut dense = default_config();
+    dense.scans_only = 1;
+    for enabled in [1, 0] {
+        dense.large_floor_enabled = enabled;
+        let h = create(&dense).unwrap();
+        let mut state = LargeFloorState {
+            coarse_to_fine: true,
+            ..Default::default()
+        };
+        // SAFETY: `h` is live, `state` writable.
+        let s = unsafe { f3loc_localizer_large_floor(h, &mut state) };
+        assert_eq!(s, F3locStatus::Ok);
+        assert_eq!(state, LargeFloorState::default());
+        destroy(h);
+    }
 }

@@ -229,6 +229,81 @@ mirror_from!(sdk::MotionNoise, MotionNoiseSettings, {
     alpha4,
 });
 
+/// How a floor too large for one dense belief is localized: a coarse belief
+/// over the whole floor and fine windows around its estimate (see
+/// `f3loc::LargeFloorPolicy` and docs/venues.md). C: `F3locLargeFloor`.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, PartialEq)]
+#[cfg_attr(feature = "uniffi", derive(uniffi::Record))]
+pub struct LargeFloorSettings {
+    /// The coarse grid's cell, metres (default 0.5; between the fine cell
+    /// and 2 m).
+    pub coarse_cell_m: f64,
+    /// The side of a fine window, metres (default 40; at least twice the
+    /// rays' reach and 4 m).
+    pub window_m: f64,
+    /// A floor whose dense belief and DESDF would need more than this many
+    /// megabytes goes coarse to fine (default 268, about 11 500 m² at
+    /// 0.1 m); lower it on a device with less memory to spare.
+    pub dense_max_mb: f64,
+    /// The coarse belief's λ is the configured one times this (default 1;
+    /// above 1 flatter).
+    pub coarse_lambda_scale: f64,
+}
+
+mirror_from!(sdk::LargeFloorPolicy, LargeFloorSettings, {
+    coarse_cell_m,
+    window_m,
+    dense_max_mb,
+    coarse_lambda_scale,
+});
+
+/// Where a localizer on a large floor stands (`f3loc::LargeFloorStatus`):
+/// which stage gave the last estimate and the fine windows so far. C:
+/// `F3locLargeFloorState`.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+#[cfg_attr(feature = "uniffi", derive(uniffi::Record))]
+pub struct LargeFloorState {
+    /// The floor is localized coarse to fine; false: densely (the other
+    /// fields are then false and zero).
+    pub coarse_to_fine: bool,
+    /// The last estimate was a fine window's (the configured cell, 0.1 m),
+    /// not the coarse belief's.
+    pub fine: bool,
+    /// A fine window is open, centred at (`window_x`, `window_y`).
+    pub window_open: bool,
+    /// The open window's centre, world metres (0 when none is open).
+    pub window_x: f64,
+    /// See `window_x`.
+    pub window_y: f64,
+    /// Fine windows opened so far.
+    pub windows: u64,
+    /// Of those, the ones whose DESDF was ready from the background build.
+    pub windows_ahead: u64,
+}
+
+impl LargeFloorState {
+    /// The state of a localizer whose [`sdk::Localizer::large_floor`] is `s`.
+    pub fn of(s: Option<sdk::LargeFloorStatus>) -> Self {
+        match s {
+            None => LargeFloorState::default(),
+            Some(s) => {
+                let (x, y) = s.window_centre.unwrap_or((0.0, 0.0));
+                LargeFloorState {
+                    coarse_to_fine: true,
+                    fine: s.fine,
+                    window_open: s.window_centre.is_some(),
+                    window_x: x,
+                    window_y: y,
+                    windows: s.windows,
+                    windows_ahead: s.windows_ahead,
+                }
+            }
+        }
+    }
+}
+
 /// The settings every foreign layer offers, with their meaning: the C
 /// `F3locConfig`, the Kotlin / Swift `LocalizerSettings` and the JNI camera
 /// path's arguments all become one of these, and [`Settings::config`] makes
@@ -273,6 +348,9 @@ pub struct Settings {
     /// No observation model: scans (`push_rays`) only, no network, no ONNX
     /// Runtime; camera frames are refused.
     pub scans_only: bool,
+    /// How floors too large for one dense belief are localized; `None`:
+    /// always densely (the memory budget may then refuse a large floor).
+    pub large_floor: Option<LargeFloorSettings>,
 }
 
 impl Default for Settings {
@@ -298,6 +376,7 @@ impl Default for Settings {
                 .into(),
             multi_view: d.multi_view_policy,
             scans_only: d.scans_only,
+            large_floor: d.large_floor.map(Into::into),
         }
     }
 }
@@ -325,6 +404,7 @@ impl Settings {
         cfg.set_motion_noise(self.motion_noise.into());
         cfg.multi_view_policy = self.multi_view;
         cfg.scans_only = self.scans_only;
+        cfg.large_floor = self.large_floor.map(Into::into);
         cfg
     }
 }

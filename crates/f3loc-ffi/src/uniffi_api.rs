@@ -21,7 +21,8 @@ use sdk::localizer::{CameraFrame, Location};
 
 use crate::convert::{state_of, ErrorClass, Settings, TrackerFromMapSettings};
 pub use crate::convert::{
-    DoorHandling, LocalizationReason, LocalizationState, MotionNoiseSettings,
+    DoorHandling, LargeFloorSettings, LargeFloorState, LocalizationReason, LocalizationState,
+    MotionNoiseSettings,
 };
 
 /// What went wrong. Every variant carries the message as `detail` (Kotlin's
@@ -123,6 +124,10 @@ pub struct LocalizerSettings {
     /// No observation model: the localizer takes scans (`push_rays`) only,
     /// loads no network and needs no ONNX Runtime, and refuses camera frames.
     pub scans_only: bool,
+    /// How a floor too large for one dense belief (an airport, a mall) is
+    /// localized, coarse to fine; `None`: always densely (the memory budget
+    /// may then refuse a large floor).
+    pub large_floor: Option<LargeFloorSettings>,
 }
 
 impl std::fmt::Debug for LocalizerSettings {
@@ -185,8 +190,11 @@ pub fn import_imdf(
         if resolution_m != 0.0 {
             options.resolution_m = resolution_m;
         }
-        let (venue, _) =
-            sdk::Venue::from_imdf(&imdf_path, &options, &sdk::MemoryBudget::default())?;
+        let (venue, _) = sdk::Venue::from_imdf(
+            &imdf_path,
+            &options,
+            &sdk::LargeFloorPolicy::default().budget(),
+        )?;
         let yaml = venue.save(&out_dir)?;
         let dir = std::path::Path::new(&out_dir);
         let levels = venue
@@ -263,6 +271,7 @@ pub fn default_settings() -> LocalizerSettings {
         motion_noise: d.motion_noise,
         multi_view: d.multi_view.into(),
         scans_only: d.scans_only,
+        large_floor: d.large_floor,
     }
 }
 
@@ -287,6 +296,7 @@ impl From<LocalizerSettings> for Settings {
             motion_noise: s.motion_noise,
             multi_view: s.multi_view.into(),
             scans_only: s.scans_only,
+            large_floor: s.large_floor,
         }
     }
 }
@@ -850,7 +860,7 @@ impl VenueLocalizer {
         guarded(|| {
             crate::logging::install();
             let cfg = Settings::from(settings).config();
-            let venue = sdk::Venue::load(&venue_yaml, &sdk::MemoryBudget::default())?;
+            let venue = sdk::Venue::load(&venue_yaml, &cfg.floorplan_budget())?;
             let inner = sdk::VenueLocalizer::new(
                 &venue,
                 cfg,
@@ -1115,6 +1125,13 @@ impl FloorplanLocalizer {
                 .inner
                 .set_initial_pose(&sdk::Pose2::new(x, y, yaw), sigma_m, sigma_rad)?)
         })
+    }
+
+    /// On a floor too large for one dense belief: whether the last estimate
+    /// was a fine window's, the open window and the windows so far
+    /// (`coarse_to_fine` false, the rest zero, on a floor localized densely).
+    pub fn large_floor(&self) -> LargeFloorState {
+        LargeFloorState::of(self.inner.large_floor())
     }
 
     /// An external position fix (metres) with its accuracy (1σ, metres).

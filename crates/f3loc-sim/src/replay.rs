@@ -12,7 +12,6 @@ use f3loc::geometry::Pose2;
 use f3loc::localizer::{CameraFrame, Localizer, LocalizerConfig, Location, StageTimes, VioDelta};
 use f3loc::recording::Recording;
 use f3loc::venue_localizer::{LevelPolicy, VenueLocalizer};
-use f3loc::{LargeFloorLocalizer, LargeFloorPolicy};
 
 /// How to replay.
 #[derive(Debug, Clone, Default)]
@@ -170,7 +169,7 @@ fn localizer_for(dir: &Path, rec: &Recording, options: &ReplayOptions) -> Result
     if !options.oracle_doors {
         return Localizer::from_map_file(&map_path, config);
     }
-    let map = f3loc::Floorplan::from_yaml(&map_path, &f3loc::MemoryBudget::default())?;
+    let map = f3loc::Floorplan::from_yaml(&map_path, &config.floorplan_budget())?;
     config.filter.doors = f3loc::DoorModel::Open;
     Localizer::new(
         std::sync::Arc::new(floorplan_as_recorded(&map, rec)?),
@@ -183,22 +182,11 @@ fn localizer_for(dir: &Path, rec: &Recording, options: &ReplayOptions) -> Result
 enum Target {
     One(Box<Localizer>),
     Venue(Box<VenueLocalizer>),
-    /// A floor too large for one dense belief: coarse to fine.
-    Large(Box<LargeFloorLocalizer>),
 }
 
 impl Target {
     fn for_recording(dir: &Path, rec: &Recording, options: &ReplayOptions) -> Result<Target> {
         let Some(venue) = rec.venue_path().filter(|_| options.floorplan.is_none()) else {
-            let policy = LargeFloorPolicy::default();
-            let map =
-                f3loc::Floorplan::from_yaml(floorplan_of(dir, rec, options)?, &policy.budget())?;
-            if !options.oracle_doors && f3loc::large_floor::is_large(&map, &options.config) {
-                let mut config = options.config.clone();
-                config.scans_only |= options.oracle_rays;
-                return LargeFloorLocalizer::new(std::sync::Arc::new(map), config, policy)
-                    .map(|l| Target::Large(Box::new(l)));
-            }
             return localizer_for(dir, rec, options).map(|l| Target::One(Box::new(l)));
         };
         if options.oracle_doors {
@@ -209,7 +197,7 @@ impl Target {
         }
         let mut config = options.config.clone();
         config.scans_only |= options.oracle_rays;
-        let venue = f3loc::Venue::load(&venue, &f3loc::MemoryBudget::default())?;
+        let venue = f3loc::Venue::load(&venue, &config.floorplan_budget())?;
         VenueLocalizer::new(&venue, config, LevelPolicy::default(), None)
             .map(|v| Target::Venue(Box::new(v)))
     }
@@ -219,16 +207,15 @@ impl Target {
         match self {
             Target::One(l) => l,
             Target::Venue(v) => v.active(),
-            Target::Large(l) => l.coarse(),
         }
     }
 }
 
 /// Replays `recording` through a new localizer, calling `each` per frame. A
 /// recording through a venue's levels (`f3loc sim --venue`) runs through a
-/// [`VenueLocalizer`] without a level hint; one on a floor too large for one
-/// dense belief ([`f3loc::large_floor::is_large`]) through a
-/// [`LargeFloorLocalizer`] (the posterior pictures are its coarse belief's).
+/// [`VenueLocalizer`] without a level hint; on a floor too large for one
+/// dense belief ([`f3loc::large_floor::is_large`]) the localizer runs coarse
+/// to fine (the posterior pictures are its coarse belief's).
 pub fn replay(
     recording: impl AsRef<Path>,
     options: &ReplayOptions,
@@ -336,7 +323,6 @@ fn push_recorded(
                 v.push_rays(f.t, &rays, &motion, climb)
                     .map(|l| (l.location, Some(l.level_certainty)))
             }
-            Target::Large(l) => l.push_rays(f.t, &rays, &motion).map(|l| (l.location, None)),
         };
         let took = t0.elapsed().as_secs_f64() * 1e3;
         return l
@@ -356,7 +342,6 @@ fn push_recorded(
         Target::Venue(v) => v
             .push_frame(&frame, &delta)
             .map(|l| (l.location, Some(l.level_certainty))),
-        Target::Large(l) => l.push_frame(&frame, &delta).map(|l| (l.location, None)),
     };
     let took = t0.elapsed().as_secs_f64() * 1e3;
     l.map(|(l, c)| (l, took, c))

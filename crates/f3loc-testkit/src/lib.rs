@@ -6,7 +6,9 @@ use std::io::Write;
 use std::path::{Path, PathBuf};
 
 use f3loc::recording::{Frame, Recording, RgbImage};
-use f3loc::{CameraFrame, Localizer, Location, Result, VioDelta};
+use f3loc::{
+    CameraFrame, Cell, Floorplan, Localizer, LocalizerConfig, Location, Pose2, Result, VioDelta,
+};
 
 /// The repository's root, where `tests/` (the fixtures), `models/` and
 /// `target/` are.
@@ -198,4 +200,80 @@ pub fn assert_invalid<T: std::fmt::Debug>(r: Result<T>, name: &str) -> String {
         }
         other => panic!("expected InvalidArgument naming `{name}`, got {other:?}"),
     }
+}
+
+/// The rays of a camera at (`x`, `y`) facing `yaw` on `map`, cast on its cells.
+pub fn cast_fan(map: &Floorplan, x: f64, y: f64, yaw: f64) -> Vec<f32> {
+    let fan = LocalizerConfig::default().rays;
+    (0..fan.count)
+        .map(|k| {
+            let a = yaw - fan.angle(k);
+            let mut d = 0.0;
+            while d < 10.0 {
+                match map.world_to_cell(x + d * a.cos(), y + d * a.sin()) {
+                    Some((r, c)) if map.cell(r, c) == Cell::Free => d += 0.01,
+                    _ => break,
+                }
+            }
+            d as f32
+        })
+        .collect()
+}
+
+/// A 160 × 120 m floor (too large for one dense belief at 0.1 m): rooms of
+/// irregular sizes off a corridor along y = 60 m, each with a door.
+pub fn large_floor() -> Floorplan {
+    let (w, h, res) = (1600usize, 1200usize, 0.1);
+    let mut cells = vec![Cell::Free; w * h];
+    let mut wall = |c0: usize, r0: usize, c1: usize, r1: usize| {
+        for r in r0..r1 {
+            for c in c0..c1 {
+                cells[r * w + c] = Cell::Occupied;
+            }
+        }
+    };
+    // The outline.
+    wall(0, 0, w, 2);
+    wall(0, h - 2, w, h);
+    wall(0, 0, 2, h);
+    wall(w - 2, 0, w, h);
+    // The corridor's walls (rows 580 and 620, 4 m apart), doors cut below.
+    wall(0, 578, w, 582);
+    wall(0, 618, w, 622);
+    // Room walls across, at irregular spacing, and doors into the corridor.
+    let mut x = 2usize;
+    let mut k = 0usize;
+    while x < w - 60 {
+        let width = 50 + (k * 37) % 70; // 5–12 m rooms
+        x += width;
+        if x >= w - 2 {
+            break;
+        }
+        wall(x, 2, x + 3, 578);
+        wall(x + 20, 622, x + 23, h - 2);
+        k += 1;
+    }
+    let mut cells_out = cells;
+    // Doors: 1 m gaps in the corridor walls, one per room, at irregular places.
+    let mut x = 2usize;
+    let mut k = 0usize;
+    while x < w - 60 {
+        let width = 50 + (k * 37) % 70;
+        let d = x + 10 + (k * 13) % (width - 20);
+        for r in 578..582 {
+            for c in d..d + 10 {
+                cells_out[r * w + c] = Cell::Free;
+            }
+        }
+        for r in 618..622 {
+            for c in d + 25..d + 35 {
+                if c < w - 2 {
+                    cells_out[r * w + c] = Cell::Free;
+                }
+            }
+        }
+        x += width;
+        k += 1;
+    }
+    Floorplan::from_cells("large", w, h, res, Pose2::new(0.0, 0.0, 0.0), cells_out).unwrap()
 }

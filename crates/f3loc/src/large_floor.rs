@@ -1,49 +1,68 @@
 //! Floors too large for one dense belief (airports, malls: 100 000 m²):
-//! coarse to fine.
+//! coarse to fine, inside [`Localizer`].
 //!
 //! A dense 0.1 m belief and DESDF over a 316 × 316 m floor would need about
-//! 2.5 GB. [`LargeFloorLocalizer`] keeps instead
+//! 2.5 GB. When a floorplan is large ([`is_large`]: above about 11 500 m² at
+//! 0.1 m) and [`LocalizerConfig::large_floor`] is set (the default),
+//! [`Localizer::new`] keeps instead
 //!
-//! - a **coarse** [`Localizer`] over the whole floor on a grid of
+//! - a **coarse** belief over the whole floor on a grid of
 //!   [`LargeFloorPolicy::coarse_cell_m`] (0.5 m: 25 times fewer cells), which
 //!   runs the observation model on every keyframe and localizes globally;
-//! - once the coarse estimate tracks, a **fine** window: a scans-only
-//!   [`Localizer`] at the configured cell size (0.1 m) on a
+//! - once the coarse estimate settles (it tracks, or one mode holds 90 % of
+//!   the belief within 1 m), or from a pose the app
+//!   gives ([`Localizer::set_initial_pose`]), a **fine window**: a scans-only
+//!   localizer at the configured cell size (0.1 m) on a
 //!   [`LargeFloorPolicy::window_m`] square of the floorplan
-//!   ([`Floorplan::crop`]) around the estimate, started there with the coarse
-//!   accuracy, fed the same keyframe rays and every frame's motion. Its DESDF
-//!   is built for the window (or loaded from `desdf_cache_dir`: window
-//!   centres sit on a grid, so a revisited place loads its file); the window
-//!   moves (a new one, started at the fine estimate) when the estimate is
-//!   farther from the window's centre than half the side less the rays'
-//!   reach (10 m for 40 m), so no ray it uses leaves the window, and is
-//!   dropped when it loses track (the coarse belief, still updated, takes
-//!   over again).
+//!   ([`Floorplan::crop`], same world frame) around the estimate, started
+//!   there with the coarse accuracy, fed the same keyframe rays and every
+//!   frame's motion. Window centres sit on a grid of `window_m / 2 −` the
+//!   rays' reach (10 m for 40 m); the window moves (a new one, started at
+//!   the fine estimate) when the estimate is farther than that from its
+//!   centre, so no ray it uses leaves the window; it is dropped when it
+//!   loses track (the coarse belief, still updated, takes over again), and
+//!   replaced by one at the coarse estimate when it does not track while
+//!   the coarse estimate has settled more than 2 m away.
+//!   Each window's DESDF is built in a background thread as soon as the
+//!   estimate is past half-way to the next centre (so a move normally finds
+//!   it ready instead of stalling that frame 0.1–0.3 s), and cached in
+//!   [`LocalizerConfig::desdf_cache_dir`] when given.
 //!
 //! The estimate is the fine window's while it tracks, the coarse one's
-//! otherwise. Everything is in the floorplan's world frame.
+//! otherwise ([`Localizer::large_floor`] says which). Everything is in the
+//! floorplan's world frame; every binding (C, Kotlin, Swift, JNI) and
+//! [`crate::VenueLocalizer`]'s levels get this through [`Localizer`].
 
-use std::path::Path;
 use std::sync::{Arc, Mutex};
+use std::thread::JoinHandle;
 
+use crate::desdf::Desdf;
 use crate::error::{Error, Result};
 use crate::floorplan::{Floorplan, MemoryBudget};
 use crate::geometry::{Motion2, Pose2};
-use crate::localizer::{
-    CameraFrame, Localizer, LocalizerConfig, Location, TrackingState, VioDelta,
-};
-use crate::observation::KeyframeColumns;
+use crate::localizer::{Localizer, LocalizerConfig, Location, TrackingState};
 
-/// How a large floor is split.
+/// How a large floor is split ([`LocalizerConfig::large_floor`]).
 #[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
 #[serde(default)]
 pub struct LargeFloorPolicy {
-    /// The coarse grid's cell, metres (default 0.5).
+    /// The coarse grid's cell, metres (default 0.5; between the fine cell
+    /// and 2 m).
     pub coarse_cell_m: f64,
-    /// The side of the fine window, metres (default 40). The estimate may
-    /// roam up to `window_m / 2 −` the rays' reach (10 m) from the window's
-    /// centre before the window moves, so no ray it uses leaves the window.
+    /// The side of the fine window, metres (default 40; at least twice the
+    /// rays' reach and 4 m). The estimate may roam up to `window_m / 2 −`
+    /// the rays' reach from the window's centre before the window moves, so
+    /// no ray it uses leaves the window.
     pub window_m: f64,
+    /// A floor whose dense belief and DESDF would need more than this many
+    /// megabytes goes coarse to fine (default 268: a quarter of the default
+    /// 1 GiB budget, about 11 500 m² at 0.1 m and 36 orientations). Lower it
+    /// for a device with less memory to spare.
+    pub dense_max_mb: f64,
+    /// The coarse belief's likelihood temperature: its λ is the configured
+    /// one times this (default 1; above 1 flatter, for the larger mismatch
+    /// between a coarse cell's centre and the camera).
+    pub coarse_lambda_scale: f64,
 }
 
 impl Default for LargeFloorPolicy {
@@ -51,301 +70,435 @@ impl Default for LargeFloorPolicy {
         LargeFloorPolicy {
             coarse_cell_m: 0.5,
             window_m: 40.0,
+            dense_max_mb: MemoryBudget::default().max_bytes as f64 / 4.0 / 1e6,
+            coarse_lambda_scale: 1.0,
         }
     }
 }
 
 impl LargeFloorPolicy {
     /// The memory budget to load a floorplan localized this way with
-    /// (`Floorplan::from_yaml`): the default one, with the coarse cell.
+    /// (`Floorplan::from_yaml`, `Venue::load`, `Venue::from_imdf`): the
+    /// default one, with the coarse cell.
     pub fn budget(&self) -> MemoryBudget {
         MemoryBudget {
             desdf_cell_m: self.coarse_cell_m,
             ..MemoryBudget::default()
         }
     }
+
+    /// Refuses a policy out of range for a fine cell of `fine_cell_m` and
+    /// rays reaching `reach_m` (metres), naming the field.
+    pub(crate) fn check(&self, fine_cell_m: f64, reach_m: f64) -> Result<()> {
+        if !(self.coarse_cell_m >= fine_cell_m && self.coarse_cell_m <= 2.0) {
+            return Err(Error::invalid(
+                "large_floor.coarse_cell_m",
+                format!(
+                    "{} m: between the fine cell ({fine_cell_m} m) and 2 m",
+                    self.coarse_cell_m
+                ),
+            ));
+        }
+        if !(self.window_m.is_finite() && self.window_m >= 2.0 * reach_m + 4.0) {
+            return Err(Error::invalid(
+                "large_floor.window_m",
+                format!(
+                    "{} m: at least twice the rays' reach ({reach_m} m) and 4 m",
+                    self.window_m
+                ),
+            ));
+        }
+        if !(self.dense_max_mb >= 0.0) {
+            return Err(Error::invalid(
+                "large_floor.dense_max_mb",
+                format!("{} MB must be at least 0", self.dense_max_mb),
+            ));
+        }
+        if !(self.coarse_lambda_scale.is_finite() && self.coarse_lambda_scale > 0.0) {
+            return Err(Error::invalid(
+                "large_floor.coarse_lambda_scale",
+                format!("{} must be positive", self.coarse_lambda_scale),
+            ));
+        }
+        Ok(())
+    }
 }
 
-/// Whether `map` at `config`'s cell size would need more than a quarter of
-/// the default memory budget densely (what [`LargeFloorLocalizer`] is for):
-/// above about 11 500 m² at 0.1 m. Smaller floors stay dense: on a 10 000 m²
-/// floor the dense belief localized 6 of 6 simulated walks with the shipped
-/// model, the coarse-to-fine one 2 of 6 (docs/venues.md).
+/// Whether `config` localizes `map` coarse to fine: it has a
+/// [`LocalizerConfig::large_floor`] policy and a dense belief and DESDF at
+/// its cell size would need more than the policy's `dense_max_mb` (by
+/// default above about 11 500 m² at 0.1 m). Smaller floors stay dense: on a
+/// 10 000 m² floor the dense belief localized 4 of 6 simulated walks with
+/// the shipped model (RMSE 0.08 m), coarse to fine 3 of 6 (docs/venues.md).
 pub fn is_large(map: &Floorplan, config: &LocalizerConfig) -> bool {
+    let Some(policy) = &config.large_floor else {
+        return false;
+    };
     let cell = config.desdf.cell_size_m.max(map.resolution());
     let cells = map.width_m() * map.height_m() / (cell * cell);
     let bytes = cells * (config.desdf.orientations as f64 * 6.0 + 16.0);
-    bytes > MemoryBudget::default().max_bytes as f64 / 4.0
+    bytes > policy.dense_max_mb * 1e6
 }
 
+/// Where a large floor's localizer stands ([`Localizer::large_floor`]).
+#[derive(Debug, Clone, Copy, Default, PartialEq, serde::Serialize)]
+pub struct LargeFloorStatus {
+    /// True when the last estimate was the fine window's (0.1 m), false when
+    /// it was the coarse belief's.
+    pub fine: bool,
+    /// The open fine window's centre, world metres (`None`: none open).
+    pub window_centre: Option<(f64, f64)>,
+    /// Fine windows opened so far.
+    pub windows: u64,
+    /// Of those, the ones whose DESDF was ready from the background build.
+    pub windows_ahead: u64,
+}
+
+/// An open fine window.
 struct Fine {
     localizer: Localizer,
-    /// The window's centre, world metres.
     centre: (f64, f64),
 }
 
-struct State {
-    fine: Option<Fine>,
-    last_gravity: Option<[f64; 3]>,
-    seen: KeyframeColumns,
-    /// Windows made so far (for the figures).
-    windows: u64,
+/// A window's DESDF being built in the background.
+struct Ahead {
+    centre: (f64, f64),
+    job: JoinHandle<Result<(Floorplan, Desdf)>>,
 }
 
-/// A localizer for a floor too large for one dense belief (see the module
-/// documentation). Thread-safe as [`Localizer`] is.
-pub struct LargeFloorLocalizer {
-    coarse: Localizer,
+struct State {
+    fine: Option<Box<Fine>>,
+    /// A pose to open the next window at (set_initial_pose), with its σs.
+    start: Option<(Pose2, f64, f64)>,
+    ahead: Option<Ahead>,
+    status: LargeFloorStatus,
+}
+
+/// The fine stage of a coarse localizer on a large floor.
+pub(crate) struct Windows {
     map: Arc<Floorplan>,
-    fine_config: LocalizerConfig,
+    /// The fine windows' configuration: scans only, dense.
+    config: LocalizerConfig,
     policy: LargeFloorPolicy,
     state: Mutex<State>,
 }
 
-/// Which stage gave an estimate.
-#[derive(Debug, Clone, PartialEq, serde::Serialize)]
-pub struct LargeFloorLocation {
-    /// The estimate (the fine window's while it tracks, else the coarse one).
-    #[serde(flatten)]
-    pub location: Location,
-    /// True when it is the fine window's.
-    pub fine: bool,
-    /// Fine windows made so far.
-    pub windows: u64,
+impl Drop for Windows {
+    /// Waits for a background build still running: nothing of a localizer
+    /// runs, nor writes into its cache directory, after it is dropped.
+    fn drop(&mut self) {
+        if let Some(a) = lock(&self.state).ahead.take() {
+            let _ = a.job.join();
+        }
+    }
 }
 
-impl LargeFloorLocalizer {
-    /// A coarse-to-fine localizer for `map` with `config` (its DESDF cell
-    /// size is the fine one; `desdf_cache_dir` caches the coarse DESDF and
-    /// every window's).
-    pub fn new(
-        map: Arc<Floorplan>,
-        config: LocalizerConfig,
+fn lock(m: &Mutex<State>) -> std::sync::MutexGuard<'_, State> {
+    m.lock().unwrap_or_else(|e| e.into_inner())
+}
+
+impl Windows {
+    /// The coarse localizer's configuration and the fine stage for a large
+    /// floor localized with `config` by `policy`.
+    pub(crate) fn split(
+        map: &Arc<Floorplan>,
+        config: &LocalizerConfig,
         policy: LargeFloorPolicy,
-    ) -> Result<LargeFloorLocalizer> {
+    ) -> Result<(LocalizerConfig, Windows)> {
         let fine_cell = config.desdf.cell_size_m.max(map.resolution());
-        if !(policy.coarse_cell_m >= fine_cell && policy.coarse_cell_m <= 2.0) {
-            return Err(Error::invalid(
-                "coarse_cell_m",
-                format!(
-                    "{} m: between the fine cell ({fine_cell} m) and 2 m",
-                    policy.coarse_cell_m
-                ),
-            ));
-        }
-        let range = config.desdf.max_range_m;
-        if !(policy.window_m.is_finite() && policy.window_m >= 2.0 * range + 4.0) {
-            return Err(Error::invalid(
-                "window_m",
-                format!(
-                    "{} m: at least twice the rays' reach ({range} m) and 4 m",
-                    policy.window_m
-                ),
-            ));
-        }
-        let mut coarse_config = config.clone();
-        coarse_config.desdf.cell_size_m = policy.coarse_cell_m;
-        if config.desdf_cache.is_some() {
-            return Err(Error::invalid(
-                "desdf_cache",
-                "a large floor caches several DESDFs: give desdf_cache_dir",
-            ));
-        }
-        let coarse = Localizer::new(map.clone(), coarse_config)?;
-        let mut fine_config = config;
-        fine_config.scans_only = true;
-        fine_config.desdf_progress = None;
-        Ok(LargeFloorLocalizer {
+        policy.check(fine_cell, config.desdf.max_range_m)?;
+        let mut coarse = config.clone();
+        coarse.desdf.cell_size_m = policy.coarse_cell_m;
+        coarse.filter.lambda *= policy.coarse_lambda_scale;
+        coarse.large_floor = None;
+        let mut fine = config.clone();
+        fine.scans_only = true;
+        fine.large_floor = None;
+        fine.desdf_progress = None;
+        // A single cache file is the coarse DESDF's; windows are cached only
+        // in a directory.
+        fine.desdf_cache = None;
+        Ok((
             coarse,
-            map,
-            fine_config,
-            policy,
-            state: Mutex::new(State {
-                fine: None,
-                last_gravity: None,
-                seen: KeyframeColumns::default(),
-                windows: 0,
-            }),
-        })
+            Windows {
+                map: map.clone(),
+                config: fine,
+                policy,
+                state: Mutex::new(State {
+                    fine: None,
+                    start: None,
+                    ahead: None,
+                    status: LargeFloorStatus::default(),
+                }),
+            },
+        ))
     }
 
-    /// Loads the floorplan at `map_yaml` with the coarse cell's budget and
-    /// makes the localizer.
-    pub fn from_map_file(
-        map_yaml: impl AsRef<Path>,
-        config: LocalizerConfig,
-        policy: LargeFloorPolicy,
-    ) -> Result<LargeFloorLocalizer> {
-        let map = Floorplan::from_yaml(map_yaml, &policy.budget())?;
-        LargeFloorLocalizer::new(Arc::new(map), config, policy)
+    pub(crate) fn status(&self) -> LargeFloorStatus {
+        lock(&self.state).status
     }
 
-    /// The coarse localizer (its posterior, its last observation).
-    pub fn coarse(&self) -> &Localizer {
-        &self.coarse
+    /// Drops the window (a reset, a relocalization).
+    pub(crate) fn clear(&self) {
+        let mut s = lock(&self.state);
+        s.fine = None;
+        s.start = None;
+        s.status.fine = false;
+        s.status.window_centre = None;
     }
 
-    /// The floorplan.
-    pub fn floorplan(&self) -> Arc<Floorplan> {
-        self.map.clone()
+    /// The next keyframe opens a window at `pose` with these σs.
+    pub(crate) fn start_at(&self, pose: &Pose2, sigma_m: f64, sigma_rad: f64) {
+        self.clear();
+        lock(&self.state).start = Some((*pose, sigma_m, sigma_rad));
     }
 
-    /// Processes a camera frame with the tracker's 6-DoF motion since the
-    /// previous frame (as [`Localizer::push_frame`]).
-    pub fn push_frame(
+    /// A position fix: into the open window when it falls in it, else the
+    /// window is dropped (the coarse belief, fixed too, opens the next).
+    pub(crate) fn fix(&self, x: f64, y: f64, accuracy_m: f64) {
+        let mut s = lock(&self.state);
+        let q = self.roam_m();
+        let inside = s
+            .fine
+            .as_ref()
+            .is_some_and(|f| (x - f.centre.0).abs() <= q && (y - f.centre.1).abs() <= q);
+        let fixed = inside
+            && s.fine
+                .as_ref()
+                .is_some_and(|f| f.localizer.apply_fix(x, y, accuracy_m).is_ok());
+        if !fixed {
+            s.fine = None;
+            s.status.window_centre = None;
+        }
+    }
+
+    /// The answer for a frame after the coarse step gave `coarse`: the fine
+    /// window moved by `planar` and, on an observed keyframe, updated by its
+    /// `rays`; a window opened where the coarse estimate tracks, moved when
+    /// the estimate nears its edge, dropped when it loses track. Never
+    /// fails: a window that cannot be made or updated is logged and dropped,
+    /// and the coarse estimate stands.
+    pub(crate) fn follow(
         &self,
-        frame: &CameraFrame,
-        vio_delta: &VioDelta,
-    ) -> Result<LargeFloorLocation> {
-        let mut s = self.state.lock().unwrap_or_else(|e| e.into_inner());
-        let loc = self.coarse.push_frame(frame, vio_delta)?;
-        let planar = s
-            .last_gravity
-            .and_then(|g| vio_delta.planar(g))
-            .unwrap_or_default();
-        s.last_gravity = Some(frame.gravity);
-        let observed =
-            loc.keyframe && self.coarse.last_observation(&mut s.seen) && s.seen.frame == loc.frame;
-        // The rays lent out of the scratch buffer (and put back: no
-        // allocation per keyframe).
-        let rays = std::mem::take(&mut s.seen.rays_m);
-        let l = self.follow(&mut s, loc, planar, observed.then_some(rays.as_slice()));
-        s.seen.rays_m = rays;
-        l
-    }
-
-    /// Processes a scan (as [`Localizer::push_rays`]).
-    pub fn push_rays(
-        &self,
-        timestamp_s: f64,
-        rays: &[f32],
-        motion: &Motion2,
-    ) -> Result<LargeFloorLocation> {
-        let mut s = self.state.lock().unwrap_or_else(|e| e.into_inner());
-        let loc = self.coarse.push_rays(timestamp_s, rays, motion)?;
-        let rays = loc.keyframe.then_some(rays);
-        self.follow(&mut s, loc, *motion, rays)
-    }
-
-    /// The fine window after the coarse step: moved by `planar`, updated by
-    /// `rays` on a keyframe; made where the coarse estimate tracks, moved
-    /// when the estimate nears its edge, dropped when it loses track.
-    fn follow(
-        &self,
-        s: &mut State,
         coarse: Location,
-        planar: Motion2,
+        planar: &Motion2,
         rays: Option<&[f32]>,
-    ) -> Result<LargeFloorLocation> {
+    ) -> Location {
+        let mut s = lock(&self.state);
         let t = coarse.timestamp_s;
         let mut fine_loc = None;
         if let Some(f) = &s.fine {
-            fine_loc = match rays {
-                Some(r) => Some(f.localizer.push_rays(t, r, &planar)?),
-                None => f.localizer.push_motion(&planar)?,
+            let stepped = match rays {
+                Some(r) => f.localizer.push_rays(t, r, planar).map(Some),
+                None => f.localizer.push_motion(planar),
             };
-        }
-        if let Some(l) = &fine_loc {
-            if matches!(l.state, TrackingState::Lost) {
-                log::info!("the fine window lost track: back to the coarse belief");
-                s.fine = None;
-                fine_loc = None;
+            match stepped {
+                Ok(l) => fine_loc = l,
+                Err(e) => {
+                    log::warn!("the fine window refused a step ({e}): back to the coarse belief");
+                    s.fine = None;
+                }
             }
         }
-        // A window where the coarse estimate tracks and none is open yet,
-        // or a new one when the estimate has moved off the window's middle.
-        let start = match (&s.fine, &fine_loc) {
-            (None, _) if rays.is_some() && matches!(coarse.state, TrackingState::Tracking) => {
-                Some((
-                    coarse.pose,
-                    coarse.horizontal_accuracy_m,
-                    coarse.heading_accuracy_rad,
-                ))
+        if fine_loc
+            .as_ref()
+            .is_some_and(|l| matches!(l.state, TrackingState::Lost))
+        {
+            log::info!("the fine window lost track: back to the coarse belief");
+            s.fine = None;
+            fine_loc = None;
+        }
+        // A window where the app put the camera or where the coarse estimate
+        // has settled, when none is open; one there too when the open window
+        // does not track and the settled coarse estimate is elsewhere; a new
+        // one when the fine estimate has moved off the window's middle.
+        let q = self.roam_m();
+        // A settled coarse estimate is good to about a coarse cell.
+        let at_coarse = (
+            coarse.pose,
+            self.policy.coarse_cell_m,
+            coarse.heading_accuracy_rad.max(0.2),
+        );
+        let start = match (&s.fine, &fine_loc, rays) {
+            (None, _, Some(_)) => s
+                .start
+                .take()
+                .or_else(|| self.settled(&coarse).then_some(at_coarse)),
+            (Some(_), Some(l), Some(_))
+                if l.keyframe
+                    && !matches!(l.state, TrackingState::Tracking)
+                    && self.settled(&coarse)
+                    && (l.pose.x - coarse.pose.x).hypot(l.pose.y - coarse.pose.y)
+                        > (4.0 * self.policy.coarse_cell_m).max(2.0) =>
+            {
+                Some(at_coarse)
             }
-            (Some(f), Some(l)) if l.keyframe => {
-                let q = self.roam_m();
-                ((l.pose.x - f.centre.0).abs() > q || (l.pose.y - f.centre.1).abs() > q)
-                    .then_some((l.pose, l.horizontal_accuracy_m, l.heading_accuracy_rad))
-            }
+            (Some(f), Some(l), Some(_)) if l.keyframe => ((l.pose.x - f.centre.0).abs() > q
+                || (l.pose.y - f.centre.1).abs() > q)
+                .then_some((l.pose, l.horizontal_accuracy_m, l.heading_accuracy_rad)),
             _ => None,
         };
         if let (Some((pose, acc, head)), Some(r)) = (start, rays) {
-            match self.window_at(&pose, acc, head, t, r) {
+            match self.open(&mut s, &pose, acc, head, t, r) {
                 Ok((f, l)) => {
-                    s.fine = Some(f);
-                    s.windows += 1;
+                    s.status.window_centre = Some(f.centre);
+                    s.fine = Some(Box::new(f));
                     fine_loc = Some(l);
                 }
-                Err(e) => log::warn!("no fine window at ({:.1}, {:.1}): {e}", pose.x, pose.y),
-            }
-        }
-        let windows = s.windows;
-        Ok(match fine_loc {
-            Some(mut l) if matches!(l.state, TrackingState::Tracking) => {
-                l.frame = coarse.frame;
-                l.times = coarse.times;
-                LargeFloorLocation {
-                    location: l,
-                    fine: true,
-                    windows,
+                Err(e) => {
+                    log::warn!("no fine window at ({:.1}, {:.1}): {e}", pose.x, pose.y);
+                    s.fine = None;
+                    fine_loc = None;
                 }
             }
-            _ => LargeFloorLocation {
-                location: coarse,
-                fine: false,
-                windows,
-            },
-        })
+        }
+        if s.fine.is_none() {
+            s.status.window_centre = None;
+        }
+        // Past half-way to the next centre: build that window's DESDF now.
+        if let (Some(f), Some(l)) = (&s.fine, &fine_loc) {
+            let next = self.centre_for(&l.pose);
+            let centre = f.centre;
+            if next != centre && s.ahead.as_ref().is_none_or(|a| a.centre != next) {
+                s.ahead = Some(self.build_ahead(next));
+            }
+        }
+        match fine_loc {
+            Some(mut l) if matches!(l.state, TrackingState::Tracking) => {
+                s.status.fine = true;
+                l.frame = coarse.frame;
+                l.timestamp_s = coarse.timestamp_s;
+                l.keyframe = coarse.keyframe;
+                l.fused = coarse.fused;
+                // The level's evidence is the whole floor's (the window's is
+                // conditional on being in it).
+                l.evidence = coarse.evidence;
+                let mut times = coarse.times;
+                times.likelihood_ms += l.times.likelihood_ms;
+                times.transition_ms += l.times.transition_ms;
+                times.estimate_ms += l.times.estimate_ms;
+                l.times = times;
+                l
+            }
+            _ => {
+                s.status.fine = false;
+                coarse
+            }
+        }
+    }
+
+    /// Whether the coarse estimate is good enough to open a fine window at:
+    /// it tracks, or its first mode holds at least 90 % of the belief (and
+    /// the states' `tracking_mass`) within the estimate's local radius (1 m).
+    /// On a large floor the whole belief's spread, which tracking asks to be
+    /// under 0.5 m, stays metres wide long after the mode is right: a
+    /// percent of the mass left across 300 m is enough.
+    fn settled(&self, coarse: &Location) -> bool {
+        match coarse.state {
+            TrackingState::Tracking => true,
+            TrackingState::Localizing { .. } => coarse
+                .modes
+                .first()
+                .is_some_and(|m| m.probability >= self.config.states.tracking_mass.max(0.9)),
+            _ => false,
+        }
     }
 
     /// How far the estimate may roam from the window's centre, metres (also
     /// the grid the centres snap to).
     fn roam_m(&self) -> f64 {
-        self.policy.window_m / 2.0 - self.fine_config.desdf.max_range_m
+        self.policy.window_m / 2.0 - self.config.desdf.max_range_m
     }
 
-    /// A fine window around `pose` (its centre snapped to a grid of
-    /// [`Self::roam_m`]), started at `pose` with `acc_m` / `head_rad` (at least
-    /// 0.5 m and 0.2 rad) and updated by this keyframe's `rays`.
-    fn window_at(
+    /// The centre of the window for an estimate at `pose`: on the grid of
+    /// [`Self::roam_m`].
+    fn centre_for(&self, pose: &Pose2) -> (f64, f64) {
+        let g = self.roam_m();
+        ((pose.x / g).round() * g, (pose.y / g).round() * g)
+    }
+
+    /// The floorplan of the window centred at `c`.
+    fn crop(map: &Floorplan, side_m: f64, c: (f64, f64)) -> Result<Floorplan> {
+        let res = map.resolution();
+        let half = (side_m / 2.0 / res).round() as i64;
+        let (lx, ly) = map.world_to_local(c.0, c.1);
+        let col = (lx / res).floor() as i64;
+        let row = map.height() as i64 - 1 - (ly / res).floor() as i64;
+        let clamp = |v: i64, n: usize| v.clamp(0, n as i64) as usize;
+        let (r0, c0) = (
+            clamp(row - half, map.height()),
+            clamp(col - half, map.width()),
+        );
+        let (r1, c1) = (
+            clamp(row + half, map.height()),
+            clamp(col + half, map.width()),
+        );
+        map.crop(r0, c0, r1.saturating_sub(r0), c1.saturating_sub(c0))
+            .ok_or_else(|| Error::invalid("pose", "outside the floorplan"))
+    }
+
+    /// Builds (or loads from the cache directory) the DESDF of the window
+    /// centred at `centre` on another thread.
+    fn build_ahead(&self, centre: (f64, f64)) -> Ahead {
+        let map = self.map.clone();
+        let config = self.config.clone();
+        let side = self.policy.window_m;
+        let job = std::thread::spawn(move || {
+            let crop = Windows::crop(&map, side, centre)?;
+            let desdf = crate::localizer::build_desdf(&crop, &config)?;
+            Ok((crop, desdf))
+        });
+        Ahead { centre, job }
+    }
+
+    /// Opens the window for `pose` (its DESDF from the background build when
+    /// that was for this centre, else built now), started at `pose` with
+    /// `acc_m` / `head_rad` (at least a fine cell and 0.02 rad: a window that
+    /// moves starts as sure as the one it replaces) and updated by this
+    /// keyframe's `rays`.
+    fn open(
         &self,
+        s: &mut State,
         pose: &Pose2,
         acc_m: f64,
         head_rad: f64,
         t: f64,
         rays: &[f32],
     ) -> Result<(Fine, Location)> {
-        let m = &self.map;
-        let side = self.policy.window_m;
-        let g = self.roam_m();
-        let snap = |v: f64| (v / g).round() * g;
-        let (cx, cy) = (snap(pose.x), snap(pose.y));
-        // The window's cells: its centre's cell ± half the side.
-        let res = m.resolution();
-        let half = (side / 2.0 / res).round() as i64;
-        let (lx, ly) = m.world_to_local(cx, cy);
-        let col = (lx / res).floor() as i64;
-        let row = m.height() as i64 - 1 - (ly / res).floor() as i64;
-        let clamp = |v: i64, n: usize| v.clamp(0, n as i64) as usize;
-        let (r0, c0) = (clamp(row - half, m.height()), clamp(col - half, m.width()));
-        let (r1, c1) = (clamp(row + half, m.height()), clamp(col + half, m.width()));
-        let crop = m
-            .crop(r0, c0, r1.saturating_sub(r0), c1.saturating_sub(c0))
-            .ok_or_else(|| Error::invalid("pose", "outside the floorplan"))?;
-        let localizer = Localizer::new(Arc::new(crop), self.fine_config.clone())?;
-        localizer.set_initial_pose(pose, acc_m.max(0.5), head_rad.max(0.2))?;
+        let centre = self.centre_for(pose);
+        let ahead = match s.ahead.take() {
+            Some(a) if a.centre == centre => Some(a.job),
+            // A build for another centre finishes on its own and is dropped
+            // (it is in the cache directory, when there is one).
+            _ => None,
+        };
+        let (localizer, was_ahead) = match ahead.map(|j| j.join()) {
+            Some(Ok(Ok((crop, desdf)))) => (
+                Localizer::with_desdf(Arc::new(crop), Arc::new(desdf), self.config.clone())?,
+                true,
+            ),
+            other => {
+                if let Some(Ok(Err(e))) = other {
+                    log::warn!("the window's background build failed ({e}): building it now");
+                }
+                let crop = Windows::crop(&self.map, self.policy.window_m, centre)?;
+                (Localizer::new(Arc::new(crop), self.config.clone())?, false)
+            }
+        };
+        localizer.set_initial_pose(
+            pose,
+            acc_m.max(self.config.desdf.cell_size_m),
+            head_rad.max(0.02),
+        )?;
         let l = localizer.push_rays(t, rays, &Motion2::default())?;
+        s.status.windows += 1;
+        s.status.windows_ahead += u64::from(was_ahead);
         log::info!(
-            "fine window at ({cx:.0}, {cy:.0}) m, {} x {} cells",
-            c1 - c0,
-            r1 - r0
+            "fine window at ({:.0}, {:.0}) m{}",
+            centre.0,
+            centre.1,
+            if was_ahead { ", built ahead" } else { "" }
         );
-        Ok((
-            Fine {
-                localizer,
-                centre: (cx, cy),
-            },
-            l,
-        ))
+        Ok((Fine { localizer, centre }, l))
     }
 }

@@ -61,7 +61,7 @@ pub use f3loc_core::{
     ImdfOptions, LatLon, Level, MassMask, MemoryBudget, Motion2, MotionNoise, Pose2, Progress,
     Result, TransitionModel, Venue,
 };
-pub use large_floor::{LargeFloorLocalizer, LargeFloorLocation, LargeFloorPolicy};
+pub use large_floor::{LargeFloorPolicy, LargeFloorStatus};
 pub use localizer::{
     desdf_cache_file, CameraFrame, DesdfProgress, ImageObserver, Localizer, LocalizerConfig,
     Location, StateReason, TrackingState, VioDelta,

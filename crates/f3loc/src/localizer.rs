@@ -44,6 +44,7 @@ use crate::filter::{FilterConfig, HistogramFilter, MassMask, MotionNoise, Transi
 use crate::floorplan::{Floorplan, MemoryBudget};
 use crate::geometry::{wrap_angle, Motion2, Pose2};
 use crate::gravity::{AlignedImage, Aligner, Tilt};
+use crate::large_floor::{LargeFloorPolicy, LargeFloorStatus, Windows};
 use crate::model::{ModelBytes, MonoModel, RuntimeOptions};
 use crate::observation::{KeyframeColumns, MultiViewPolicy, Observer};
 use crate::rays::{ColumnCamera, RayFan};
@@ -163,6 +164,11 @@ pub struct LocalizerConfig {
     /// rays themselves (LiDAR, a laser scanner). `model`, `multi_view`,
     /// `fusion` and `runtime` are then unused.
     pub scans_only: bool,
+    /// Floors too large for one dense belief ([`crate::large_floor::is_large`]:
+    /// above about 11 500 m² at 0.1 m) are localized coarse to fine with this
+    /// policy ([`crate::large_floor`]); `None` (JSON `null`): always dense,
+    /// which the memory budget may refuse.
+    pub large_floor: Option<LargeFloorPolicy>,
 }
 
 impl Default for LocalizerConfig {
@@ -190,6 +196,7 @@ impl Default for LocalizerConfig {
             max_tilt_rad: 40f64.to_radians(),
             max_step_m: 3.0,
             scans_only: false,
+            large_floor: Some(LargeFloorPolicy::default()),
         }
     }
 }
@@ -352,6 +359,18 @@ pub fn default_models_dir() -> PathBuf {
 }
 
 impl LocalizerConfig {
+    /// The memory budget a floorplan to be localized with this configuration
+    /// loads with (`Floorplan::from_yaml`, `Venue::load`,
+    /// `Venue::from_imdf`): with [`LocalizerConfig::large_floor`], the
+    /// coarse grid's (a floor too large for a dense belief still loads),
+    /// else the default.
+    pub fn floorplan_budget(&self) -> MemoryBudget {
+        match &self.large_floor {
+            Some(p) => p.budget(),
+            None => MemoryBudget::default(),
+        }
+    }
+
     /// A configuration from JSON (what `f3loc default-config` prints): any
     /// subset of the fields, at any level of nesting — `{"filter":
     /// {"lambda": 6}}` changes λ alone — and every field not given keeps
@@ -937,6 +956,8 @@ pub struct Localizer {
     inner: Mutex<Inner>,
     latest: RwLock<Option<Location>>,
     desdf: Arc<Desdf>,
+    /// On a large floor, the fine windows (then `inner` is the coarse belief).
+    windows: Option<Windows>,
 }
 
 impl std::fmt::Debug for Localizer {
@@ -974,7 +995,7 @@ fn check_floorplan(map: &Floorplan) -> Result<()> {
 impl Localizer {
     /// A localizer for the floorplan at `map_yaml` (map_server YAML).
     pub fn from_map_file(map_yaml: impl AsRef<Path>, config: LocalizerConfig) -> Result<Localizer> {
-        let map = Floorplan::from_yaml(map_yaml, &MemoryBudget::default())?;
+        let map = Floorplan::from_yaml(map_yaml, &config.floorplan_budget())?;
         Localizer::new(Arc::new(map), config)
     }
 
@@ -989,29 +1010,30 @@ impl Localizer {
         doors: Option<&[u8]>,
         config: LocalizerConfig,
     ) -> Result<Localizer> {
-        let map = Floorplan::from_yaml_bytes(map_yaml, image, doors, &MemoryBudget::default())?;
+        let map = Floorplan::from_yaml_bytes(map_yaml, image, doors, &config.floorplan_budget())?;
         Localizer::new(Arc::new(map), config)
     }
 
     /// A localizer for `map`: builds (or loads from `config.desdf_cache`) the
     /// DESDF and loads the model. Refuses a floorplan under 1 m across (no
-    /// room for a camera) and one with no free cell.
+    /// room for a camera) and one with no free cell. A floor too large for
+    /// one dense belief ([`crate::large_floor::is_large`]) is localized
+    /// coarse to fine when `config.large_floor` is set (the default; see
+    /// [`crate::large_floor`]): the DESDF, the posterior and the observation
+    /// this localizer shows are then the coarse grid's.
     pub fn new(map: Arc<Floorplan>, config: LocalizerConfig) -> Result<Localizer> {
         check_floorplan(&map)?;
-        let budget = MemoryBudget::default();
-        let progress = config.desdf_progress.as_ref().map(|p| p.callback());
-        let cache = match (&config.desdf_cache, &config.desdf_cache_dir) {
-            (Some(file), _) => Some(file.clone()),
-            (None, Some(dir)) => {
-                std::fs::create_dir_all(dir).map_err(|e| Error::io(dir, e))?;
-                Some(desdf_cache_file(dir, &map))
-            }
-            (None, None) => None,
-        };
-        let desdf = match &cache {
-            Some(p) => Desdf::load_or_build(&map, &config.desdf, &budget, p, progress)?.0,
-            None => Desdf::build(&map, &config.desdf, &budget, progress)?,
-        };
+        if let Some(policy) = config
+            .large_floor
+            .filter(|_| crate::large_floor::is_large(&map, &config))
+        {
+            let (coarse, windows) = Windows::split(&map, &config, policy)?;
+            check_config(&config)?;
+            let mut l = Localizer::new(map, coarse)?;
+            l.windows = Some(windows);
+            return Ok(l);
+        }
+        let desdf = build_desdf(&map, &config)?;
         Localizer::with_desdf(map, Arc::new(desdf), config)
     }
 
@@ -1060,7 +1082,42 @@ impl Localizer {
             inner: Mutex::new(inner),
             latest: RwLock::new(None),
             desdf,
+            windows: None,
         })
+    }
+
+    /// On a floor localized coarse to fine ([`crate::large_floor`]): which
+    /// stage gave the last estimate and the windows so far; `None` on a
+    /// dense floor.
+    pub fn large_floor(&self) -> Option<LargeFloorStatus> {
+        self.windows.as_ref().map(Windows::status)
+    }
+
+    /// On a large floor, the fine window's answer for the coarse location
+    /// `loc` of a frame with planar motion `motion` (rays: the keyframe's
+    /// observed ones, from the camera's last observation when `rays` is
+    /// `None` and the frame was observed); `loc` itself on a dense floor.
+    fn refine(
+        &self,
+        inner: &Inner,
+        loc: Location,
+        motion: &Motion2,
+        rays: Option<&[f32]>,
+    ) -> Location {
+        let Some(w) = &self.windows else {
+            return loc;
+        };
+        let observed = inner
+            .camera
+            .as_ref()
+            .filter(|c| loc.keyframe && c.has_last && c.last.frame == loc.frame)
+            .map(|c| c.last.rays_m.as_slice());
+        let rays = if loc.keyframe {
+            rays.or(observed)
+        } else {
+            None
+        };
+        w.follow(loc, motion, rays)
     }
 
     /// Copies what the observation model saw on the last observed keyframe
@@ -1130,6 +1187,7 @@ impl Localizer {
             None => Motion2::new(0.0, 0.0, 0.0),
         };
         let loc = inner.frame(frame, motion)?;
+        let loc = self.refine(&inner, loc, &motion, None);
         self.publish(&loc);
         Ok(loc)
     }
@@ -1177,7 +1235,8 @@ impl Localizer {
             })?,
             _ => Motion2::new(0.0, 0.0, 0.0),
         };
-        let mut loc = inner.frame(&frame, motion)?;
+        let loc = inner.frame(&frame, motion)?;
+        let mut loc = self.refine(&inner, loc, &motion, None);
         inner.tracker = Some(*world_from_camera);
         loc.tracker_from_map = TrackerFromMap::new(
             &loc.pose,
@@ -1201,6 +1260,7 @@ impl Localizer {
             Motion2::new(0.0, 0.0, 0.0)
         };
         let loc = inner.frame(frame, m)?;
+        let loc = self.refine(&inner, loc, &m, None);
         self.publish(&loc);
         Ok(loc)
     }
@@ -1228,6 +1288,7 @@ impl Localizer {
             Motion2::new(0.0, 0.0, 0.0)
         };
         let loc = inner.scan(timestamp_s, rays, m)?;
+        let loc = self.refine(&inner, loc, &m, Some(rays));
         self.publish(&loc);
         Ok(loc)
     }
@@ -1238,7 +1299,9 @@ impl Localizer {
         let mut inner = lock(&self.inner);
         check_motion(motion, inner.config.max_step_m)?;
         inner.pending = compose(&inner.pending, motion);
-        let loc = inner.predicted(inner.last_t.unwrap_or(0.0), false, StageTimes::default());
+        let loc = inner
+            .predicted(inner.last_t.unwrap_or(0.0), false, StageTimes::default())
+            .map(|l| self.refine(&inner, l, motion, None));
         if let Some(l) = &loc {
             self.publish(l);
         }
@@ -1259,6 +1322,9 @@ impl Localizer {
             .set_gaussian(&g.world_to_grid(pose), sigma_m, sigma_rad)?;
         inner.lost = false;
         inner.misfits = 0;
+        if let Some(w) = &self.windows {
+            w.start_at(pose, sigma_m, sigma_rad);
+        }
         Ok(())
     }
 
@@ -1306,6 +1372,9 @@ impl Localizer {
             .apply_position_fix(gp.row, gp.col, accuracy_m)?;
         inner.lost = false;
         inner.misfits = 0;
+        if let Some(w) = &self.windows {
+            w.fix(x, y, accuracy_m);
+        }
         Ok(())
     }
 
@@ -1320,6 +1389,9 @@ impl Localizer {
         inner.misfits = 0;
         inner.lost = false;
         inner.tracker = None;
+        if let Some(w) = &self.windows {
+            w.clear();
+        }
     }
 
     /// Forgets everything: uniform belief, no frames seen.
@@ -1339,12 +1411,35 @@ impl Localizer {
         inner.base = None;
         inner.misfits = 0;
         inner.lost = false;
+        if let Some(w) = &self.windows {
+            w.clear();
+        }
         *self.latest.write().unwrap_or_else(|e| e.into_inner()) = None;
     }
 
     fn publish(&self, loc: &Location) {
         *self.latest.write().unwrap_or_else(|e| e.into_inner()) = Some(loc.clone());
     }
+}
+
+/// The DESDF of `map` for `config`: loaded from its cache file
+/// (`desdf_cache`, else one in `desdf_cache_dir`) when it is there and
+/// matches, else built (and written there).
+pub(crate) fn build_desdf(map: &Floorplan, config: &LocalizerConfig) -> Result<Desdf> {
+    let budget = MemoryBudget::default();
+    let progress = config.desdf_progress.as_ref().map(|p| p.callback());
+    let cache = match (&config.desdf_cache, &config.desdf_cache_dir) {
+        (Some(file), _) => Some(file.clone()),
+        (None, Some(dir)) => {
+            std::fs::create_dir_all(dir).map_err(|e| Error::io(dir, e))?;
+            Some(desdf_cache_file(dir, map))
+        }
+        (None, None) => None,
+    };
+    Ok(match &cache {
+        Some(p) => Desdf::load_or_build(map, &config.desdf, &budget, p, progress)?.0,
+        None => Desdf::build(map, &config.desdf, &budget, progress)?,
+    })
 }
 
 fn check_config(c: &LocalizerConfig) -> Result<()> {
@@ -1375,6 +1470,10 @@ fn check_config(c: &LocalizerConfig) -> Result<()> {
             "rays",
             "at least 2 rays with a positive spacing",
         ));
+    }
+    // Checked on every floor, not only on the large ones it applies to.
+    if let Some(p) = &c.large_floor {
+        p.check(c.desdf.cell_size_m, c.desdf.max_range_m)?;
     }
     Ok(())
 }

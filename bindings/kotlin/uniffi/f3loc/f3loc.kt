@@ -829,6 +829,8 @@ internal object IntegrityCheckingUniffiLib {
     ): Int
     external fun uniffi_f3loc_checksum_method_floorplanlocalizer_estimate(
     ): Int
+    external fun uniffi_f3loc_checksum_method_floorplanlocalizer_large_floor(
+    ): Int
     external fun uniffi_f3loc_checksum_method_floorplanlocalizer_push_frame(
     ): Int
     external fun uniffi_f3loc_checksum_method_floorplanlocalizer_push_frame_at(
@@ -916,6 +918,8 @@ internal object UniffiLib {
     external fun uniffi_f3loc_fn_method_floorplanlocalizer_camera_handle(`ptr`: Long,uniffi_out_err: Pointer, 
     ): Long
     external fun uniffi_f3loc_fn_method_floorplanlocalizer_estimate(`ptr`: Long,uniffi_out_err: Pointer, 
+    ): RustBuffer.ByValue
+    external fun uniffi_f3loc_fn_method_floorplanlocalizer_large_floor(`ptr`: Long,uniffi_out_err: Pointer, 
     ): RustBuffer.ByValue
     external fun uniffi_f3loc_fn_method_floorplanlocalizer_push_frame(`ptr`: Long,`timestampS`: Double,`image`: RustBuffer.ByValue,`gravityX`: Double,`gravityY`: Double,`gravityZ`: Double,`motion`: RustBuffer.ByValue,uniffi_out_err: Pointer, 
     ): RustBuffer.ByValue
@@ -1140,6 +1144,9 @@ private fun uniffiCheckApiChecksums(lib: IntegrityCheckingUniffiLib) {
         throw RuntimeException("UniFFI API checksum mismatch: try cleaning and rebuilding your project")
     }
     if ((lib.uniffi_f3loc_checksum_method_floorplanlocalizer_estimate() and 0xFFFF) != 58654) {
+        throw RuntimeException("UniFFI API checksum mismatch: try cleaning and rebuilding your project")
+    }
+    if ((lib.uniffi_f3loc_checksum_method_floorplanlocalizer_large_floor() and 0xFFFF) != 40589) {
         throw RuntimeException("UniFFI API checksum mismatch: try cleaning and rebuilding your project")
     }
     if ((lib.uniffi_f3loc_checksum_method_floorplanlocalizer_push_frame() and 0xFFFF) != 18230) {
@@ -2091,6 +2098,13 @@ public interface FloorplanLocalizerInterface {
     fun `estimate`(): LocationEstimate?
     
     /**
+     * On a floor too large for one dense belief: whether the last estimate
+     * was a fine window's, the open window and the windows so far
+     * (`coarse_to_fine` false, the rest zero, on a floor localized densely).
+     */
+    fun `largeFloor`(): LargeFloorState
+    
+    /**
      * Processes a frame: the image, IMU gravity (camera frame, x right, y down,
      * z forward; any magnitude) and the tracker's motion since the previous frame.
      */
@@ -2330,6 +2344,24 @@ open class FloorplanLocalizer: Disposable, AutoCloseable, FloorplanLocalizerInte
     callWithHandle {
     uniffiRustCall() { _status ->
     UniffiLib.uniffi_f3loc_fn_method_floorplanlocalizer_estimate(
+        it,
+        _status)
+}
+    }
+    )
+    }
+    
+
+    
+    /**
+     * On a floor too large for one dense belief: whether the last estimate
+     * was a fine window's, the open window and the windows so far
+     * (`coarse_to_fine` false, the rest zero, on a floor localized densely).
+     */override fun `largeFloor`(): LargeFloorState {
+            return FfiConverterTypeLargeFloorState.lift(
+    callWithHandle {
+    uniffiRustCall() { _status ->
+    UniffiLib.uniffi_f3loc_fn_method_floorplanlocalizer_large_floor(
         it,
         _status)
 }
@@ -4301,6 +4333,167 @@ public object FfiConverterTypeImportedVenue: FfiConverterRustBuffer<ImportedVenu
 
 
 /**
+ * How a floor too large for one dense belief is localized: a coarse belief
+ * over the whole floor and fine windows around its estimate (see
+ * `f3loc::LargeFloorPolicy` and docs/venues.md). C: `F3locLargeFloor`.
+ */
+data class LargeFloorSettings (
+    /**
+     * The coarse grid's cell, metres (default 0.5; between the fine cell
+     * and 2 m).
+     */
+    var `coarseCellM`: kotlin.Double
+    , 
+    /**
+     * The side of a fine window, metres (default 40; at least twice the
+     * rays' reach and 4 m).
+     */
+    var `windowM`: kotlin.Double
+    , 
+    /**
+     * A floor whose dense belief and DESDF would need more than this many
+     * megabytes goes coarse to fine (default 268, about 11 500 m² at
+     * 0.1 m); lower it on a device with less memory to spare.
+     */
+    var `denseMaxMb`: kotlin.Double
+    , 
+    /**
+     * The coarse belief's λ is the configured one times this (default 1;
+     * above 1 flatter).
+     */
+    var `coarseLambdaScale`: kotlin.Double
+    
+){
+    
+
+    
+
+    
+    companion object
+}
+
+/**
+ * @suppress
+ */
+public object FfiConverterTypeLargeFloorSettings: FfiConverterRustBuffer<LargeFloorSettings> {
+    override fun read(buf: ByteBuffer): LargeFloorSettings {
+        return LargeFloorSettings(
+            FfiConverterDouble.read(buf),
+            FfiConverterDouble.read(buf),
+            FfiConverterDouble.read(buf),
+            FfiConverterDouble.read(buf),
+        )
+    }
+
+    override fun allocationSize(value: LargeFloorSettings) = (
+            FfiConverterDouble.allocationSize(value.`coarseCellM`) +
+            FfiConverterDouble.allocationSize(value.`windowM`) +
+            FfiConverterDouble.allocationSize(value.`denseMaxMb`) +
+            FfiConverterDouble.allocationSize(value.`coarseLambdaScale`)
+    )
+
+    override fun write(value: LargeFloorSettings, buf: ByteBuffer) {
+            FfiConverterDouble.write(value.`coarseCellM`, buf)
+            FfiConverterDouble.write(value.`windowM`, buf)
+            FfiConverterDouble.write(value.`denseMaxMb`, buf)
+            FfiConverterDouble.write(value.`coarseLambdaScale`, buf)
+    }
+}
+
+
+
+/**
+ * Where a localizer on a large floor stands (`f3loc::LargeFloorStatus`):
+ * which stage gave the last estimate and the fine windows so far. C:
+ * `F3locLargeFloorState`.
+ */
+data class LargeFloorState (
+    /**
+     * The floor is localized coarse to fine; false: densely (the other
+     * fields are then false and zero).
+     */
+    var `coarseToFine`: kotlin.Boolean
+    , 
+    /**
+     * The last estimate was a fine window's (the configured cell, 0.1 m),
+     * not the coarse belief's.
+     */
+    var `fine`: kotlin.Boolean
+    , 
+    /**
+     * A fine window is open, centred at (`window_x`, `window_y`).
+     */
+    var `windowOpen`: kotlin.Boolean
+    , 
+    /**
+     * The open window's centre, world metres (0 when none is open).
+     */
+    var `windowX`: kotlin.Double
+    , 
+    /**
+     * See `window_x`.
+     */
+    var `windowY`: kotlin.Double
+    , 
+    /**
+     * Fine windows opened so far.
+     */
+    var `windows`: kotlin.ULong
+    , 
+    /**
+     * Of those, the ones whose DESDF was ready from the background build.
+     */
+    var `windowsAhead`: kotlin.ULong
+    
+){
+    
+
+    
+
+    
+    companion object
+}
+
+/**
+ * @suppress
+ */
+public object FfiConverterTypeLargeFloorState: FfiConverterRustBuffer<LargeFloorState> {
+    override fun read(buf: ByteBuffer): LargeFloorState {
+        return LargeFloorState(
+            FfiConverterBoolean.read(buf),
+            FfiConverterBoolean.read(buf),
+            FfiConverterBoolean.read(buf),
+            FfiConverterDouble.read(buf),
+            FfiConverterDouble.read(buf),
+            FfiConverterULong.read(buf),
+            FfiConverterULong.read(buf),
+        )
+    }
+
+    override fun allocationSize(value: LargeFloorState) = (
+            FfiConverterBoolean.allocationSize(value.`coarseToFine`) +
+            FfiConverterBoolean.allocationSize(value.`fine`) +
+            FfiConverterBoolean.allocationSize(value.`windowOpen`) +
+            FfiConverterDouble.allocationSize(value.`windowX`) +
+            FfiConverterDouble.allocationSize(value.`windowY`) +
+            FfiConverterULong.allocationSize(value.`windows`) +
+            FfiConverterULong.allocationSize(value.`windowsAhead`)
+    )
+
+    override fun write(value: LargeFloorState, buf: ByteBuffer) {
+            FfiConverterBoolean.write(value.`coarseToFine`, buf)
+            FfiConverterBoolean.write(value.`fine`, buf)
+            FfiConverterBoolean.write(value.`windowOpen`, buf)
+            FfiConverterDouble.write(value.`windowX`, buf)
+            FfiConverterDouble.write(value.`windowY`, buf)
+            FfiConverterULong.write(value.`windows`, buf)
+            FfiConverterULong.write(value.`windowsAhead`, buf)
+    }
+}
+
+
+
+/**
  * Settings of a localizer.
  */
 data class LocalizerSettings (
@@ -4387,6 +4580,13 @@ data class LocalizerSettings (
      * loads no network and needs no ONNX Runtime, and refuses camera frames.
      */
     var `scansOnly`: kotlin.Boolean
+    , 
+    /**
+     * How a floor too large for one dense belief (an airport, a mall) is
+     * localized, coarse to fine; `None`: always densely (the memory budget
+     * may then refuse a large floor).
+     */
+    var `largeFloor`: LargeFloorSettings?
     
 ): Disposable{
     
@@ -4412,7 +4612,8 @@ data class LocalizerSettings (
         this.`doorPriorClosed`,
         this.`motionNoise`,
         this.`multiView`,
-        this.`scansOnly`
+        this.`scansOnly`,
+        this.`largeFloor`
     )
     }
     
@@ -4440,6 +4641,7 @@ public object FfiConverterTypeLocalizerSettings: FfiConverterRustBuffer<Localize
             FfiConverterTypeMotionNoiseSettings.read(buf),
             FfiConverterTypeMultiViewSettings.read(buf),
             FfiConverterBoolean.read(buf),
+            FfiConverterOptionalTypeLargeFloorSettings.read(buf),
         )
     }
 
@@ -4458,7 +4660,8 @@ public object FfiConverterTypeLocalizerSettings: FfiConverterRustBuffer<Localize
             FfiConverterDouble.allocationSize(value.`doorPriorClosed`) +
             FfiConverterTypeMotionNoiseSettings.allocationSize(value.`motionNoise`) +
             FfiConverterTypeMultiViewSettings.allocationSize(value.`multiView`) +
-            FfiConverterBoolean.allocationSize(value.`scansOnly`)
+            FfiConverterBoolean.allocationSize(value.`scansOnly`) +
+            FfiConverterOptionalTypeLargeFloorSettings.allocationSize(value.`largeFloor`)
     )
 
     override fun write(value: LocalizerSettings, buf: ByteBuffer) {
@@ -4477,6 +4680,7 @@ public object FfiConverterTypeLocalizerSettings: FfiConverterRustBuffer<Localize
             FfiConverterTypeMotionNoiseSettings.write(value.`motionNoise`, buf)
             FfiConverterTypeMultiViewSettings.write(value.`multiView`, buf)
             FfiConverterBoolean.write(value.`scansOnly`, buf)
+            FfiConverterOptionalTypeLargeFloorSettings.write(value.`largeFloor`, buf)
     }
 }
 
@@ -5749,6 +5953,38 @@ public object FfiConverterOptionalTypeLogListener: FfiConverterRustBuffer<LogLis
         } else {
             buf.put(1)
             FfiConverterTypeLogListener.write(value, buf)
+        }
+    }
+}
+
+
+
+
+/**
+ * @suppress
+ */
+public object FfiConverterOptionalTypeLargeFloorSettings: FfiConverterRustBuffer<LargeFloorSettings?> {
+    override fun read(buf: ByteBuffer): LargeFloorSettings? {
+        if (buf.get().toInt() == 0) {
+            return null
+        }
+        return FfiConverterTypeLargeFloorSettings.read(buf)
+    }
+
+    override fun allocationSize(value: LargeFloorSettings?): ULong {
+        if (value == null) {
+            return 1UL
+        } else {
+            return 1UL + FfiConverterTypeLargeFloorSettings.allocationSize(value)
+        }
+    }
+
+    override fun write(value: LargeFloorSettings?, buf: ByteBuffer) {
+        if (value == null) {
+            buf.put(0)
+        } else {
+            buf.put(1)
+            FfiConverterTypeLargeFloorSettings.write(value, buf)
         }
     }
 }

@@ -26,7 +26,9 @@ fn localizer() -> (Localizer, Recording) {
     (loc, rec)
 }
 
-use f3loc_testkit::{assert_invalid, push_recorded as push, recorded_frames as frames};
+use f3loc_testkit::{
+    assert_invalid, cast_fan, large_floor, push_recorded as push, recorded_frames as frames,
+};
 
 #[test]
 fn frames_between_keyframes_are_predicted_without_an_update() {
@@ -1023,24 +1025,6 @@ fn estimates_on_an_imported_level_carry_latitude_longitude_and_level() {
     assert_invalid(plain.apply_fix_wgs84(47.0, 8.0, 1.0), "latitude/longitude");
 }
 
-/// The rays of a camera at (`x`, `y`) facing `yaw` on `map`, cast on its cells.
-fn cast_fan(map: &Floorplan, x: f64, y: f64, yaw: f64) -> Vec<f32> {
-    let fan = LocalizerConfig::default().rays;
-    (0..fan.count)
-        .map(|k| {
-            let a = yaw - fan.angle(k);
-            let mut d = 0.0;
-            while d < 10.0 {
-                match map.world_to_cell(x + d * a.cos(), y + d * a.sin()) {
-                    Some((r, c)) if map.cell(r, c) == Cell::Free => d += 0.01,
-                    _ => break,
-                }
-            }
-            d as f32
-        })
-        .collect()
-}
-
 /// Over the test venue's two levels: walking into the ground floor's
 /// stairwell while climbing a level's height moves the estimate to the first
 /// floor at the stairs, and it keeps tracking there; climbing away from any
@@ -1220,69 +1204,12 @@ fn without_a_level_hint_the_venue_localizer_finds_the_level_the_views_come_from(
     );
 }
 
-/// A 160 × 120 m floor (too large for one dense belief at 0.1 m): rooms of
-/// irregular sizes off a corridor along y = 60 m, each with a door.
-fn large_floor() -> Floorplan {
-    let (w, h, res) = (1600usize, 1200usize, 0.1);
-    let mut cells = vec![Cell::Free; w * h];
-    let mut wall = |c0: usize, r0: usize, c1: usize, r1: usize| {
-        for r in r0..r1 {
-            for c in c0..c1 {
-                cells[r * w + c] = Cell::Occupied;
-            }
-        }
-    };
-    // The outline.
-    wall(0, 0, w, 2);
-    wall(0, h - 2, w, h);
-    wall(0, 0, 2, h);
-    wall(w - 2, 0, w, h);
-    // The corridor's walls (rows 580 and 620, 4 m apart), doors cut below.
-    wall(0, 578, w, 582);
-    wall(0, 618, w, 622);
-    // Room walls across, at irregular spacing, and doors into the corridor.
-    let mut x = 2usize;
-    let mut k = 0usize;
-    while x < w - 60 {
-        let width = 50 + (k * 37) % 70; // 5–12 m rooms
-        x += width;
-        if x >= w - 2 {
-            break;
-        }
-        wall(x, 2, x + 3, 578);
-        wall(x + 20, 622, x + 23, h - 2);
-        k += 1;
-    }
-    let mut cells_out = cells;
-    // Doors: 1 m gaps in the corridor walls, one per room, at irregular places.
-    let mut x = 2usize;
-    let mut k = 0usize;
-    while x < w - 60 {
-        let width = 50 + (k * 37) % 70;
-        let d = x + 10 + (k * 13) % (width - 20);
-        for r in 578..582 {
-            for c in d..d + 10 {
-                cells_out[r * w + c] = Cell::Free;
-            }
-        }
-        for r in 618..622 {
-            for c in d + 25..d + 35 {
-                if c < w - 2 {
-                    cells_out[r * w + c] = Cell::Free;
-                }
-            }
-        }
-        x += width;
-        k += 1;
-    }
-    Floorplan::from_cells("large", w, h, res, Pose2::new(0.0, 0.0, 0.0), cells_out).unwrap()
-}
-
-/// On a floor too large for one dense belief the coarse-to-fine localizer
-/// starts a fine window where the coarse estimate tracks, keeps the
+/// On a floor too large for one dense belief `Localizer` runs coarse to
+/// fine: it starts a fine window at the pose it is given, keeps the
 /// estimate within 0.3 m along a 40 m walk down the corridor (the window
-/// moving with it) and caches every window's DESDF: a second walk builds
-/// nothing.
+/// moving with it, its DESDF built ahead in the background) and caches every
+/// window's DESDF: a second walk builds nothing. A reset drops the window;
+/// a bad policy is refused by name.
 #[test]
 fn a_large_floor_tracks_in_fine_windows_that_move_with_the_camera() {
     let map = Arc::new(large_floor());
@@ -1292,14 +1219,12 @@ fn a_large_floor_tracks_in_fine_windows_that_move_with_the_camera() {
     };
     assert!(f3loc::large_floor::is_large(&map, &cfg));
     let cache = tempfile::tempdir().unwrap();
-    let walk = |lf: &LargeFloorLocalizer| {
+    let walk = |lf: &Localizer| {
         let (mut x, y, yaw) = (20.0, 60.0, 0.0);
-        lf.coarse()
-            .set_initial_pose(&Pose2::new(x, y, yaw), 0.5, 0.1)
+        lf.set_initial_pose(&Pose2::new(x, y, yaw), 0.5, 0.1)
             .unwrap();
         let mut worst: f64 = 0.0;
         let mut fine = 0;
-        let mut last = None;
         for k in 0..160 {
             let step = if k == 0 { 0.0 } else { 0.25 };
             x += step;
@@ -1310,43 +1235,104 @@ fn a_large_floor_tracks_in_fine_windows_that_move_with_the_camera() {
                     &Motion2::new(step, 0.0, 0.0),
                 )
                 .unwrap();
-            if l.fine {
+            if lf.large_floor().unwrap().fine {
                 fine += 1;
-                worst = worst.max((l.location.pose.x - x).hypot(l.location.pose.y - y));
+                worst = worst.max((l.pose.x - x).hypot(l.pose.y - y));
+                assert_eq!(l.frame, k as u64, "the frames are the localizer's");
             }
-            last = Some(l);
         }
-        (worst, fine, last.unwrap())
+        (worst, fine, lf.large_floor().unwrap())
     };
     let config = LocalizerConfig {
         desdf_cache_dir: Some(cache.path().to_path_buf()),
-        ..cfg
+        ..cfg.clone()
     };
-    let lf =
-        LargeFloorLocalizer::new(map.clone(), config.clone(), LargeFloorPolicy::default()).unwrap();
-    let (worst, fine, last) = walk(&lf);
+    let lf = Localizer::new(map.clone(), config.clone()).unwrap();
+    // The coarse grid's DESDF is what the localizer shows.
+    assert!((lf.desdf().geometry().cell_size - 0.5).abs() < 1e-9);
+    let (worst, fine, status) = walk(&lf);
     assert!(fine > 140, "the fine window tracked {fine} of 160 scans");
     assert!(worst < 0.3, "{worst} m off in the fine window");
-    assert!(last.windows >= 3, "{} windows for 40 m", last.windows);
+    assert!(status.windows >= 3, "{} windows for 40 m", status.windows);
+    assert!(
+        status.windows_ahead >= 2,
+        "{} of {} windows built ahead",
+        status.windows_ahead,
+        status.windows
+    );
+    lf.reset();
+    assert_eq!(lf.large_floor().unwrap().window_centre, None);
+    // Dropping it waits for a build ahead still running.
+    drop(lf);
     let files = std::fs::read_dir(cache.path()).unwrap().count();
     // The coarse DESDF and one per window.
     assert!(files > 3, "{files} cached DESDFs");
     // Again: every DESDF comes from the cache.
-    let lf = LargeFloorLocalizer::new(map.clone(), config, LargeFloorPolicy::default()).unwrap();
+    let lf = Localizer::new(map.clone(), config).unwrap();
     let (worst2, _, _) = walk(&lf);
+    drop(lf);
     assert_eq!(std::fs::read_dir(cache.path()).unwrap().count(), files);
     assert!(worst2 < 0.3);
-    // A cache file instead of a directory is refused by name.
-    let one_file = LocalizerConfig {
-        desdf_cache: Some(cache.path().join("x.bin")),
-        scans_only: true,
-        ..Default::default()
+    // A policy that makes no sense is refused by name.
+    let bad = LocalizerConfig {
+        large_floor: Some(f3loc::LargeFloorPolicy {
+            window_m: 10.0,
+            ..Default::default()
+        }),
+        ..cfg
     };
     assert!(matches!(
-        LargeFloorLocalizer::new(map, one_file, LargeFloorPolicy::default()),
+        Localizer::new(map, bad),
         Err(Error::InvalidArgument {
-            name: "desdf_cache",
+            name: "large_floor.window_m",
             ..
         })
     ));
+}
+
+#[test]
+fn camera_frames_on_a_floor_taken_as_large_open_fine_windows_from_the_coarse_belief() {
+    // The recorded walk, with a policy that takes its 18 × 15 m floorplan as
+    // too large for a dense belief: the coarse belief (0.5 m) localizes it
+    // from the networks' rays, without a start pose, and the fine windows
+    // (0.1 m) take over once it has settled, and keep it.
+    let rec = Recording::open(demo()).unwrap();
+    let config = LocalizerConfig {
+        large_floor: Some(f3loc::LargeFloorPolicy {
+            dense_max_mb: 0.01,
+            window_m: 24.0,
+            ..Default::default()
+        }),
+        ..Default::default()
+    };
+    let loc = Localizer::from_map_file(rec.floorplan_path().unwrap(), config).unwrap();
+    assert!((loc.desdf().geometry().cell_size - 0.5).abs() < 1e-9);
+    let frames = frames(&rec);
+    let n = frames.len();
+    let mut first = None;
+    let (mut fine, mut worst): (usize, f64) = (0, 0.0);
+    for (k, (f, img, d)) in frames.iter().enumerate() {
+        let l = push(&loc, &rec, f, img, d).unwrap();
+        let status = loc.large_floor().unwrap();
+        if status.window_centre.is_some() {
+            first.get_or_insert(k);
+        }
+        if status.fine {
+            fine += 1;
+            worst = worst.max(l.pose.distance(&f.truth.unwrap()));
+        }
+    }
+    let status = loc.large_floor().unwrap();
+    let first = first.expect("no fine window opened");
+    assert!(
+        first < n * 3 / 4,
+        "the first window opened at frame {first} of {n}"
+    );
+    assert!(
+        fine * 10 >= (n - first) * 9,
+        "fine on {fine} of the {} frames since the first window opened ({status:?})",
+        n - first
+    );
+    assert!(status.windows >= 2, "{status:?}");
+    assert!(worst < 0.5, "the fine windows' estimate was {worst} m off");
 }
