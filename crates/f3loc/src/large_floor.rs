@@ -10,22 +10,25 @@
 //!   [`LargeFloorPolicy::coarse_cell_m`] (0.5 m: 25 times fewer cells), which
 //!   runs the observation model on every keyframe and localizes globally;
 //! - once the coarse estimate settles (it tracks, or one mode holds 90 % of
-//!   the belief within 1 m), or from a pose the app
-//!   gives ([`Localizer::set_initial_pose`]), a **fine window**: a scans-only
+//!   the belief within 1 m), or on the next observed keyframe after the app
+//!   gives a pose ([`Localizer::set_initial_pose`]; moved by the tracker's
+//!   motion until then), a **fine window**: a scans-only
 //!   localizer at the configured cell size (0.1 m) on a
 //!   [`LargeFloorPolicy::window_m`] square of the floorplan
 //!   ([`Floorplan::crop`], same world frame) around the estimate, started
 //!   there with the coarse accuracy, fed the same keyframe rays and every
 //!   frame's motion. Window centres sit on a grid of `window_m / 2 −` the
-//!   rays' reach (10 m for 40 m); the window moves (a new one, started at
+//!   rays' reach (10 m for 40 m) along the floorplan's axes; the window moves (a new one, started at
 //!   the fine estimate) when the estimate is farther than that from its
 //!   centre, so no ray it uses leaves the window; it is dropped when it
 //!   loses track (the coarse belief, still updated, takes over again), and
 //!   replaced by one at the coarse estimate when it does not track while
 //!   the coarse estimate has settled more than 2 m away.
-//!   Each window's DESDF is built in a background thread as soon as the
-//!   estimate is past half-way to the next centre (so a move normally finds
-//!   it ready instead of stalling that frame 0.1–0.3 s), and cached in
+//!   The next window's DESDF is built in a background thread (one at a
+//!   time, joined on drop) as soon as the estimate is past half-way to the
+//!   next centre, so a move normally finds it ready instead of stalling
+//!   that frame 0.1–0.3 s (a first window, or one opened elsewhere, does
+//!   stall it); every window's DESDF is cached in
 //!   [`LocalizerConfig::desdf_cache_dir`] when given.
 //!
 //! The estimate is the fine window's while it tracks, the coarse one's
@@ -253,21 +256,20 @@ impl Windows {
         lock(&self.state).start = Some((*pose, sigma_m, sigma_rad));
     }
 
-    /// A position fix: into the open window when it falls in it, else the
-    /// window is dropped (the coarse belief, fixed too, opens the next).
+    /// A position fix: into the open window when it falls within its roam
+    /// ([`Self::roam_m`] of its centre), else the window is dropped (the
+    /// coarse belief, fixed too, opens the next). A start pose still
+    /// pending is forgotten: the fix is newer.
     pub(crate) fn fix(&self, x: f64, y: f64, accuracy_m: f64) {
         let mut s = lock(&self.state);
+        s.start = None;
         let q = self.roam_m();
-        let inside = s
-            .fine
-            .as_ref()
-            .is_some_and(|f| (x - f.centre.0).abs() <= q && (y - f.centre.1).abs() <= q);
-        let fixed = inside
-            && s.fine
-                .as_ref()
-                .is_some_and(|f| f.localizer.apply_fix(x, y, accuracy_m).is_ok());
+        let fixed = s.fine.as_ref().is_some_and(|f| {
+            self.off_centre(x, y, f.centre) <= q && f.localizer.apply_fix(x, y, accuracy_m).is_ok()
+        });
         if !fixed {
             s.fine = None;
+            s.status.fine = false;
             s.status.window_centre = None;
         }
     }
@@ -286,6 +288,11 @@ impl Windows {
     ) -> Location {
         let mut s = lock(&self.state);
         let t = coarse.timestamp_s;
+        // A start pose from the app moves with the camera until a keyframe
+        // with rays opens its window (this frame's motion included).
+        if let Some(start) = s.start.as_mut() {
+            start.0 = start.0.compose(planar);
+        }
         let mut fine_loc = None;
         if let Some(f) = &s.fine {
             let stepped = match rays {
@@ -319,6 +326,7 @@ impl Windows {
             self.policy.coarse_cell_m,
             coarse.heading_accuracy_rad.max(0.2),
         );
+        let mut moving = false;
         let start = match (&s.fine, &fine_loc, rays) {
             (None, _, Some(_)) => s
                 .start
@@ -333,9 +341,14 @@ impl Windows {
             {
                 Some(at_coarse)
             }
-            (Some(f), Some(l), Some(_)) if l.keyframe => ((l.pose.x - f.centre.0).abs() > q
-                || (l.pose.y - f.centre.1).abs() > q)
-                .then_some((l.pose, l.horizontal_accuracy_m, l.heading_accuracy_rad)),
+            (Some(f), Some(l), Some(_)) if l.keyframe => {
+                moving = matches!(l.state, TrackingState::Tracking);
+                (self.off_centre(l.pose.x, l.pose.y, f.centre) > q).then_some((
+                    l.pose,
+                    l.horizontal_accuracy_m,
+                    l.heading_accuracy_rad,
+                ))
+            }
             _ => None,
         };
         if let (Some((pose, acc, head)), Some(r)) = (start, rays) {
@@ -344,6 +357,15 @@ impl Windows {
                     s.status.window_centre = Some(f.centre);
                     s.fine = Some(Box::new(f));
                     fine_loc = Some(l);
+                }
+                // A tracking window that cannot move on keeps tracking (its
+                // rays near the edge may leave it) until a move succeeds.
+                Err(e) if moving => {
+                    log::warn!(
+                        "the fine window could not move to ({:.1}, {:.1}): {e}",
+                        pose.x,
+                        pose.y
+                    );
                 }
                 Err(e) => {
                     log::warn!("no fine window at ({:.1}, {:.1}): {e}", pose.x, pose.y);
@@ -359,8 +381,14 @@ impl Windows {
         if let (Some(f), Some(l)) = (&s.fine, &fine_loc) {
             let next = self.centre_for(&l.pose);
             let centre = f.centre;
-            if next != centre && s.ahead.as_ref().is_none_or(|a| a.centre != next) {
-                s.ahead = Some(self.build_ahead(next));
+            // One build at a time: one for another centre still running is
+            // left to finish (it is joined, never detached).
+            if next != centre
+                && s.ahead
+                    .as_ref()
+                    .is_none_or(|a| a.centre != next && a.job.is_finished())
+            {
+                s.ahead = self.build_ahead(next);
             }
         }
         match fine_loc {
@@ -411,10 +439,21 @@ impl Windows {
     }
 
     /// The centre of the window for an estimate at `pose`: on the grid of
-    /// [`Self::roam_m`].
+    /// [`Self::roam_m`] along the floorplan's own axes (the windows are
+    /// squares of its cells), world metres.
     fn centre_for(&self, pose: &Pose2) -> (f64, f64) {
         let g = self.roam_m();
-        ((pose.x / g).round() * g, (pose.y / g).round() * g)
+        let (lx, ly) = self.map.world_to_local(pose.x, pose.y);
+        self.map
+            .local_to_world((lx / g).round() * g, (ly / g).round() * g)
+    }
+
+    /// How far (`x`, `y`) is from the window centre `c` along the
+    /// floorplan's axes (the larger of the two), metres.
+    fn off_centre(&self, x: f64, y: f64, c: (f64, f64)) -> f64 {
+        let (px, py) = self.map.world_to_local(x, y);
+        let (cx, cy) = self.map.world_to_local(c.0, c.1);
+        (px - cx).abs().max((py - cy).abs())
     }
 
     /// The floorplan of the window centred at `c`.
@@ -438,17 +477,26 @@ impl Windows {
     }
 
     /// Builds (or loads from the cache directory) the DESDF of the window
-    /// centred at `centre` on another thread.
-    fn build_ahead(&self, centre: (f64, f64)) -> Ahead {
+    /// centred at `centre` on another thread; `None` (logged) when no
+    /// thread can be made: the window is then built when it opens.
+    fn build_ahead(&self, centre: (f64, f64)) -> Option<Ahead> {
         let map = self.map.clone();
         let config = self.config.clone();
         let side = self.policy.window_m;
-        let job = std::thread::spawn(move || {
-            let crop = Windows::crop(&map, side, centre)?;
-            let desdf = crate::localizer::build_desdf(&crop, &config)?;
-            Ok((crop, desdf))
-        });
-        Ahead { centre, job }
+        let job = std::thread::Builder::new()
+            .name("f3loc-window".into())
+            .spawn(move || {
+                let crop = Windows::crop(&map, side, centre)?;
+                let desdf = crate::localizer::build_desdf(&crop, &config)?;
+                Ok((crop, desdf))
+            });
+        match job {
+            Ok(job) => Some(Ahead { centre, job }),
+            Err(e) => {
+                log::warn!("no thread to build the next window ahead: {e}");
+                None
+            }
+        }
     }
 
     /// Opens the window for `pose` (its DESDF from the background build when
@@ -468,9 +516,11 @@ impl Windows {
         let centre = self.centre_for(pose);
         let ahead = match s.ahead.take() {
             Some(a) if a.centre == centre => Some(a.job),
-            // A build for another centre finishes on its own and is dropped
-            // (it is in the cache directory, when there is one).
-            _ => None,
+            // A build for another centre is kept to finish (and be joined).
+            other => {
+                s.ahead = other;
+                None
+            }
         };
         let (localizer, was_ahead) = match ahead.map(|j| j.join()) {
             Some(Ok(Ok((crop, desdf)))) => (

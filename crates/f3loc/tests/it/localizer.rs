@@ -1336,3 +1336,32 @@ fn camera_frames_on_a_floor_taken_as_large_open_fine_windows_from_the_coarse_bel
     assert!(status.windows >= 2, "{status:?}");
     assert!(worst < 0.5, "the fine windows' estimate was {worst} m off");
 }
+
+#[test]
+fn a_start_pose_on_a_large_floor_moves_with_the_camera_until_its_window_opens() {
+    let map = Arc::new(large_floor());
+    let cfg = LocalizerConfig {
+        scans_only: true,
+        ..Default::default()
+    };
+    let lf = Localizer::new(map.clone(), cfg).unwrap();
+    lf.push_rays(0.0, &cast_fan(&map, 20.0, 60.0, 0.0), &Motion2::default())
+        .unwrap();
+    assert_eq!(lf.large_floor().unwrap().window_centre, None);
+    // The app says where the camera is, then it walks 3 m with the lens
+    // covered: the window opens at the first scan after, 3 m on.
+    lf.set_initial_pose(&Pose2::new(20.0, 60.0, 0.0), 0.3, 0.05)
+        .unwrap();
+    for _ in 0..6 {
+        lf.push_motion(&Motion2::new(0.5, 0.0, 0.0)).unwrap();
+    }
+    let l = lf
+        .push_rays(0.5, &cast_fan(&map, 23.0, 60.0, 0.0), &Motion2::default())
+        .unwrap();
+    let status = lf.large_floor().unwrap();
+    // The answer is the window's (not the coarse belief's, which the start
+    // pose moved as well).
+    assert!(status.fine && status.windows == 1, "{status:?}");
+    let off = (l.pose.x - 23.0).hypot(l.pose.y - 60.0);
+    assert!(off < 0.3, "{off} m off at ({}, {})", l.pose.x, l.pose.y);
+}
