@@ -18,12 +18,13 @@
 //!   ([`Floorplan::crop`], same world frame) around the estimate, started
 //!   there with the coarse accuracy, fed the same keyframe rays and every
 //!   frame's motion. Window centres sit on a grid of `window_m / 2 −` the
-//!   rays' reach (10 m for 40 m) along the floorplan's axes; the window moves (a new one, started at
-//!   the fine estimate) when the estimate is farther than that from its
-//!   centre, so no ray it uses leaves the window; it is dropped when it
-//!   loses track (the coarse belief, still updated, takes over again), and
-//!   replaced by one at the coarse estimate when it does not track while
-//!   the coarse estimate has settled more than 2 m away.
+//!   rays' reach (10 m for 40 m) along the floorplan's axes; the window
+//!   moves (a new one, started at the fine estimate) when the estimate is
+//!   farther than that from its centre, so no ray it uses leaves the
+//!   window; it is dropped when it loses track (the coarse belief, still
+//!   updated, takes over again), and replaced by one at the coarse estimate
+//!   when it does not track while the coarse estimate has settled more than
+//!   2 m away.
 //!   The next window's DESDF is built in a background thread (one at a
 //!   time, joined on drop) as soon as the estimate is past half-way to the
 //!   next centre, so a move normally finds it ready instead of stalling
@@ -196,6 +197,15 @@ impl Drop for Windows {
     }
 }
 
+impl State {
+    /// No window open: the coarse belief answers.
+    fn close_window(&mut self) {
+        self.fine = None;
+        self.status.fine = false;
+        self.status.window_centre = None;
+    }
+}
+
 fn lock(m: &Mutex<State>) -> std::sync::MutexGuard<'_, State> {
     m.lock().unwrap_or_else(|e| e.into_inner())
 }
@@ -244,10 +254,8 @@ impl Windows {
     /// Drops the window (a reset, a relocalization).
     pub(crate) fn clear(&self) {
         let mut s = lock(&self.state);
-        s.fine = None;
+        s.close_window();
         s.start = None;
-        s.status.fine = false;
-        s.status.window_centre = None;
     }
 
     /// The next keyframe opens a window at `pose` with these σs.
@@ -268,9 +276,7 @@ impl Windows {
             self.off_centre(x, y, f.centre) <= q && f.localizer.apply_fix(x, y, accuracy_m).is_ok()
         });
         if !fixed {
-            s.fine = None;
-            s.status.fine = false;
-            s.status.window_centre = None;
+            s.close_window();
         }
     }
 
