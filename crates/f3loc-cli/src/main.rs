@@ -106,6 +106,12 @@ enum Command {
         /// by the seed, overriding --fov and --image-size.
         #[arg(long)]
         camera: Option<String>,
+        /// How surfaces are lit and textured: `classic` (the simulator's fixed
+        /// light fall-off and texture scales) or `random` (drawn per recording
+        /// from the seed, so that no shading or texture statistic predicts
+        /// depth: for training data).
+        #[arg(long, default_value = "classic")]
+        look: String,
     },
     /// Generate a procedural floorplan (rooms, corridors, doors, halls, L-shapes)
 
@@ -745,7 +751,13 @@ fn run(cli: Cli) -> Result<(), String> {
             door_changes_per_min,
             keep_path_doors_open,
             camera,
+            look,
         } => {
+            let look = match look.as_str() {
+                "classic" => f3loc_sim::sim::LookKind::Classic,
+                "random" => f3loc_sim::sim::LookKind::Random,
+                other => return Err(format!("--look: `{other}` is not `classic` or `random`")),
+            };
             let (mut w, mut h): (u32, u32) = parse_size("--image-size", &image_size, "pixels")?;
             let mut fov = fov;
             match camera.as_deref() {
@@ -768,6 +780,7 @@ fn run(cli: Cli) -> Result<(), String> {
                 doors_closed,
                 door_changes_per_min,
                 keep_path_doors_open,
+                look,
                 ..Default::default()
             };
             if let Some(venue) = venue {

@@ -105,6 +105,144 @@ pub struct Scene {
     ceiling_color: [f32; 3],
     floor_pattern: u8,
     seed: u64,
+    look: Look,
+}
+
+/// How a scene's surfaces are lit and textured, beyond their colours.
+///
+/// [`Look::classic`] is the simulator's fixed appearance (every recording made
+/// before looks existed is rendered with it, byte for byte): light from above
+/// the camera that falls off with distance and a wall grain of fixed scale,
+/// which a network trained on it learns to read as depth. [`Look::random`]
+/// draws each of them per scene — the fall-off (none, towards the camera or
+/// away from it), a brightness that varies over the floorplan and with height,
+/// per wall the brightness of its 2 m colour cell, the scale and strength of
+/// the wall, door, floor and ceiling textures and the skirting — so that no
+/// shading or texture statistic stays tied to distance: only geometry predicts
+/// depth. Lengths are metres, frequencies per metre, gains multiply the
+/// albedo (1 = unchanged).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Look {
+    /// Light = `light_base + light_gain / (1 + falloff · d²)`, d the hit's
+    /// distance from the camera (metres) along the ray; clamped at 0.05.
+    light_base: f32,
+    light_gain: f32,
+    falloff: f32,
+    /// A brightness field over the floorplan: `1 + field_amp · sin(x·kx + φx) ·
+    /// sin(y·ky + φy)` (k in radians per metre), times `1 + height_gain ·
+    /// (z / ceiling − ½)`.
+    field_amp: f32,
+    field_k: [f64; 2],
+    field_phase: [f64; 2],
+    height_gain: f32,
+    /// Each wall colour cell's brightness varies by up to ± this.
+    wall_cell_amp: f32,
+    /// Wall grain: `grain_base + grain_amp · noise` at `grain_freq` cells per
+    /// metre along the wall.
+    grain_base: f32,
+    grain_amp: f32,
+    grain_freq: f64,
+    /// Door leaf grain across the leaf, cells per metre of height.
+    door_grain_freq: f64,
+    /// Skirting board height (metres) and its brightness factor.
+    skirting_m: f64,
+    skirting_gain: f32,
+    /// The floor pattern's coordinates are multiplied by this (2 = patterns half
+    /// the size).
+    floor_scale: f64,
+    /// Ceiling panels per metre and their brightness variation.
+    ceiling_freq: f64,
+    ceiling_amp: f32,
+    /// Whether the brightness field, the height gain and the light's floor
+    /// apply (false for the classic look, which has none of them).
+    varied: bool,
+}
+
+impl Look {
+    /// The simulator's fixed appearance.
+    pub fn classic() -> Look {
+        Look {
+            light_base: 0.35,
+            light_gain: 0.65,
+            falloff: 0.04,
+            field_amp: 0.0,
+            field_k: [0.0; 2],
+            field_phase: [0.0; 2],
+            height_gain: 0.0,
+            wall_cell_amp: 0.0,
+            grain_base: 0.94,
+            grain_amp: 0.06,
+            grain_freq: 40.0,
+            door_grain_freq: 60.0,
+            skirting_m: 0.1,
+            skirting_gain: 0.6,
+            floor_scale: 1.0,
+            ceiling_freq: 2.0,
+            ceiling_amp: 0.04,
+            varied: false,
+        }
+    }
+
+    /// An appearance drawn from `seed` (see the type's documentation).
+    pub fn random(seed: u64) -> Look {
+        let mut rng = rand_pcg::Pcg64::seed_from_u64(seed ^ 0x100c_5eed);
+        // Log-uniform in [lo, hi].
+        let log = |rng: &mut rand_pcg::Pcg64, lo: f64, hi: f64| -> f64 {
+            (rng.random_range(lo.ln()..hi.ln())).exp()
+        };
+        let grain_amp = rng.random_range(0.0f32..0.14);
+        let tau = std::f64::consts::TAU;
+        // Negative gain: the far walls brighter (a window, a lit hall beyond).
+        // The light next to the camera stays at most 1.1 (a lit white wall
+        // saturates no more than the classic look's).
+        let light_gain = rng.random_range(-0.5f32..0.7);
+        let light_base = rng.random_range(0.25f32..0.9).min(1.1 - light_gain);
+        Look {
+            light_base,
+            light_gain,
+            falloff: if rng.random_bool(0.25) {
+                0.0
+            } else {
+                log(&mut rng, 0.005, 0.4) as f32
+            },
+            field_amp: rng.random_range(0.0f32..0.35),
+            field_k: [tau / log(&mut rng, 1.0, 8.0), tau / log(&mut rng, 1.0, 8.0)],
+            field_phase: [rng.random_range(0.0..tau), rng.random_range(0.0..tau)],
+            height_gain: rng.random_range(-0.5f32..0.5),
+            wall_cell_amp: rng.random_range(0.0f32..0.3),
+            grain_base: 1.0 - grain_amp,
+            grain_amp,
+            grain_freq: log(&mut rng, 3.0, 200.0),
+            door_grain_freq: log(&mut rng, 10.0, 200.0),
+            skirting_m: if rng.random_bool(0.2) {
+                0.0
+            } else {
+                rng.random_range(0.04..0.16)
+            },
+            skirting_gain: rng.random_range(0.4f32..1.3),
+            floor_scale: log(&mut rng, 0.4, 2.5),
+            ceiling_freq: log(&mut rng, 0.3, 4.0),
+            ceiling_amp: rng.random_range(0.0f32..0.12),
+            varied: true,
+        }
+    }
+}
+
+/// Which [`Look`] a simulated recording is rendered with.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum LookKind {
+    /// [`Look::classic`] (the default).
+    #[default]
+    Classic,
+    /// [`Look::random`] drawn from the recording's seed.
+    Random,
+}
+
+impl LookKind {
+    fn is_classic(&self) -> bool {
+        *self == LookKind::Classic
+    }
 }
 
 fn hash(mut x: u64) -> u64 {
@@ -204,7 +342,14 @@ impl Scene {
             ceiling_color,
             floor_pattern,
             seed,
+            look: Look::classic(),
         }
+    }
+
+    /// The same scene rendered with `look`.
+    pub fn with_look(mut self, look: Look) -> Scene {
+        self.look = look;
+        self
     }
 
     /// The floorplan.
@@ -426,14 +571,18 @@ impl Scene {
         }
         let q = [p.x + t * d[0], p.y + t * d[1], p.z + t * d[2]];
         let dist = (t * norm) as f32;
+        let lk = &self.look;
         let (albedo, tex) = match hit {
-            1 => (self.floor_color, self.floor_texture(q[0], q[1])),
+            1 => (
+                self.floor_color,
+                self.floor_texture(q[0] * lk.floor_scale, q[1] * lk.floor_scale),
+            ),
             2 => (
                 self.ceiling_color,
-                1.0 - 0.04
+                1.0 - lk.ceiling_amp
                     * unit(hash(
-                        (floor(q[0] * 2.0) as i64 as u64)
-                            ^ ((floor(q[1] * 2.0) as i64 as u64) << 20),
+                        (floor(q[0] * lk.ceiling_freq) as i64 as u64)
+                            ^ ((floor(q[1] * lk.ceiling_freq) as i64 as u64) << 20),
                     )),
             ),
             3 if q[2] < DOOR_HEIGHT_M
@@ -441,7 +590,7 @@ impl Scene {
             {
                 // A wooden door leaf with a faint horizontal grain (the wall
                 // continues above it).
-                let grain = 0.9 + 0.1 * unit(hash((q[2] * 60.0) as i64 as u64));
+                let grain = 0.9 + 0.1 * unit(hash((q[2] * lk.door_grain_freq) as i64 as u64));
                 (self.door_color, grain)
             }
             3 => {
@@ -449,21 +598,41 @@ impl Scene {
                 // surface itself lies on the grid, where rounding would flicker.
                 let (ix, iy) = (q[0] + 0.02 * d[0] / hn, q[1] + 0.02 * d[1] / hn);
                 let (cell_x, cell_y) = (floor(ix / 2.0) as i64, floor(iy / 2.0) as i64);
-                let k = hash(
+                let cell = hash(
                     self.seed
                         ^ (cell_x as u64).wrapping_mul(31)
                         ^ (cell_y as u64).wrapping_mul(1_000_003),
-                ) as usize
-                    % self.wall_colors.len();
+                );
+                let k = cell as usize % self.wall_colors.len();
                 // A darker skirting board and faint vertical grain.
-                let grain = 0.94 + 0.06 * unit(hash(((q[0] + q[1]) * 40.0) as i64 as u64));
-                let skirting = if q[2] < 0.1 { 0.6 } else { 1.0 };
-                (self.wall_colors[k], grain * skirting)
+                let grain = lk.grain_base
+                    + lk.grain_amp * unit(hash(((q[0] + q[1]) * lk.grain_freq) as i64 as u64));
+                let skirting = if q[2] < lk.skirting_m {
+                    lk.skirting_gain
+                } else {
+                    1.0
+                };
+                let lit = if lk.wall_cell_amp > 0.0 {
+                    1.0 + lk.wall_cell_amp * (2.0 * unit(hash(cell ^ 0x11)) - 1.0)
+                } else {
+                    1.0
+                };
+                (self.wall_colors[k], grain * skirting * lit)
             }
             _ => (fcol, if fnormal_z { 1.05 } else { 0.85 }),
         };
         // Light from the ceiling above the camera, falling off with distance.
-        let light = exposure * (0.35 + 0.65 / (1.0 + 0.04 * dist * dist));
+        let mut light =
+            exposure * (lk.light_base + lk.light_gain / (1.0 + lk.falloff * dist * dist));
+        if lk.varied {
+            let field = 1.0
+                + lk.field_amp
+                    * ((q[0] * lk.field_k[0] + lk.field_phase[0]).sin()
+                        * (q[1] * lk.field_k[1] + lk.field_phase[1]).sin())
+                        as f32;
+            let height = 1.0 + lk.height_gain * ((q[2] / self.ceiling_m) as f32 - 0.5);
+            light = (light * field * height).max(0.05 * exposure);
+        }
         [
             albedo[0] * tex * light,
             albedo[1] * tex * light,
@@ -804,6 +973,53 @@ mod tests {
     }
 
     #[test]
+    fn random_looks_untie_brightness_from_distance() {
+        // The wall straight ahead 5.3 m and 0.8 m away, its mean brightness in
+        // the image centre. The classic look always shows the near wall
+        // brighter (that is what a network learns to read as depth); random
+        // looks show either, and the ratio varies widely.
+        let map = room();
+        let at = |x: f64| CameraPose {
+            x,
+            y: 2.0,
+            z: 1.5,
+            yaw: 0.0,
+            pitch: 0.0,
+            roll: 0.0,
+        };
+        let centre = |im: &RgbImage| {
+            let mut sum = 0.0;
+            for v in 25..35 {
+                for u in 35..45 {
+                    let k = (v * 80 + u) * 3;
+                    sum += im.data[k..k + 3].iter().map(|c| *c as f64).sum::<f64>();
+                }
+            }
+            sum / 300.0
+        };
+        let ratio = |scene: &Scene| {
+            let near = centre(&scene.render(&at(5.0), &cam(), 1.0, 0.0, 0));
+            let far = centre(&scene.render(&at(0.5), &cam(), 1.0, 0.0, 0));
+            near / far.max(1.0)
+        };
+        let classic = Scene::new(&map, 3, 0.0);
+        assert_eq!(classic.look, Look::classic());
+        assert!(ratio(&classic) > 1.5, "{}", ratio(&classic));
+        let ratios: Vec<f64> = (0..60)
+            .map(|seed| ratio(&Scene::new(&map, 3, 0.0).with_look(Look::random(seed))))
+            .collect();
+        let brighter_near = ratios.iter().filter(|r| **r > 1.0).count();
+        assert!(
+            (15..=45).contains(&brighter_near),
+            "near wall brighter in {brighter_near} of 60 random looks"
+        );
+        assert!(ratios.iter().any(|r| *r < 0.8) && ratios.iter().any(|r| *r > 1.25));
+        // A look is a function of its seed.
+        assert_eq!(Look::random(7), Look::random(7));
+        assert_ne!(Look::random(7), Look::random(8));
+    }
+
+    #[test]
     fn render_is_deterministic_and_sees_walls_floor_ceiling() {
         let map = room();
         let scene = Scene::new(&map, 3, 0.0);
@@ -926,6 +1142,10 @@ pub struct SimConfig {
     /// (default false: the doors close first and the walk steers around them).
     #[serde(default)]
     pub keep_path_doors_open: bool,
+    /// How surfaces are lit and textured (default [`LookKind::Classic`],
+    /// which is not written, so that classic recordings stay as they were).
+    #[serde(default, skip_serializing_if = "LookKind::is_classic")]
+    pub look: LookKind,
 }
 
 impl Default for SimConfig {
@@ -946,6 +1166,7 @@ impl Default for SimConfig {
             doors_closed: 0.0,
             door_changes_per_min: 0.0,
             keep_path_doors_open: false,
+            look: LookKind::Classic,
         }
     }
 }
@@ -1223,7 +1444,11 @@ pub fn record(
             "doors_closed in [0, 1], door_changes_per_min ≥ 0",
         ));
     }
-    let mut scene = Scene::new(map, cfg.seed, cfg.furniture_per_100m2);
+    let look = match cfg.look {
+        LookKind::Classic => Look::classic(),
+        LookKind::Random => Look::random(cfg.seed),
+    };
+    let mut scene = Scene::new(map, cfg.seed, cfg.furniture_per_100m2).with_look(look);
     // Doors draw from their own generator, so that recordings without closed
     // doors are the same as before doors could close.
     let mut door_rng = rand_pcg::Pcg64::seed_from_u64(cfg.seed ^ 0xd00c);
@@ -1264,7 +1489,8 @@ pub fn record(
     }
     // The scene the walker steers by: the open plan when the walk keeps to
     // the doors it passes, else the scene it is filmed in.
-    let open_scene = keep_path.then(|| Scene::new(map, cfg.seed, cfg.furniture_per_100m2));
+    let open_scene =
+        keep_path.then(|| Scene::new(map, cfg.seed, cfg.furniture_per_100m2).with_look(look));
     let mut rng = rand_pcg::Pcg64::seed_from_u64(cfg.seed ^ 0x7a1c);
     let k = intrinsics_of(cfg);
     // Start: a free spot with clearance.

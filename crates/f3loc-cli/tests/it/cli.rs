@@ -576,3 +576,50 @@ fn a_walk_through_a_venue_keeps_the_right_level() {
     ]);
     assert!(!ok && err.contains("venue"), "{err}");
 }
+
+/// `f3loc sim --look random` renders the same walk and labels as the classic
+/// look with other pixels, records the look, and an unknown look is refused
+/// by name.
+#[test]
+fn sim_looks_change_the_pixels_not_the_walk() {
+    let dir = tempfile::tempdir().unwrap();
+    let run = |look: &str| {
+        let rec = dir.path().join(look);
+        let (ok, _, err) = f3loc(&[
+            "sim",
+            "--map",
+            "tests/maps/small.yaml",
+            "--seed",
+            "5",
+            "--frames",
+            "3",
+            "--image-size",
+            "160x120",
+            "--look",
+            look,
+            "--out",
+            rec.to_str().unwrap(),
+        ]);
+        (ok, err, rec)
+    };
+    let (ok, err, classic) = run("classic");
+    assert!(ok, "{err}");
+    let (ok, err, random) = run("random");
+    assert!(ok, "{err}");
+    let read = |p: &std::path::Path, f: &str| std::fs::read_to_string(p.join(f)).unwrap();
+    assert_eq!(
+        read(&classic, "frames.jsonl"),
+        read(&random, "frames.jsonl")
+    );
+    assert!(!read(&classic, "session.json").contains("\"look\""));
+    assert!(read(&random, "session.json").contains("\"look\": \"random\""));
+    let first: serde_json::Value =
+        serde_json::from_str(read(&classic, "frames.jsonl").lines().next().unwrap()).unwrap();
+    let image = first["image"].as_str().unwrap();
+    assert_ne!(
+        std::fs::read(classic.join(image)).unwrap(),
+        std::fs::read(random.join(image)).unwrap()
+    );
+    let (ok, err, _) = run("sunny");
+    assert!(!ok && err.contains("--look"), "{err}");
+}
