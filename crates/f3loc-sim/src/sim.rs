@@ -243,6 +243,14 @@ impl LookKind {
     fn is_classic(&self) -> bool {
         *self == LookKind::Classic
     }
+
+    /// The look of a scene drawn from `seed`.
+    pub fn look(self, seed: u64) -> Look {
+        match self {
+            LookKind::Classic => Look::classic(),
+            LookKind::Random => Look::random(seed),
+        }
+    }
 }
 
 fn hash(mut x: u64) -> u64 {
@@ -1444,10 +1452,7 @@ pub fn record(
             "doors_closed in [0, 1], door_changes_per_min ≥ 0",
         ));
     }
-    let look = match cfg.look {
-        LookKind::Classic => Look::classic(),
-        LookKind::Random => Look::random(cfg.seed),
-    };
+    let look = cfg.look.look(cfg.seed);
     let mut scene = Scene::new(map, cfg.seed, cfg.furniture_per_100m2).with_look(look);
     // Doors draw from their own generator, so that recordings without closed
     // doors are the same as before doors could close.

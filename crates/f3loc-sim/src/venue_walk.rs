@@ -139,11 +139,8 @@ pub fn record_venue(
         .iter()
         .enumerate()
         .map(|(k, l)| {
-            Scene::new(
-                &l.floorplan,
-                sc.seed ^ ((k as u64) << 32),
-                sc.furniture_per_100m2,
-            )
+            let seed = sc.seed ^ ((k as u64) << 32);
+            Scene::new(&l.floorplan, seed, sc.furniture_per_100m2).with_look(sc.look.look(seed))
         })
         .collect();
     let mut level = match &cfg.start_level {
