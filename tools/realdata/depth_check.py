@@ -13,6 +13,11 @@ multiplied by the mask, `mask` [1,120,160]; output `depth` [1,40]. mean/std and
 the tensor names come from the manifest beside the model (MODEL.json), else
 (0.5, 0.5) and image/mask/depth.
 
+`--view HFOV[:ASPECT]` keeps only what a level camera of that horizontal
+field of view (degrees) and aspect (width/height, default 4/3) centred on the
+model camera would see (tools/train/photo_data.view_mask) in every frame: a
+phone's narrower view of the same scene, the rest masked out.
+
 Prints, over the valid columns (a finite label; and, separately, those whose
 column is at least --min-observed observed in the mask), the mean and median
 absolute error, the signed mean (prediction - truth), the correlation, and per
@@ -22,6 +27,7 @@ prediction and mean absolute error.
 import argparse
 import json
 import os
+import sys
 
 import numpy as np
 
@@ -52,6 +58,12 @@ def predict(sess, mean, std, names, images, masks):
         out[i] = sess.run([names["depth"]], {names["image"]: x.astype(np.float32),
                                              names["mask"]: m[None].astype(np.float32)})[0][0]
     return out
+
+
+def eval_aspect(text):
+    """An aspect as `1.777`, `16/9` or `9/16`."""
+    num, _, den = text.partition("/")
+    return float(num) / float(den) if den else float(num)
 
 
 def summary(pred, true):
@@ -100,11 +112,20 @@ def main():
     ap.add_argument("set")
     ap.add_argument("--min-observed", type=float, default=0.2,
                     help="fraction of a column's pixels the mask must cover for the 'observed' figures")
+    ap.add_argument("--view", help="HFOV[:ASPECT]: mask each frame to a narrower level camera (degrees, width/height)")
     ap.add_argument("--threads", type=int, default=1)
     ap.add_argument("--save-pred", help="write the predictions (N,40) here (.npy)")
     ap.add_argument("--json", action="store_true")
     args = ap.parse_args()
-    d = np.load(args.set)
+    d = dict(np.load(args.set))
+    if args.view:
+        sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "train"))
+        from photo_data import view_mask
+
+        hfov, _, aspect = args.view.partition(":")
+        a = eval_aspect(aspect) if aspect else 4 / 3
+        view = view_mask(float(hfov), 640, int(round(640 / a)), 0.0, 0.0).astype(np.uint8)
+        d["masks"] = d["masks"] * view[None]
     sess, mean, std, names = load_model(args.model, args.threads)
     pred = predict(sess, mean, std, names, d["images"], d["masks"])
     if args.save_pred:
