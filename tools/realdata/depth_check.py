@@ -16,7 +16,8 @@ the tensor names come from the manifest beside the model (MODEL.json), else
 `--view HFOV[:ASPECT]` keeps only what a level camera of that horizontal
 field of view (degrees) and aspect (width/height, default 4/3) centred on the
 model camera would see (tools/train/photo_data.view_mask) in every frame: a
-phone's narrower view of the same scene, the rest masked out.
+phone's narrower view of the same scene, the rest masked out (it imports
+photo_data, so it needs torch and Pillow; without it numpy and onnxruntime do).
 
 Prints, over the valid columns (a finite label; and, separately, those whose
 column is at least --min-observed observed in the mask), the mean and median

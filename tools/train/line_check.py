@@ -20,6 +20,7 @@ import numpy as np
 import torch
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+from train_mono import backbone_of_state  # noqa: E402
 from train_photo import PhotoNet, check_input  # noqa: E402
 
 
@@ -46,8 +47,9 @@ def main():
     if len(sys.argv) < 3:
         raise SystemExit(__doc__)
     torch.set_num_threads(2)
-    net = PhotoNet(pretrained=False)
-    net.load_state_dict(torch.load(sys.argv[1]))
+    state = torch.load(sys.argv[1])
+    net = PhotoNet(pretrained=False, backbone=backbone_of_state(state))
+    net.load_state_dict(state)
     net.eval()
     for path in sys.argv[2:]:
         z = np.load(path)
