@@ -172,7 +172,7 @@ def main():
         named = backbone_of_manifest(args.init)
         if args.backbone and named and args.backbone != named:
             raise SystemExit(f"--init {args.init} is a {named} model (its manifest), not --backbone {args.backbone}")
-        args.backbone = args.backbone or named or "lite0"
+        args.backbone = args.backbone or named
     if args.export_only and not args.backbone:
         args.backbone = backbone_of_state(torch.load(args.export_only))
     args.backbone = args.backbone or "lite0"
