@@ -173,8 +173,9 @@ def main():
         if args.backbone and named and args.backbone != named:
             raise SystemExit(f"--init {args.init} is a {named} model (its manifest), not --backbone {args.backbone}")
         args.backbone = args.backbone or named
-    if args.export_only and not args.backbone:
-        args.backbone = backbone_of_state(torch.load(args.export_only))
+    state = torch.load(args.export_only) if args.export_only else None
+    if state is not None and not args.backbone:
+        args.backbone = backbone_of_state(state)
     args.backbone = args.backbone or "lite0"
     net = PhotoNet(pretrained=not args.init, backbone=args.backbone)
     if args.init:
@@ -197,7 +198,7 @@ def main():
         return r
 
     if args.export_only:
-        net.load_state_dict(torch.load(args.export_only))
+        net.load_state_dict(state)
         meta = {"checkpoint": os.path.abspath(args.export_only), "seed": args.seed, "rows_loss_weight": args.rows,
                 "backbone": backbone_description(args.backbone)}
         r = report("checkpoint")
