@@ -955,7 +955,8 @@ public protocol FloorplanLocalizerProtocol: AnyObject, Sendable {
      * Processes a scan of measured distances instead of a camera frame (a
      * depth sensor: LiDAR, a laser scanner): `rays`, the fan's horizontal
      * distances from the camera to the first wall in metres, left to right,
-     * 10° apart and centred on the heading (11 by default); the planar
+     * 10° apart and centred on the heading (11 by default, or their centred
+     * middle, an odd number fewer: a sensor narrower than the fan); the planar
      * motion since the previous frame or scan (metres forward and left,
      * radians counter-clockwise, in the previous level frame; ignored on the
      * first). A wrong count, a negative or non-finite distance is refused and
@@ -1190,7 +1191,8 @@ open func pushFrameAt(timestampS: Double, image: CameraImage, worldFromCamera: T
      * Processes a scan of measured distances instead of a camera frame (a
      * depth sensor: LiDAR, a laser scanner): `rays`, the fan's horizontal
      * distances from the camera to the first wall in metres, left to right,
-     * 10° apart and centred on the heading (11 by default); the planar
+     * 10° apart and centred on the heading (11 by default, or their centred
+     * middle, an odd number fewer: a sensor narrower than the fan); the planar
      * motion since the previous frame or scan (metres forward and left,
      * radians counter-clockwise, in the previous level frame; ignored on the
      * first). A wrong count, a negative or non-finite distance is refused and
@@ -5111,7 +5113,7 @@ private let initializationResult: InitializationResult = {
     if (uniffi_f3loc_checksum_method_floorplanlocalizer_push_frame_at() != 42440) {
         return InitializationResult.apiChecksumMismatch
     }
-    if (uniffi_f3loc_checksum_method_floorplanlocalizer_push_rays() != 47646) {
+    if (uniffi_f3loc_checksum_method_floorplanlocalizer_push_rays() != 63928) {
         return InitializationResult.apiChecksumMismatch
     }
     if (uniffi_f3loc_checksum_method_floorplanlocalizer_reset() != 55987) {

@@ -327,6 +327,9 @@ int main(int argc, char **argv) {
   CHECK(s == F3LOC_STATUS_OK && est.keyframe, "scan: %s", f3loc_localizer_last_error(loc));
   s = f3loc_localizer_push_rays(loc, 100.5, rays, 11, 0.3, 0, 0.1, &est);
   CHECK(s == F3LOC_STATUS_OK && est.keyframe, "second scan: %s", f3loc_localizer_last_error(loc));
+  /* A sensor narrower than the fan: its centred 7 rays. */
+  s = f3loc_localizer_push_rays(loc, 101.0, rays + 2, 7, 0.3, 0, 0, &est);
+  CHECK(s == F3LOC_STATUS_OK && est.keyframe, "7 centred rays: %s", f3loc_localizer_last_error(loc));
   /* A localizer for scans only loads no model (this path does not exist),
    * refuses camera frames and takes scans. */
   {
@@ -433,8 +436,8 @@ int main(int argc, char **argv) {
       s = f3loc_venue_localizer_push_rays(vl, 0.0, flat, 11, 0, 0, 0, 0.0, &ve, &lv);
       CHECK(s == F3LOC_STATUS_OK && lv.candidates == 2 && lv.certainty < 1.0,
             "first scan: %d, %u candidates, certainty %f", (int)s, lv.candidates, lv.certainty);
-      s = f3loc_venue_localizer_push_rays(vl, 0.5, flat, 3, 0, 0, 0, 0.0, &ve, &lv);
-      CHECK(s == F3LOC_STATUS_INVALID_ARGUMENT, "3 rays gave %d", (int)s);
+      s = f3loc_venue_localizer_push_rays(vl, 0.5, flat, 4, 0, 0, 0, 0.0, &ve, &lv);
+      CHECK(s == F3LOC_STATUS_INVALID_ARGUMENT, "4 rays gave %d", (int)s);
       s = f3loc_venue_localizer_push_rays(vl, 1.0, flat, 11, 0, 0, 0, 2.0, &ve, &lv);
       CHECK(s == F3LOC_STATUS_OK && lv.changed == 1 && lv.ordinal == 1 && lv.candidates == 1 &&
                 lv.level_index == 1 && fabs(lv.climb_m + 1.5) < 1e-9,

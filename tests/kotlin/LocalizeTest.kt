@@ -207,6 +207,7 @@ fun main(args: Array<String>) {
     }
     check(scanRefused) { "12 rays were not refused" }
     check(loc.pushRays(1000.0, scan, 0.3, 0.0, 0.0).keyframe) { "a scan after 0.3 m is a keyframe" }
+    check(loc.pushRays(1000.5, scan.subList(2, 9), 0.3, 0.0, 0.0).keyframe) { "7 centred rays are a scan" }
     // For scans only: no model is loaded (this path does not exist).
     val scansOnly = FloorplanLocalizer(args[0], settings.copy(modelPath = "/nonexistent/models", scansOnly = true))
     check(scansOnly.pushRays(0.0, scan, 0.0, 0.0, 0.0).keyframe) { "the first scan is a keyframe" }
@@ -273,11 +274,11 @@ fun main(args: Array<String>) {
         check(vl.activeLevel() == venue.levels[1].id && up.location.level == venue.levels[1].id) { "active ${vl.activeLevel()}" }
         var refusedRays = false
         try {
-            vl.pushRays(2.0, List(3) { 2.0f }, 0.0, 0.0, 0.0, 0.0)
+            vl.pushRays(2.0, List(4) { 2.0f }, 0.0, 0.0, 0.0, 0.0)
         } catch (e: LocalizerException.InvalidArgument) {
             refusedRays = true
         }
-        check(refusedRays) { "3 rays were accepted" }
+        check(refusedRays) { "4 rays were accepted" }
     }
     var levelRefused = false
     try {

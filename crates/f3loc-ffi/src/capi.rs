@@ -1354,7 +1354,8 @@ pub unsafe extern "C" fn f3loc_tracker_from_map_to_map(
 /// sensor: a phone's LiDAR, a robot's laser scanner). `rays`: `rays_len`
 /// floats, the fan's horizontal distances from the camera to the first wall
 /// in metres, left to right, 10° apart and centred on the heading (11 of
-/// them by default). `forward_m`, `left_m`, `yaw_rad`: the planar motion
+/// them by default, or their centred middle, an odd number fewer: a sensor
+/// narrower than the fan). `forward_m`, `left_m`, `yaw_rad`: the planar motion
 /// since the previous frame or scan (metres, radians counter-clockwise, in
 /// the previous level frame; ignored on the first). On success `*out` (if
 /// not NULL) receives the estimate. On failure (a wrong count, a negative or

@@ -1084,7 +1084,8 @@ impl FloorplanLocalizer {
     /// Processes a scan of measured distances instead of a camera frame (a
     /// depth sensor: LiDAR, a laser scanner): `rays`, the fan's horizontal
     /// distances from the camera to the first wall in metres, left to right,
-    /// 10° apart and centred on the heading (11 by default); the planar
+    /// 10° apart and centred on the heading (11 by default, or their centred
+    /// middle, an odd number fewer: a sensor narrower than the fan); the planar
     /// motion since the previous frame or scan (metres forward and left,
     /// radians counter-clockwise, in the previous level frame; ignored on the
     /// first). A wrong count, a negative or non-finite distance is refused and

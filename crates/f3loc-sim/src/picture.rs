@@ -138,7 +138,8 @@ fn marker(img: &mut Picture, map: &Floorplan, p: &Pose2, scale: u32, c: image::R
 /// the floor line the predicted column depths `seen` imply for a camera
 /// `camera_height_m` above the floor (red: where the floor would meet each
 /// column's wall, `v = cy + fy · h / depth`; marked at the bottom edge where
-/// it falls below the image) and each ray's column (blue ticks at the top).
+/// it falls below the image) and each ray's column (ticks at the top: blue where the filter took the
+/// ray, grey where the camera did not see its column).
 pub fn floor_line(
     aligned: &f3loc::recording::RgbImage,
     model: &f3loc::Intrinsics,
@@ -171,14 +172,22 @@ pub fn floor_line(
         line(&mut img, (x0, y), (x1, y), 1, red);
         prev = Some((x1, y));
     }
-    for &a in &seen.ray_angles_rad {
+    // The rays the filter took blue, those the camera did not see grey.
+    let skip = (seen.ray_angles_rad.len() - seen.rays_used.min(seen.ray_angles_rad.len())) / 2;
+    for (k, &a) in seen.ray_angles_rad.iter().enumerate() {
         let x = col_of(a);
+        let used = k >= skip && k < skip + seen.rays_used;
+        let colour = if used {
+            [40, 120, 255]
+        } else {
+            [150, 150, 150]
+        };
         line(
             &mut img,
             (x, 0),
             (x, 3 * scale as i64),
             1,
-            image::Rgb([40, 120, 255]),
+            image::Rgb(colour),
         );
     }
     img

@@ -785,6 +785,8 @@ impl Camera {
             ray_angles_rad: (0..config.rays.count)
                 .map(|k| config.rays.angle(k) as f32)
                 .collect(),
+            ray_coverage: vec![0.0; config.rays.count],
+            rays_used: 0,
             fused: false,
         };
         Ok(Camera {
@@ -837,6 +839,14 @@ impl Camera {
         for r in self.last.rays_m.iter_mut() {
             *r = r.clamp(0.0, max);
         }
+        let a = &self.aligned;
+        self.last.rays_used = config.rays.observed_count(
+            &a.mask,
+            a.width,
+            a.height,
+            &self.columns,
+            &mut self.last.ray_coverage,
+        )?;
         Ok(())
     }
 }
@@ -1111,7 +1121,8 @@ impl Localizer {
             .camera
             .as_ref()
             .filter(|c| loc.keyframe && c.has_last && c.last.frame == loc.frame)
-            .map(|c| c.last.rays_m.as_slice());
+            .map(|c| c.last.used_rays())
+            .filter(|r| !r.is_empty());
         let rays = if loc.keyframe {
             rays.or(observed)
         } else {
@@ -1271,8 +1282,9 @@ impl Localizer {
     /// fan's `config.rays.count` horizontal distances from the camera to the
     /// first wall, metres, left to right at the angles [`RayFan::angle`]
     /// gives (`spacing` apart, centred on the heading) — what the networks'
-    /// depths become on a camera frame; longer ones are clamped to the
-    /// DESDF's range. `motion`: the planar motion since the previous frame
+    /// depths become on a camera frame —, or its centred middle (`count −
+    /// 2m` rays: a sensor that sees less than the fan); longer ones are
+    /// clamped to the DESDF's range. `motion`: the planar motion since the previous frame
     /// or scan, as for [`Localizer::push_frame_planar`] (ignored on the
     /// first). The keyframe policy applies as to frames. All or nothing: a
     /// wrong count, a negative or non-finite distance, an absurd motion or
@@ -1471,6 +1483,15 @@ fn check_config(c: &LocalizerConfig) -> Result<()> {
             "at least 2 rays with a positive spacing",
         ));
     }
+    if !(0.0..=1.0).contains(&c.rays.min_coverage) {
+        return Err(Error::invalid(
+            "rays",
+            format!(
+                "min_coverage {} is not a fraction in [0, 1]",
+                c.rays.min_coverage
+            ),
+        ));
+    }
     // Checked on every floor, not only on the large ones it applies to.
     if let Some(p) = &c.large_floor {
         p.check(c.desdf.cell_size_m, c.desdf.max_range_m)?;
@@ -1551,9 +1572,11 @@ impl Inner {
         if let (false, Some(cam)) = (too_tilted, self.camera.as_mut()) {
             cam.observe(frame, &pending, &tilt, &self.config, &mut times)?;
             fused = cam.last.fused;
-            self.rays.copy_from_slice(&cam.last.rays_m);
+            // The centred rays the camera saw (none: motion only).
+            self.rays.clear();
+            self.rays.extend_from_slice(cam.last.used_rays());
             self.filter.geometry().rays_to_grid_order(&mut self.rays);
-            observed = true;
+            observed = !self.rays.is_empty();
         }
         // From here on the frame is accepted.
         let index = self.frames;
@@ -1603,14 +1626,16 @@ impl Inner {
     fn scan(&mut self, t: f64, rays: &[f32], motion: Motion2) -> Result<Location> {
         self.check_timestamp(t)?;
         let fan = self.config.rays;
-        if rays.len() != fan.count {
+        if rays.len() > fan.count || !(rays.len() + fan.count).is_multiple_of(2) || rays.is_empty()
+        {
             return Err(Error::invalid(
                 "rays",
                 format!(
-                    "{} rays given, the localizer's fan has {} ({:.1}° apart)",
+                    "{} rays given, the localizer's fan has {} ({:.1}° apart): give them all or a centred part of them (an odd number fewer, {} parity)",
                     rays.len(),
                     fan.count,
-                    fan.spacing.to_degrees()
+                    fan.spacing.to_degrees(),
+                    if fan.count.is_multiple_of(2) { "even" } else { "odd" }
                 ),
             ));
         }

@@ -112,8 +112,23 @@ pub struct KeyframeColumns {
     pub rays_m: Vec<f32>,
     /// Each ray's direction, radians from the optical axis, positive right.
     pub ray_angles_rad: Vec<f32>,
+    /// Each ray's coverage: the observed fraction (0–1) of the pixels of the
+    /// column its direction falls in ([`crate::rays::RayFan::observed_count`]).
+    pub ray_coverage: Vec<f32>,
+    /// How many rays, centred, the filter took (those the camera saw,
+    /// [`crate::rays::RayFan::min_coverage`]); 0: none (the keyframe's motion only).
+    pub rays_used: usize,
     /// True when the multi-view model contributed to the depths.
     pub fused: bool,
+}
+
+impl KeyframeColumns {
+    /// The rays the filter took: the centred `rays_used` of `rays_m`, left
+    /// to right.
+    pub fn used_rays(&self) -> &[f32] {
+        let skip = (self.rays_m.len() - self.rays_used.min(self.rays_m.len())) / 2;
+        &self.rays_m[skip..skip + self.rays_used.min(self.rays_m.len())]
+    }
 }
 
 struct Keyframe {

@@ -56,11 +56,21 @@ impl ColumnCamera {
 /// A fan of rays: `count` rays `spacing` radians apart, centred on the optical
 /// axis, left to right. The reference: 11 rays, 10°.
 #[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(default)]
 pub struct RayFan {
     /// Number of rays.
     pub count: usize,
     /// Angle between neighbouring rays, radians.
     pub spacing: f64,
+    /// On a camera frame, a ray is used only where the camera saw its
+    /// column: at least this fraction (0–1) of the column's pixels observed
+    /// in the gravity-aligned model image ([`RayFan::observed_count`]). A
+    /// phone camera narrower than the model's 106° sees only the fan's middle
+    /// (±30° of ±50° at 64°); the network's depths for the unseen columns are
+    /// guesses, and the filter then takes the centred rays up to the first
+    /// unseen one on either side. 0 uses every ray whatever was seen (the
+    /// reference's behaviour).
+    pub min_coverage: f64,
 }
 
 impl Default for RayFan {
@@ -68,14 +78,81 @@ impl Default for RayFan {
         RayFan {
             count: 11,
             spacing: 10f64.to_radians(),
+            min_coverage: DEFAULT_MIN_COVERAGE,
         }
     }
 }
+
+/// The default [`RayFan::min_coverage`]: a ray's column must be a fifth
+/// observed (the share a 64° 4:3 camera's view leaves is about half).
+pub const DEFAULT_MIN_COVERAGE: f64 = 0.2;
 
 impl RayFan {
     /// The angle of ray `k`, radians from the optical axis, positive right.
     pub fn angle(&self, k: usize) -> f64 {
         (k as f64 - (self.count as f64 - 1.0) / 2.0) * self.spacing
+    }
+
+    /// How many of the fan's rays a camera frame observed, centred: writes
+    /// each ray's coverage (the observed fraction, 0–1, of the pixels of the
+    /// model column its direction falls in; 0 outside the columns) into
+    /// `coverage` (`count` values, left to right) and returns the largest
+    /// odd `2m + 1 ≤ count` whose rays all reach [`RayFan::min_coverage`]
+    /// (0 when the centre ray does not; `count` when `min_coverage` is 0).
+    /// `mask`: the gravity-aligned model image's observability, `width ×
+    /// height` row-major, 1 = observed; `cam`: its columns.
+    pub fn observed_count(
+        &self,
+        mask: &[f32],
+        width: usize,
+        height: usize,
+        cam: &ColumnCamera,
+        coverage: &mut [f32],
+    ) -> Result<usize> {
+        if mask.len() != width * height || width < cam.columns || coverage.len() != self.count {
+            return Err(Error::invalid(
+                "mask",
+                format!(
+                    "a {}-value mask for {width} × {height} pixels and {} columns, {} coverages for a fan of {}",
+                    mask.len(),
+                    cam.columns,
+                    coverage.len(),
+                    self.count
+                ),
+            ));
+        }
+        let per = width as f64 / cam.columns as f64;
+        for (k, c) in coverage.iter_mut().enumerate() {
+            let a = self.angle(k);
+            let w = cam.column_of(a);
+            *c = if a.abs() >= std::f64::consts::FRAC_PI_2
+                || !(-0.5..cam.columns as f64 - 0.5).contains(&w)
+            {
+                0.0
+            } else {
+                // The pixels of the model column the ray's direction falls in.
+                let col = (w.round() as usize).min(cam.columns - 1);
+                let x0 = (col as f64 * per).round() as usize;
+                let x1 = (((col + 1) as f64 * per).round() as usize).clamp(x0 + 1, width);
+                let seen: f32 = mask
+                    .chunks_exact(width)
+                    .map(|row| row[x0..x1].iter().sum::<f32>())
+                    .sum();
+                seen / ((x1 - x0) * height.max(1)) as f32
+            };
+        }
+        if self.min_coverage <= 0.0 {
+            return Ok(self.count);
+        }
+        let centre = (self.count - 1) / 2;
+        let ok = |k: usize| coverage[k] as f64 >= self.min_coverage;
+        if !ok(centre) {
+            return Ok(0);
+        }
+        let m = (1..=centre)
+            .take_while(|&j| ok(centre - j) && ok(centre + j))
+            .count();
+        Ok(2 * m + 1)
     }
 
     /// Checks that every ray of the fan falls inside the columns of `cam`.
@@ -160,6 +237,68 @@ mod tests {
         assert!(out[0].is_nan() && out[5] == 2.0);
         let e = fan.from_depths(&[2.0; 39], &cam, &mut out).unwrap_err();
         assert_eq!(e.argument(), Some("depth"), "{e}");
+    }
+
+    #[test]
+    fn the_observed_count_is_the_centred_rays_whose_columns_were_seen() {
+        let k = Intrinsics {
+            fx: 60.0,
+            fy: 60.0,
+            cx: 79.5,
+            cy: 59.5,
+            width: 160,
+            height: 120,
+        };
+        let cam = ColumnCamera::from_intrinsics(&k, 40);
+        let fan = RayFan::default();
+        let (w, h) = (160, 120);
+        let mut cov = [0f32; 11];
+        // Everything seen: every ray, each fully covered.
+        let all = vec![1f32; w * h];
+        assert_eq!(fan.observed_count(&all, w, h, &cam, &mut cov).unwrap(), 11);
+        assert!(cov.iter().all(|&c| c == 1.0), "{cov:?}");
+        // A level 64° camera: pixels within ±32° and the rows it reaches.
+        let half = 32f64.to_radians().tan() * k.fx;
+        let rows = 0.75 * half;
+        let narrow: Vec<f32> = (0..w * h)
+            .map(|i| {
+                let (x, y) = ((i % w) as f64 - k.cx, (i / w) as f64 - k.cy);
+                (x.abs() <= half && y.abs() <= rows) as u8 as f32
+            })
+            .collect();
+        assert_eq!(
+            fan.observed_count(&narrow, w, h, &cam, &mut cov).unwrap(),
+            7
+        );
+        assert!(cov[5] > 0.4 && cov[5] < 0.55, "{cov:?}");
+        assert!(
+            cov[0] == 0.0 && cov[1] == 0.0 && cov[9] == 0.0 && cov[10] == 0.0,
+            "{cov:?}"
+        );
+        // Seen on one side only: the fan is cut where either side stops.
+        let left: Vec<f32> = (0..w * h)
+            .map(|i| ((i % w) as f64 <= k.cx + 0.1 * half) as u8 as f32)
+            .collect();
+        assert_eq!(fan.observed_count(&left, w, h, &cam, &mut cov).unwrap(), 1);
+        // Nothing at the centre: no ray; coverage 0 takes them all.
+        let none = vec![0f32; w * h];
+        assert_eq!(fan.observed_count(&none, w, h, &cam, &mut cov).unwrap(), 0);
+        let every = RayFan {
+            min_coverage: 0.0,
+            ..fan
+        };
+        assert_eq!(
+            every.observed_count(&none, w, h, &cam, &mut cov).unwrap(),
+            11
+        );
+        // Sizes that do not fit are refused.
+        let e = fan
+            .observed_count(&all[1..], w, h, &cam, &mut cov)
+            .unwrap_err();
+        assert_eq!(e.argument(), Some("mask"), "{e}");
+        assert!(fan
+            .observed_count(&all, w, h, &cam, &mut cov[..10])
+            .is_err());
     }
 
     #[test]

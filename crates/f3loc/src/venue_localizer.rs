@@ -489,10 +489,13 @@ impl VenueLocalizer {
             Some(r) => r,
             None => {
                 let active = &self.levels[s.active].localizer;
-                if !(active.last_observation(&mut s.seen) && s.seen.frame == loc.frame) {
+                if !(active.last_observation(&mut s.seen)
+                    && s.seen.frame == loc.frame
+                    && s.seen.rays_used > 0)
+                {
                     return None;
                 }
-                &s.seen.rays_m
+                s.seen.used_rays()
             }
         };
         let motion = std::mem::replace(&mut s.pending, STILL);

@@ -1155,7 +1155,7 @@ private fun uniffiCheckApiChecksums(lib: IntegrityCheckingUniffiLib) {
     if ((lib.uniffi_f3loc_checksum_method_floorplanlocalizer_push_frame_at() and 0xFFFF) != 42440) {
         throw RuntimeException("UniFFI API checksum mismatch: try cleaning and rebuilding your project")
     }
-    if ((lib.uniffi_f3loc_checksum_method_floorplanlocalizer_push_rays() and 0xFFFF) != 47646) {
+    if ((lib.uniffi_f3loc_checksum_method_floorplanlocalizer_push_rays() and 0xFFFF) != 63928) {
         throw RuntimeException("UniFFI API checksum mismatch: try cleaning and rebuilding your project")
     }
     if ((lib.uniffi_f3loc_checksum_method_floorplanlocalizer_reset() and 0xFFFF) != 55987) {
@@ -2128,7 +2128,8 @@ public interface FloorplanLocalizerInterface {
      * Processes a scan of measured distances instead of a camera frame (a
      * depth sensor: LiDAR, a laser scanner): `rays`, the fan's horizontal
      * distances from the camera to the first wall in metres, left to right,
-     * 10° apart and centred on the heading (11 by default); the planar
+     * 10° apart and centred on the heading (11 by default, or their centred
+     * middle, an odd number fewer: a sensor narrower than the fan); the planar
      * motion since the previous frame or scan (metres forward and left,
      * radians counter-clockwise, in the previous level frame; ignored on the
      * first). A wrong count, a negative or non-finite distance is refused and
@@ -2429,7 +2430,8 @@ open class FloorplanLocalizer: Disposable, AutoCloseable, FloorplanLocalizerInte
      * Processes a scan of measured distances instead of a camera frame (a
      * depth sensor: LiDAR, a laser scanner): `rays`, the fan's horizontal
      * distances from the camera to the first wall in metres, left to right,
-     * 10° apart and centred on the heading (11 by default); the planar
+     * 10° apart and centred on the heading (11 by default, or their centred
+     * middle, an odd number fewer: a sensor narrower than the fan); the planar
      * motion since the previous frame or scan (metres forward and left,
      * radians counter-clockwise, in the previous level frame; ignored on the
      * first). A wrong count, a negative or non-finite distance is refused and

@@ -667,6 +667,7 @@ fn bad_input_scans_of_the_wrong_count_nan_or_negative_are_refused_and_change_not
     for (what, argument, rays, t, motion) in [
         ("10 rays", "rays", fan[..10].to_vec(), 1.0, step),
         ("12 rays", "rays", [&fan[..], &[1.0]].concat(), 1.0, step),
+        ("no ray", "rays", Vec::new(), 1.0, step),
         ("a NaN ray", "rays", nan, 1.0, step),
         ("a negative ray", "rays", negative, 1.0, step),
         (
@@ -695,10 +696,14 @@ fn bad_input_scans_of_the_wrong_count_nan_or_negative_are_refused_and_change_not
         println!("{what}: {message}");
         assert_eq!(loc.estimate(), before, "{what} changed the estimate");
     }
-    // Still usable: the next good scan is taken.
+    // Still usable: the next good scan is taken, and so is a centred part
+    // of the fan (a sensor narrower than it).
     let l = loc.push_rays(1.0, &fan, &step).unwrap();
     assert!(l.keyframe);
     assert_eq!(loc.keyframes(), 3);
+    let l = loc.push_rays(1.5, &fan[2..9], &step).unwrap();
+    assert!(l.keyframe && l.ray_misfit_m.is_some(), "{l:?}");
+    assert_eq!(loc.keyframes(), 4);
 }
 
 proptest::proptest! {
@@ -812,6 +817,84 @@ fn last_observation_is_the_keyframes_depths_and_an_image_observer_sees_the_same(
     assert!(checked >= 3, "{checked} keyframes");
     loc.reset();
     assert!(!loc.last_observation(&mut seen), "forgotten after a reset");
+}
+
+#[test]
+fn a_narrow_camera_gives_the_filter_only_the_rays_it_sees() {
+    let rec = Recording::open(sim_recording()).unwrap();
+    let cam = rec.header().camera;
+    let fr = frames(&rec);
+    // The middle half of each image: the same camera, narrowed.
+    fn narrow(img: &f3loc::recording::RgbImage) -> f3loc::ImageView<'_> {
+        let x0 = img.width as usize / 4;
+        f3loc::ImageView::new(
+            &img.data[x0 * 3..],
+            img.width / 2,
+            img.height,
+            img.width as usize * 3,
+            f3loc::PixelFormat::Rgb8,
+        )
+        .unwrap()
+    }
+    let k = f3loc::Intrinsics {
+        cx: cam.cx - (cam.width / 4) as f64,
+        width: cam.width / 2,
+        ..cam
+    };
+    let half_fov = (k.width as f64 / 2.0 / k.fx).atan();
+    let config = LocalizerConfig::default().mono_only();
+    let fan = config.rays;
+    // The rays inside the narrowed view (with a 2° margin for the wobble).
+    let inside = (0..fan.count)
+        .filter(|&i| fan.angle(i).abs() + 2f64.to_radians() < half_fov)
+        .count();
+    assert!(
+        inside < fan.count && inside >= 3,
+        "{inside} of {}",
+        fan.count
+    );
+    let mut observer = f3loc::ImageObserver::new(&config).unwrap();
+    let mut seen = f3loc::KeyframeColumns::default();
+    let (f, img, _) = &fr[0];
+    observer
+        .observe(&img.view().unwrap(), &cam, f.gravity, &mut seen)
+        .unwrap();
+    assert_eq!(seen.rays_used, fan.count, "{:?}", seen.ray_coverage);
+    assert_eq!(seen.used_rays(), &seen.rays_m[..]);
+    observer
+        .observe(&narrow(img), &k, f.gravity, &mut seen)
+        .unwrap();
+    assert_eq!(seen.rays_used, inside, "{:?}", seen.ray_coverage);
+    let skip = (fan.count - inside) / 2;
+    assert_eq!(seen.used_rays(), &seen.rays_m[skip..skip + inside]);
+    assert!(seen.ray_coverage[0] == 0.0 && seen.ray_coverage[fan.count - 1] == 0.0);
+    // A localizer fed the narrowed frames takes that many rays on every
+    // keyframe, and all of them with `min_coverage` 0.
+    for (min_coverage, want) in [(fan.min_coverage, inside), (0.0, fan.count)] {
+        let mut c = config.clone();
+        c.rays.min_coverage = min_coverage;
+        let loc = Localizer::from_map_file(rec.floorplan_path().unwrap(), c).unwrap();
+        let mut keyframes = 0;
+        for (f, img, d) in fr.iter().take(20) {
+            let frame = f3loc::CameraFrame {
+                timestamp_s: f.t,
+                image: narrow(img),
+                camera: k,
+                gravity: f.gravity,
+            };
+            let l = loc.push_frame(&frame, d).unwrap();
+            if l.keyframe {
+                assert!(loc.last_observation(&mut seen));
+                assert_eq!(
+                    seen.rays_used, want,
+                    "frame {}: {:?}",
+                    l.frame, seen.ray_coverage
+                );
+                keyframes += 1;
+            }
+        }
+        assert!(keyframes >= 3, "{keyframes} keyframes");
+    }
 }
 
 /// Absolute tracker poses give the same estimates as the deltas between
