@@ -138,8 +138,9 @@ fn marker(img: &mut Picture, map: &Floorplan, p: &Pose2, scale: u32, c: image::R
 /// the floor line the predicted column depths `seen` imply for a camera
 /// `camera_height_m` above the floor (red: where the floor would meet each
 /// column's wall, `v = cy + fy · h / depth`; marked at the bottom edge where
-/// it falls below the image) and each ray's column (ticks at the top: blue where the filter took the
-/// ray, grey where the camera did not see its column).
+/// it falls below the image) and each ray's column (ticks at the top: blue
+/// where the filter took the ray, grey where the camera did not see its
+/// column).
 pub fn floor_line(
     aligned: &f3loc::recording::RgbImage,
     model: &f3loc::Intrinsics,
@@ -173,11 +174,10 @@ pub fn floor_line(
         prev = Some((x1, y));
     }
     // The rays the filter took blue, those the camera did not see grey.
-    let skip = (seen.ray_angles_rad.len() - seen.rays_used.min(seen.ray_angles_rad.len())) / 2;
+    let used = seen.used_range();
     for (k, &a) in seen.ray_angles_rad.iter().enumerate() {
         let x = col_of(a);
-        let used = k >= skip && k < skip + seen.rays_used;
-        let colour = if used {
+        let colour = if used.contains(&k) {
             [40, 120, 255]
         } else {
             [150, 150, 150]

@@ -1284,9 +1284,9 @@ impl Localizer {
     /// gives (`spacing` apart, centred on the heading) — what the networks'
     /// depths become on a camera frame —, or its centred middle (`count −
     /// 2m` rays: a sensor that sees less than the fan); longer ones are
-    /// clamped to the DESDF's range. `motion`: the planar motion since the previous frame
-    /// or scan, as for [`Localizer::push_frame_planar`] (ignored on the
-    /// first). The keyframe policy applies as to frames. All or nothing: a
+    /// clamped to the DESDF's range. `motion`: the planar motion since the
+    /// previous frame or scan, as for [`Localizer::push_frame_planar`]
+    /// (ignored on the first). The keyframe policy applies as to frames. All or nothing: a
     /// wrong count, a negative or non-finite distance, an absurd motion or
     /// a timestamp that does not increase is refused and changes nothing.
     /// (A later `push_frame` reduces its tracker motion with the gravity of
@@ -1631,11 +1631,11 @@ impl Inner {
             return Err(Error::invalid(
                 "rays",
                 format!(
-                    "{} rays given, the localizer's fan has {} ({:.1}° apart): give them all or a centred part of them (an odd number fewer, {} parity)",
+                    "{} rays given, the localizer's fan has {} ({:.1}° apart): give all of them or a centred part ({} − 2m rays)",
                     rays.len(),
                     fan.count,
                     fan.spacing.to_degrees(),
-                    if fan.count.is_multiple_of(2) { "even" } else { "odd" }
+                    fan.count
                 ),
             ));
         }

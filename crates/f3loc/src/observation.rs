@@ -123,11 +123,18 @@ pub struct KeyframeColumns {
 }
 
 impl KeyframeColumns {
-    /// The rays the filter took: the centred `rays_used` of `rays_m`, left
-    /// to right.
+    /// The indices (into `rays_m` and `ray_angles_rad`) of the rays the
+    /// filter took: the centred `rays_used`.
+    pub fn used_range(&self) -> std::ops::Range<usize> {
+        let used = self.rays_used.min(self.rays_m.len());
+        let skip = (self.rays_m.len() - used) / 2;
+        skip..skip + used
+    }
+
+    /// The rays the filter took ([`KeyframeColumns::used_range`]), metres,
+    /// left to right.
     pub fn used_rays(&self) -> &[f32] {
-        let skip = (self.rays_m.len() - self.rays_used.min(self.rays_m.len())) / 2;
-        &self.rays_m[skip..skip + self.rays_used.min(self.rays_m.len())]
+        &self.rays_m[self.used_range()]
     }
 }
 
