@@ -38,7 +38,7 @@ for i in $(seq 0 $((n - 1))); do
     read -r name image fov rp <<< "$s"
     rec="$out/$name/$seed"
     [ -f "$rec/frames.jsonl" ] || "$bin" sim --map "$map/map.yaml" --seed "$seed" --frames 100 --fps 10 \
-      --roll-pitch "$rp" --image-size "$image" --fov "$fov" --out "$rec" > /dev/null 2>&1
+      --roll-pitch "$rp" --image-size "$image" --fov "$fov" --out "$rec" > /dev/null
   done
 done
 echo "evaluation set in $out: $n layouts, ${sets[*]}"
