@@ -137,6 +137,8 @@ def main():
                          "default lite0, or what --init's manifest names")
     ap.add_argument("--init", help="continue from an exported mono.onnx (of --backbone's architecture)")
     ap.add_argument("--export-only", help="export this checkpoint (best.pt of an interrupted run) and stop")
+    ap.add_argument("--keep-checkpoints", action="store_true",
+                    help="also save each validation's weights as step_N.pt (to export one later with --export-only)")
     ap.add_argument("--reload-minutes", type=float, default=20, help="re-read the training shards this often (a render still running)")
     args = ap.parse_args()
     torch.manual_seed(args.seed)
@@ -256,6 +258,8 @@ def main():
         if time.time() - last_eval > 600:
             r = report(f"step {step}")
             history.append({"step": step, **r})
+            if args.keep_checkpoints:
+                torch.save(net.state_dict(), os.path.join(args.out, f"step_{step}.pt"))
             if r["val"]["mean"] < best[0]:
                 best = (r["val"]["mean"], {k: v.clone() for k, v in net.state_dict().items()}, r)
                 torch.save(best[1], os.path.join(args.out, "best.pt"))

@@ -223,6 +223,11 @@ impl Windows {
         let mut coarse = config.clone();
         coarse.desdf.cell_size_m = policy.coarse_cell_m;
         coarse.filter.lambda *= policy.coarse_lambda_scale;
+        if let Some(a) = coarse.adaptive_lambda.as_mut() {
+            a.per_misfit *= policy.coarse_lambda_scale;
+            a.min_m *= policy.coarse_lambda_scale;
+            a.max_m *= policy.coarse_lambda_scale;
+        }
         coarse.large_floor = None;
         let mut fine = config.clone();
         fine.scans_only = true;

@@ -63,8 +63,8 @@ pub use f3loc_core::{
 };
 pub use large_floor::{LargeFloorPolicy, LargeFloorStatus};
 pub use localizer::{
-    desdf_cache_file, CameraFrame, DesdfProgress, ImageObserver, Localizer, LocalizerConfig,
-    Location, StateReason, TrackingState, VioDelta,
+    desdf_cache_file, AdaptiveLambda, CameraFrame, DesdfProgress, ImageObserver, Localizer,
+    LocalizerConfig, Location, StateReason, TrackingState, VioDelta,
 };
 pub use observation::{KeyframeColumns, MultiViewPolicy, Observation, Observer};
 pub use recording::VioPose;

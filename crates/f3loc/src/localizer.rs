@@ -104,6 +104,73 @@ impl Default for StatePolicy {
     }
 }
 
+/// The likelihood's temperature λ following how well the rays fit the
+/// floorplan: λ = `per_misfit` × the running mean of the keyframes' ray
+/// misfit (mean |observed − floorplan| over the rays at the estimate,
+/// metres; [`Location::ray_misfit_m`]), kept within [`min_m`, `max_m`].
+/// Rays that fit the plan to a few decimetres keep a sharp likelihood;
+/// a network that reads a building's photographs a metre off gets a wider
+/// one, so a wrong place that happens to fit a few frames better does not
+/// take the belief. Until the first misfit is known, `filter.lambda`.
+///
+/// [`min_m`]: AdaptiveLambda::min_m
+/// [`max_m`]: AdaptiveLambda::max_m
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(default)]
+pub struct AdaptiveLambda {
+    /// Metres of λ per metre of running misfit.
+    pub per_misfit: f64,
+    /// Smallest λ, metres.
+    pub min_m: f64,
+    /// Largest λ, metres.
+    pub max_m: f64,
+    /// Weight of each new keyframe's misfit in the running mean, in (0, 1].
+    pub smoothing: f64,
+}
+
+impl Default for AdaptiveLambda {
+    fn default() -> Self {
+        AdaptiveLambda {
+            per_misfit: 10.0,
+            min_m: 5.0,
+            max_m: 30.0,
+            smoothing: 0.2,
+        }
+    }
+}
+
+impl AdaptiveLambda {
+    /// λ for a running misfit of `misfit_m` metres.
+    pub fn lambda(&self, misfit_m: f64) -> f64 {
+        (self.per_misfit * misfit_m).clamp(self.min_m, self.max_m)
+    }
+
+    fn check(&self) -> Result<()> {
+        for (name, v) in [
+            ("adaptive_lambda.per_misfit", self.per_misfit),
+            ("adaptive_lambda.min_m", self.min_m),
+            ("adaptive_lambda.max_m", self.max_m),
+        ] {
+            if !(v.is_finite() && v > 0.0) {
+                return Err(Error::invalid(name, format!("{v} must be positive")));
+            }
+        }
+        if self.max_m < self.min_m {
+            return Err(Error::invalid(
+                "adaptive_lambda.max_m",
+                format!("{} is below min_m {}", self.max_m, self.min_m),
+            ));
+        }
+        if !(self.smoothing > 0.0 && self.smoothing <= 1.0) {
+            return Err(Error::invalid(
+                "adaptive_lambda.smoothing",
+                format!("{} is not in (0, 1]", self.smoothing),
+            ));
+        }
+        Ok(())
+    }
+}
+
 /// Everything a [`Localizer`] needs besides the floorplan.
 #[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
 #[serde(default)]
@@ -145,6 +212,9 @@ pub struct LocalizerConfig {
     pub desdf_progress: Option<DesdfProgress>,
     /// The histogram filter.
     pub filter: FilterConfig,
+    /// λ following the rays' fit to the floorplan ([`AdaptiveLambda`], on
+    /// by default); `None` (JSON `null`): `filter.lambda` throughout.
+    pub adaptive_lambda: Option<AdaptiveLambda>,
     /// Cells nearer a wall than this cannot hold the camera, metres.
     pub wall_clearance_m: f64,
     /// The rays taken from the model's columns.
@@ -189,6 +259,7 @@ impl Default for LocalizerConfig {
                 transition: TransitionModel::Exact(DEFAULT_MOTION_NOISE),
                 ..FilterConfig::default()
             },
+            adaptive_lambda: Some(AdaptiveLambda::default()),
             wall_clearance_m: 0.1,
             rays: RayFan::default(),
             keyframes: KeyframePolicy::default(),
@@ -955,6 +1026,9 @@ struct Inner {
     /// The estimate at the last keyframe, before `pending`.
     base: Option<Location>,
     misfits: u32,
+    /// Running mean of the keyframes' ray misfit, metres (for
+    /// `adaptive_lambda`); `None` before the first.
+    misfit_mean: Option<f64>,
     lost: bool,
     /// The tracker pose of the last frame pushed with one
     /// ([`Localizer::push_frame_at`]).
@@ -1085,6 +1159,7 @@ impl Localizer {
             keyframes: 0,
             base: None,
             misfits: 0,
+            misfit_mean: None,
             lost: false,
             tracker: None,
         };
@@ -1181,6 +1256,17 @@ impl Localizer {
     /// Number of keyframes so far.
     pub fn keyframes(&self) -> u64 {
         lock(&self.inner).keyframes
+    }
+
+    /// λ, metres, of the likelihood the next observed keyframe will be
+    /// weighed with: `filter.lambda`, or with `adaptive_lambda` the
+    /// temperature the rays' running misfit gives ([`AdaptiveLambda`]).
+    pub fn likelihood_lambda_m(&self) -> f64 {
+        let inner = lock(&self.inner);
+        match (inner.config.adaptive_lambda, inner.misfit_mean) {
+            (Some(a), Some(m)) => a.lambda(m),
+            _ => inner.config.filter.lambda,
+        }
     }
 
     /// Processes a frame with the tracker's 6-DoF motion since the previous
@@ -1422,6 +1508,7 @@ impl Localizer {
         inner.keyframes = 0;
         inner.base = None;
         inner.misfits = 0;
+        inner.misfit_mean = None;
         inner.lost = false;
         if let Some(w) = &self.windows {
             w.clear();
@@ -1491,6 +1578,9 @@ fn check_config(c: &LocalizerConfig) -> Result<()> {
                 c.rays.min_coverage
             ),
         ));
+    }
+    if let Some(a) = &c.adaptive_lambda {
+        a.check()?;
     }
     // Checked on every floor, not only on the large ones it applies to.
     if let Some(p) = &c.large_floor {
@@ -1683,6 +1773,10 @@ impl Inner {
         let g = *self.filter.geometry();
         let moving = self.keyframes > 0 || self.base.is_some();
         let gm = g.motion_to_grid(&self.pending);
+        if let (true, Some(a), Some(m)) = (observed, self.config.adaptive_lambda, self.misfit_mean)
+        {
+            self.filter.set_lambda(a.lambda(m))?;
+        }
         let t0 = Instant::now();
         let update = match (moving, observed) {
             (true, true) => Some(self.filter.step(&gm, &self.rays)?.1),
@@ -1711,6 +1805,12 @@ impl Inner {
         } else {
             None
         };
+        if let (Some(m), Some(a)) = (misfit, self.config.adaptive_lambda) {
+            self.misfit_mean = Some(match self.misfit_mean {
+                Some(mean) => mean + a.smoothing * (m - mean),
+                None => m,
+            });
+        }
         let s = self.config.states;
         if let Some(m) = misfit {
             if m > s.misfit_m {
@@ -1914,6 +2014,16 @@ mod tests {
         }
         .check(3.0)
         .is_err());
+    }
+
+    #[test]
+    fn adaptive_lambda_is_proportional_to_the_misfit_within_its_bounds() {
+        let a = AdaptiveLambda::default();
+        assert_eq!(a.lambda(0.0), a.min_m);
+        assert_eq!(a.lambda(0.2), a.min_m);
+        assert!((a.lambda(1.2) - 1.2 * a.per_misfit).abs() < 1e-12);
+        assert_eq!(a.lambda(100.0), a.max_m);
+        assert!(a.check().is_ok());
     }
 
     #[test]

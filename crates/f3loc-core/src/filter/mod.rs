@@ -490,6 +490,19 @@ impl HistogramFilter {
     pub fn config(&self) -> &FilterConfig {
         &self.config
     }
+    /// Sets λ of the likelihood `exp(−‖r̂ − r‖₁ / λ)`, metres, for the
+    /// updates that follow (finite and positive; refused otherwise, the
+    /// filter unchanged).
+    pub fn set_lambda(&mut self, lambda_m: f64) -> Result<()> {
+        if !(lambda_m.is_finite() && lambda_m > 0.0) {
+            return Err(Error::invalid(
+                "lambda",
+                format!("{lambda_m} must be finite and positive"),
+            ));
+        }
+        self.config.lambda = lambda_m;
+        Ok(())
+    }
     /// The DESDF.
     pub fn desdf(&self) -> &Arc<Desdf> {
         &self.desdf

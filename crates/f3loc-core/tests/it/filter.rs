@@ -217,6 +217,29 @@ fn bad_rays_and_motions_are_refused_and_change_nothing() {
 }
 
 #[test]
+fn set_lambda_is_the_lambda_of_a_filter_made_with_it_and_refuses_bad_values() {
+    let map = hall(40, 30);
+    let rays = [1.2f32, 1.0, 0.9, 1.4, 2.0, 2.5, 1.1, 0.8, 0.7, 1.9, 3.0];
+    let mut made = setup(
+        &map,
+        FilterConfig {
+            lambda: 12.0,
+            ..FilterConfig::default()
+        },
+    );
+    let mut set = setup(&map, FilterConfig::default());
+    set.set_lambda(12.0).unwrap();
+    assert_eq!(set.config().lambda, 12.0);
+    made.update(&rays).unwrap();
+    set.update(&rays).unwrap();
+    assert_eq!(made.belief_hwo(), set.belief_hwo());
+    for bad in [0.0, -1.0, f64::NAN, f64::INFINITY] {
+        assert_invalid(set.set_lambda(bad), "lambda");
+    }
+    assert_eq!(set.config().lambda, 12.0);
+}
+
+#[test]
 fn no_mass_in_walls_or_outside() {
     let map = small_map();
     let mut f = setup(&map, FilterConfig::default());

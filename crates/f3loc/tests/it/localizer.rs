@@ -771,6 +771,133 @@ fn a_scans_only_localizer_loads_no_model_takes_scans_and_refuses_frames() {
 }
 
 #[test]
+fn adaptive_lambda_follows_how_well_the_rays_fit_the_plan() {
+    let rec = Recording::open(sim_recording()).unwrap();
+    let map = rec.floorplan_path().unwrap();
+    let a = AdaptiveLambda::default();
+    let config = LocalizerConfig {
+        adaptive_lambda: Some(a),
+        ..LocalizerConfig::default().without_camera()
+    };
+    let fr = frames(&rec);
+    // True rays, then the same rays 1.2 m off, alternately long and short:
+    // a network that reads the building a metre wrong.
+    let mut lambdas = Vec::new();
+    for noise in [0.0f32, 1.2] {
+        let loc = Localizer::from_map_file(&map, config.clone()).unwrap();
+        assert_eq!(loc.likelihood_lambda_m(), config.filter.lambda);
+        let mut mean: Option<f64> = None;
+        let mut prev_gravity = None;
+        for (f, _, d) in &fr {
+            let motion = match prev_gravity {
+                Some(g) => d.planar(g).unwrap(),
+                None => Motion2::new(0.0, 0.0, 0.0),
+            };
+            prev_gravity = Some(f.gravity);
+            let mut rays = f.true_rays().unwrap();
+            for (k, r) in rays.iter_mut().enumerate() {
+                let off = if (k + f.index as usize).is_multiple_of(2) {
+                    noise
+                } else {
+                    -noise
+                };
+                *r = (*r + off).max(0.1);
+            }
+            let l = loc.push_rays(f.t, &rays, &motion).unwrap();
+            // The λ this keyframe was weighed with came from the misfits
+            // before it; its own misfit moves the running mean.
+            if let Some(m) = l.ray_misfit_m {
+                mean = Some(match mean {
+                    Some(x) => x + a.smoothing * (m - x),
+                    None => m,
+                });
+            }
+            let want = mean.map_or(config.filter.lambda, |m| a.lambda(m));
+            assert!(
+                (loc.likelihood_lambda_m() - want).abs() < 1e-9,
+                "frame {}",
+                f.index
+            );
+        }
+        lambdas.push(loc.likelihood_lambda_m());
+        // The running misfit is that of the rays: near zero for the true ones.
+        let m = mean.unwrap();
+        if noise == 0.0 {
+            assert!(m < 0.2, "true rays: running misfit {m:.3} m");
+        } else {
+            assert!(m > 0.6, "rays 1.2 m off: running misfit {m:.3} m");
+        }
+    }
+    assert_eq!(lambdas[0], a.min_m, "{lambdas:?}");
+    assert!(lambdas[1] > 1.5 * a.min_m, "{lambdas:?}");
+    // The filter weighs with it: pinned to the configured λ it changes
+    // nothing; pinned elsewhere, the estimates move from the second keyframe.
+    let poses = |adaptive: Option<AdaptiveLambda>| {
+        let mut c = LocalizerConfig {
+            adaptive_lambda: adaptive,
+            ..config.clone()
+        };
+        c.filter.lambda = 8.0;
+        let loc = Localizer::from_map_file(&map, c).unwrap();
+        let mut prev_gravity = None;
+        let mut out = Vec::new();
+        for (f, _, d) in &fr {
+            let motion = match prev_gravity {
+                Some(g) => d.planar(g).unwrap(),
+                None => Motion2::new(0.0, 0.0, 0.0),
+            };
+            prev_gravity = Some(f.gravity);
+            let rays: Vec<f32> = f.true_rays().unwrap().iter().map(|r| r * 1.1).collect();
+            out.push(loc.push_rays(f.t, &rays, &motion).unwrap().pose);
+        }
+        out
+    };
+    let pin = |l: f64| AdaptiveLambda {
+        min_m: l,
+        max_m: l,
+        ..a
+    };
+    let fixed = poses(None);
+    assert_eq!(poses(Some(pin(8.0))), fixed);
+    let other = poses(Some(pin(30.0)));
+    assert_eq!(other[0], fixed[0]);
+    assert_ne!(other, fixed);
+    // Bad settings are refused when the localizer is made.
+    for (field, bad) in [
+        (
+            "per_misfit",
+            AdaptiveLambda {
+                per_misfit: 0.0,
+                ..a
+            },
+        ),
+        ("max_m", AdaptiveLambda { max_m: 1.0, ..a }),
+        (
+            "smoothing",
+            AdaptiveLambda {
+                smoothing: 0.0,
+                ..a
+            },
+        ),
+        (
+            "min_m",
+            AdaptiveLambda {
+                min_m: f64::NAN,
+                ..a
+            },
+        ),
+    ] {
+        let c = LocalizerConfig {
+            adaptive_lambda: Some(bad),
+            ..config.clone()
+        };
+        let name = format!("adaptive_lambda.{field}");
+        let msg = assert_invalid(Localizer::from_map_file(&map, c), &name);
+        println!("{name}: {msg}");
+    }
+}
+
+#[test]
 fn last_observation_is_the_keyframes_depths_and_an_image_observer_sees_the_same() {
     let rec = Recording::open(sim_recording()).unwrap();
     let config = LocalizerConfig::default().mono_only();
