@@ -111,7 +111,11 @@ impl Default for StatePolicy {
 /// Rays that fit the plan to a few decimetres keep a sharp likelihood;
 /// a network that reads a building's photographs a metre off gets a wider
 /// one, so a wrong place that happens to fit a few frames better does not
-/// take the belief. Until the first misfit is known, `filter.lambda`.
+/// take the belief. Until the first misfit is known, `filter.lambda`. The
+/// running mean survives [`Localizer::relocalize`] (how well the rays fit
+/// is the camera's and the building's, not the belief's) and
+/// [`Localizer::reset`] clears it. Measured in docs/accuracy.md ("The
+/// likelihood's temperature").
 ///
 /// [`min_m`]: AdaptiveLambda::min_m
 /// [`max_m`]: AdaptiveLambda::max_m
