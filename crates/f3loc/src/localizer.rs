@@ -112,10 +112,12 @@ impl Default for StatePolicy {
 /// a network that reads a building's photographs a metre off gets a wider
 /// one, so a wrong place that happens to fit a few frames better does not
 /// take the belief. Until the first misfit is known, `filter.lambda`. The
-/// running mean survives [`Localizer::relocalize`] (how well the rays fit
-/// is the camera's and the building's, not the belief's) and
-/// [`Localizer::reset`] clears it. Measured in docs/accuracy.md ("The
-/// likelihood's temperature").
+/// misfit is taken at the estimate, so while the estimate is wrong it also
+/// measures that, and λ is wider then too. The running mean survives
+/// [`Localizer::relocalize`] and [`Localizer::reset`] clears it. Not used
+/// by the venue localizer (its levels' evidences need one λ). Each fine
+/// window of a large floor starts its own. Measured in docs/accuracy.md
+/// ("The likelihood's temperature").
 ///
 /// [`min_m`]: AdaptiveLambda::min_m
 /// [`max_m`]: AdaptiveLambda::max_m
@@ -450,7 +452,9 @@ impl LocalizerConfig {
     /// subset of the fields, at any level of nesting — `{"filter":
     /// {"lambda": 6}}` changes λ alone — and every field not given keeps
     /// [`LocalizerConfig::default`]'s value (the localizer's defaults, e.g.
-    /// λ = [`DEFAULT_LAMBDA`], not [`FilterConfig::default`]'s). A setting
+    /// λ = [`DEFAULT_LAMBDA`], not [`FilterConfig::default`]'s; with the
+    /// default `adaptive_lambda`, `filter.lambda` weighs the first keyframe
+    /// and the running misfit the rest, within its bounds). A setting
     /// that does not exist is refused with its path, so a typo never passes
     /// silently; so is a value of the wrong type.
     pub fn from_json(text: &str) -> Result<LocalizerConfig> {
@@ -1264,7 +1268,8 @@ impl Localizer {
 
     /// λ, metres, of the likelihood the next observed keyframe will be
     /// weighed with: `filter.lambda`, or with `adaptive_lambda` the
-    /// temperature the rays' running misfit gives ([`AdaptiveLambda`]).
+    /// temperature the rays' running misfit gives ([`AdaptiveLambda`]). On
+    /// a large floor, the coarse belief's (scaled by `coarse_lambda_scale`).
     pub fn likelihood_lambda_m(&self) -> f64 {
         let inner = lock(&self.inner);
         match (inner.config.adaptive_lambda, inner.misfit_mean) {

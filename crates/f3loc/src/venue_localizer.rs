@@ -178,7 +178,9 @@ impl VenueLocalizer {
     /// level the camera starts on, when known (an app's last level, the
     /// entrance's). `None`: the level is searched (see the module
     /// documentation), starting on the ground floor (ordinal 0, else the
-    /// lowest) with a certainty of 1/levels.
+    /// lowest) with a certainty of 1/levels. The levels keep λ at
+    /// `config.filter.lambda` (`config.adaptive_lambda` is not used here):
+    /// their evidences are compared, and the likelihood's scale depends on λ.
     pub fn new(
         venue: &Venue,
         config: LocalizerConfig,
@@ -199,6 +201,13 @@ impl VenueLocalizer {
                 "level_height_m > 0, climb_fraction in (0, 1), reverse_margin_m >= 0, connector_slack_m >= 0",
             ));
         }
+        // One λ for every level: the search compares their evidences
+        // (likelihoods that are not normalised), which a λ of each level's
+        // own would bias towards the level whose rays fit worse.
+        let config = LocalizerConfig {
+            adaptive_lambda: None,
+            ..config
+        };
         let mut levels = Vec::with_capacity(venue.levels.len());
         for l in &venue.levels {
             levels.push(LevelSlot {

@@ -150,7 +150,9 @@ pub struct FilterConfig {
     /// the reference implementation's 40, for conformance; a `Localizer`'s
     /// default (`LocalizerConfig::default().filter`, what `f3loc
     /// default-config` prints) is `f3loc::localizer::DEFAULT_LAMBDA`, 5,
-    /// sharper, which localizes better on the networks' rays.
+    /// sharper, which localizes better on the networks' rays (and which the
+    /// localizer widens where the rays fit the plan worse,
+    /// `f3loc::localizer::AdaptiveLambda`).
     pub lambda: f64,
     /// Angle between neighbouring rays, in orientation bins (1 = 10° at 36 bins).
     pub ray_step_bins: usize,
