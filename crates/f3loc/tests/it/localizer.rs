@@ -736,6 +736,22 @@ proptest::proptest! {
     }
 }
 
+/// Each recorded frame's planar motion since the frame before it (none for
+/// the first), from its tracker delta and the previous frame's gravity.
+fn planar_motions(fr: &[(f3loc::recording::Frame, RgbImage, VioDelta)]) -> Vec<Motion2> {
+    let mut prev_gravity = None;
+    fr.iter()
+        .map(|(f, _, d)| {
+            let m = match prev_gravity {
+                Some(g) => d.planar(g).unwrap(),
+                None => Motion2::new(0.0, 0.0, 0.0),
+            };
+            prev_gravity = Some(f.gravity);
+            m
+        })
+        .collect()
+}
+
 #[test]
 fn a_scans_only_localizer_loads_no_model_takes_scans_and_refuses_frames() {
     let rec = Recording::open(sim_recording()).unwrap();
@@ -751,14 +767,8 @@ fn a_scans_only_localizer_loads_no_model_takes_scans_and_refuses_frames() {
     assert!(err.to_string().contains("scans only"), "{err}");
     assert!(scans_only.estimate().is_none());
     // The same scans give the same estimates with or without the models.
-    let mut prev_gravity = None;
     let mut last = None;
-    for (f, _, d) in &fr {
-        let motion = match prev_gravity {
-            Some(g) => d.planar(g).unwrap(),
-            None => Motion2::new(0.0, 0.0, 0.0),
-        };
-        prev_gravity = Some(f.gravity);
+    for ((f, _, _), motion) in fr.iter().zip(planar_motions(&fr)) {
         let rays = f.true_rays().unwrap();
         let a = scans_only.push_rays(f.t, &rays, &motion).unwrap();
         let b = with_models.push_rays(f.t, &rays, &motion).unwrap();
@@ -787,13 +797,7 @@ fn adaptive_lambda_follows_how_well_the_rays_fit_the_plan() {
         let loc = Localizer::from_map_file(&map, config.clone()).unwrap();
         assert_eq!(loc.likelihood_lambda_m(), config.filter.lambda);
         let mut mean: Option<f64> = None;
-        let mut prev_gravity = None;
-        for (f, _, d) in &fr {
-            let motion = match prev_gravity {
-                Some(g) => d.planar(g).unwrap(),
-                None => Motion2::new(0.0, 0.0, 0.0),
-            };
-            prev_gravity = Some(f.gravity);
+        for ((f, _, _), motion) in fr.iter().zip(planar_motions(&fr)) {
             let mut rays = f.true_rays().unwrap();
             for (k, r) in rays.iter_mut().enumerate() {
                 let off = if (k + f.index as usize).is_multiple_of(2) {
@@ -839,14 +843,8 @@ fn adaptive_lambda_follows_how_well_the_rays_fit_the_plan() {
         };
         c.filter.lambda = 8.0;
         let loc = Localizer::from_map_file(&map, c).unwrap();
-        let mut prev_gravity = None;
         let mut out = Vec::new();
-        for (f, _, d) in &fr {
-            let motion = match prev_gravity {
-                Some(g) => d.planar(g).unwrap(),
-                None => Motion2::new(0.0, 0.0, 0.0),
-            };
-            prev_gravity = Some(f.gravity);
+        for ((f, _, _), motion) in fr.iter().zip(planar_motions(&fr)) {
             let rays: Vec<f32> = f.true_rays().unwrap().iter().map(|r| r * 1.1).collect();
             out.push(loc.push_rays(f.t, &rays, &motion).unwrap().pose);
         }
