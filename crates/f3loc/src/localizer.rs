@@ -1271,11 +1271,7 @@ impl Localizer {
     /// temperature the rays' running misfit gives ([`AdaptiveLambda`]). On
     /// a large floor, the coarse belief's (scaled by `coarse_lambda_scale`).
     pub fn likelihood_lambda_m(&self) -> f64 {
-        let inner = lock(&self.inner);
-        match (inner.config.adaptive_lambda, inner.misfit_mean) {
-            (Some(a), Some(m)) => a.lambda(m),
-            _ => inner.config.filter.lambda,
-        }
+        lock(&self.inner).next_lambda()
     }
 
     /// Processes a frame with the tracker's 6-DoF motion since the previous
@@ -1782,9 +1778,8 @@ impl Inner {
         let g = *self.filter.geometry();
         let moving = self.keyframes > 0 || self.base.is_some();
         let gm = g.motion_to_grid(&self.pending);
-        if let (true, Some(a), Some(m)) = (observed, self.config.adaptive_lambda, self.misfit_mean)
-        {
-            self.filter.set_lambda(a.lambda(m))?;
+        if observed && self.config.adaptive_lambda.is_some() {
+            self.filter.set_lambda(self.next_lambda())?;
         }
         let t0 = Instant::now();
         let update = match (moving, observed) {
@@ -1975,6 +1970,15 @@ impl Inner {
             self.pending = Motion2::new(0.0, 0.0, 0.0);
         }
         Ok(())
+    }
+
+    /// λ for the next observed keyframe: from the running misfit with
+    /// `adaptive_lambda`, else (and before the first misfit) `filter.lambda`.
+    fn next_lambda(&self) -> f64 {
+        match (self.config.adaptive_lambda, self.misfit_mean) {
+            (Some(a), Some(m)) => a.lambda(m),
+            _ => self.config.filter.lambda,
+        }
     }
 
     /// Mean |observed − floorplan| over the rays at `pose`, metres.

@@ -824,6 +824,17 @@ fn adaptive_lambda_follows_how_well_the_rays_fit_the_plan() {
             );
         }
         lambdas.push(loc.likelihood_lambda_m());
+        // After a reset the localizer weighs as a new one: `filter.lambda`
+        // until its first misfit, whatever λ the rays before had given.
+        loc.reset();
+        assert_eq!(loc.likelihood_lambda_m(), config.filter.lambda);
+        let fresh = Localizer::from_map_file(&map, config.clone()).unwrap();
+        for ((f, _, _), motion) in fr.iter().zip(planar_motions(&fr)).take(8) {
+            let rays = f.true_rays().unwrap();
+            let a = loc.push_rays(f.t, &rays, &motion).unwrap();
+            let b = fresh.push_rays(f.t, &rays, &motion).unwrap();
+            assert_eq!(a.pose, b.pose, "after reset, frame {}", f.index);
+        }
         // The running misfit is that of the rays: near zero for the true ones.
         let m = mean.unwrap();
         if noise == 0.0 {
