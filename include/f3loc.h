@@ -234,6 +234,27 @@ typedef struct F3locLargeFloor {
   double coarse_lambda_scale;
 } F3locLargeFloor;
 
+// The likelihood's temperature λ following how well the rays fit the
+// floorplan: λ = `per_misfit` × the running mean of the keyframes' ray
+// misfit (mean |observed − floorplan| over the rays at the estimate,
+// metres), kept within [`min_m`, `max_m`]; until the first misfit is known,
+// the settings' fixed λ (`lambda_m`). See `f3loc::AdaptiveLambda` and
+// docs/accuracy.md. C: `F3locAdaptiveLambda`.
+//
+// [`min_m`]: AdaptiveLambdaSettings::min_m
+// [`max_m`]: AdaptiveLambdaSettings::max_m
+typedef struct F3locAdaptiveLambda {
+  // Metres of λ per metre of running misfit (default 10; positive).
+  double per_misfit;
+  // Smallest λ, metres (default 5; positive).
+  double min_m;
+  // Largest λ, metres (default 30; at least `min_m`).
+  double max_m;
+  // Weight of each new keyframe's misfit in the running mean (default
+  // 0.2; in (0, 1]).
+  double smoothing;
+} F3locAdaptiveLambda;
+
 // Settings of a localizer: `f3loc_config_default(&config, sizeof config)`
 // fills the defaults, then change fields. Later versions append fields, and
 // `struct_size` tells the library how many the caller knows.
@@ -299,6 +320,16 @@ typedef struct F3locConfig {
   // values are refused with `F3LOC_STATUS_INVALID_ARGUMENT`, naming the
   // field).
   struct F3locLargeFloor large_floor;
+  // λ of the likelihood `exp(−‖r̂ − r‖₁ / λ)`, metres (default 5,
+  // positive): fixed when `adaptive_lambda_enabled` is 0, else λ until the
+  // first keyframe's misfit is known.
+  double lambda_m;
+  // 1 (the default): λ follows how well the rays fit the floorplan, as
+  // `adaptive_lambda` says; 0: `lambda_m` throughout.
+  uint8_t adaptive_lambda_enabled;
+  // How λ follows the rays' fit (out-of-range values are refused with
+  // `F3LOC_STATUS_INVALID_ARGUMENT`, naming the field).
+  struct F3locAdaptiveLambda adaptive_lambda;
 } F3locConfig;
 
 // A read-only byte buffer: `len` bytes at `data` (NULL with `len` 0: none).

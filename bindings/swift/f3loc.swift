@@ -2220,6 +2220,105 @@ public func FfiConverterTypeVenueLocalizer_lift(_ handle: UInt64) throws -> Venu
 
 
 /**
+ * The likelihood's temperature λ following how well the rays fit the
+ * floorplan: λ = `per_misfit` × the running mean of the keyframes' ray
+ * misfit (mean |observed − floorplan| over the rays at the estimate,
+ * metres), kept within [`min_m`, `max_m`]; until the first misfit is known,
+ * the settings' fixed λ (`lambda_m`). See `f3loc::AdaptiveLambda` and
+ * docs/accuracy.md. C: `F3locAdaptiveLambda`.
+ *
+ * [`min_m`]: AdaptiveLambdaSettings::min_m
+ * [`max_m`]: AdaptiveLambdaSettings::max_m
+ */
+public struct AdaptiveLambdaSettings: Equatable, Hashable {
+    /**
+     * Metres of λ per metre of running misfit (default 10; positive).
+     */
+    public var perMisfit: Double
+    /**
+     * Smallest λ, metres (default 5; positive).
+     */
+    public var minM: Double
+    /**
+     * Largest λ, metres (default 30; at least `min_m`).
+     */
+    public var maxM: Double
+    /**
+     * Weight of each new keyframe's misfit in the running mean (default
+     * 0.2; in (0, 1]).
+     */
+    public var smoothing: Double
+
+    // Default memberwise initializers are never public by default, so we
+    // declare one manually.
+    public init(
+        /**
+         * Metres of λ per metre of running misfit (default 10; positive).
+         */perMisfit: Double, 
+        /**
+         * Smallest λ, metres (default 5; positive).
+         */minM: Double, 
+        /**
+         * Largest λ, metres (default 30; at least `min_m`).
+         */maxM: Double, 
+        /**
+         * Weight of each new keyframe's misfit in the running mean (default
+         * 0.2; in (0, 1]).
+         */smoothing: Double) {
+        self.perMisfit = perMisfit
+        self.minM = minM
+        self.maxM = maxM
+        self.smoothing = smoothing
+    }
+
+    
+
+    
+}
+
+#if compiler(>=6)
+extension AdaptiveLambdaSettings: Sendable {}
+#endif
+
+#if swift(>=5.8)
+@_documentation(visibility: private)
+#endif
+public struct FfiConverterTypeAdaptiveLambdaSettings: FfiConverterRustBuffer {
+    public static func read(from buf: inout (data: Data, offset: Data.Index)) throws -> AdaptiveLambdaSettings {
+        return
+            try AdaptiveLambdaSettings(
+                perMisfit: FfiConverterDouble.read(from: &buf), 
+                minM: FfiConverterDouble.read(from: &buf), 
+                maxM: FfiConverterDouble.read(from: &buf), 
+                smoothing: FfiConverterDouble.read(from: &buf)
+        )
+    }
+
+    public static func write(_ value: AdaptiveLambdaSettings, into buf: inout [UInt8]) {
+        FfiConverterDouble.write(value.perMisfit, into: &buf)
+        FfiConverterDouble.write(value.minM, into: &buf)
+        FfiConverterDouble.write(value.maxM, into: &buf)
+        FfiConverterDouble.write(value.smoothing, into: &buf)
+    }
+}
+
+
+#if swift(>=5.8)
+@_documentation(visibility: private)
+#endif
+public func FfiConverterTypeAdaptiveLambdaSettings_lift(_ buf: RustBuffer) throws -> AdaptiveLambdaSettings {
+    return try FfiConverterTypeAdaptiveLambdaSettings.lift(buf)
+}
+
+#if swift(>=5.8)
+@_documentation(visibility: private)
+#endif
+@Sendable public func FfiConverterTypeAdaptiveLambdaSettings_lower(_ value: AdaptiveLambdaSettings) -> RustBuffer {
+    return FfiConverterTypeAdaptiveLambdaSettings.lower(value)
+}
+
+
+/**
  * A camera image with its intrinsics (pixels, OpenCV convention).
  */
 public struct CameraImage: Equatable, Hashable {
@@ -2934,6 +3033,17 @@ public struct LocalizerSettings {
      */
     public var keyframeIntervalS: Double
     /**
+     * λ of the likelihood `exp(−‖r̂ − r‖₁ / λ)`, metres (default 5,
+     * positive): fixed without `adaptive_lambda`, else λ until the first
+     * keyframe's misfit is known.
+     */
+    public var lambdaM: Double
+    /**
+     * λ following how well the rays fit the floorplan (the default); `None`:
+     * `lambda_m` throughout.
+     */
+    public var adaptiveLambda: AdaptiveLambdaSettings?
+    /**
      * How the likelihood treats the floorplan's doors (its door layer).
      */
     public var doorModel: DoorHandling
@@ -3003,6 +3113,15 @@ public struct LocalizerSettings {
          * Keyframe after this time, seconds.
          */keyframeIntervalS: Double, 
         /**
+         * λ of the likelihood `exp(−‖r̂ − r‖₁ / λ)`, metres (default 5,
+         * positive): fixed without `adaptive_lambda`, else λ until the first
+         * keyframe's misfit is known.
+         */lambdaM: Double, 
+        /**
+         * λ following how well the rays fit the floorplan (the default); `None`:
+         * `lambda_m` throughout.
+         */adaptiveLambda: AdaptiveLambdaSettings?, 
+        /**
          * How the likelihood treats the floorplan's doors (its door layer).
          */doorModel: DoorHandling, 
         /**
@@ -3033,6 +3152,8 @@ public struct LocalizerSettings {
         self.keyframeDistanceM = keyframeDistanceM
         self.keyframeRotationRad = keyframeRotationRad
         self.keyframeIntervalS = keyframeIntervalS
+        self.lambdaM = lambdaM
+        self.adaptiveLambda = adaptiveLambda
         self.doorModel = doorModel
         self.doorPriorClosed = doorPriorClosed
         self.motionNoise = motionNoise
@@ -3067,6 +3188,8 @@ public struct FfiConverterTypeLocalizerSettings: FfiConverterRustBuffer {
                 keyframeDistanceM: FfiConverterDouble.read(from: &buf), 
                 keyframeRotationRad: FfiConverterDouble.read(from: &buf), 
                 keyframeIntervalS: FfiConverterDouble.read(from: &buf), 
+                lambdaM: FfiConverterDouble.read(from: &buf), 
+                adaptiveLambda: FfiConverterOptionTypeAdaptiveLambdaSettings.read(from: &buf), 
                 doorModel: FfiConverterTypeDoorHandling.read(from: &buf), 
                 doorPriorClosed: FfiConverterDouble.read(from: &buf), 
                 motionNoise: FfiConverterTypeMotionNoiseSettings.read(from: &buf), 
@@ -3087,6 +3210,8 @@ public struct FfiConverterTypeLocalizerSettings: FfiConverterRustBuffer {
         FfiConverterDouble.write(value.keyframeDistanceM, into: &buf)
         FfiConverterDouble.write(value.keyframeRotationRad, into: &buf)
         FfiConverterDouble.write(value.keyframeIntervalS, into: &buf)
+        FfiConverterDouble.write(value.lambdaM, into: &buf)
+        FfiConverterOptionTypeAdaptiveLambdaSettings.write(value.adaptiveLambda, into: &buf)
         FfiConverterTypeDoorHandling.write(value.doorModel, into: &buf)
         FfiConverterDouble.write(value.doorPriorClosed, into: &buf)
         FfiConverterTypeMotionNoiseSettings.write(value.motionNoise, into: &buf)
@@ -4737,6 +4862,30 @@ fileprivate struct FfiConverterOptionTypeLogListener: FfiConverterRustBuffer {
         switch try readInt(&buf) as Int8 {
         case 0: return nil
         case 1: return try FfiConverterTypeLogListener.read(from: &buf)
+        default: throw UniffiInternalError.unexpectedOptionalTag
+        }
+    }
+}
+
+#if swift(>=5.8)
+@_documentation(visibility: private)
+#endif
+fileprivate struct FfiConverterOptionTypeAdaptiveLambdaSettings: FfiConverterRustBuffer {
+    typealias SwiftType = AdaptiveLambdaSettings?
+
+    public static func write(_ value: SwiftType, into buf: inout [UInt8]) {
+        guard let value = value else {
+            writeInt(&buf, Int8(0))
+            return
+        }
+        writeInt(&buf, Int8(1))
+        FfiConverterTypeAdaptiveLambdaSettings.write(value, into: &buf)
+    }
+
+    public static func read(from buf: inout (data: Data, offset: Data.Index)) throws -> SwiftType {
+        switch try readInt(&buf) as Int8 {
+        case 0: return nil
+        case 1: return try FfiConverterTypeAdaptiveLambdaSettings.read(from: &buf)
         default: throw UniffiInternalError.unexpectedOptionalTag
         }
     }

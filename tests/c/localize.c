@@ -204,6 +204,11 @@ int main(int argc, char **argv) {
   CHECK(config.large_floor_enabled == 1 && config.large_floor.coarse_cell_m == 0.5 &&
             config.large_floor.window_m == 40.0,
         "large-floor defaults");
+  /* λ follows the rays' fit by default, from 5 m. */
+  CHECK(config.lambda_m == 5.0 && config.adaptive_lambda_enabled == 1 && config.adaptive_lambda.per_misfit == 10.0 &&
+            config.adaptive_lambda.min_m == 5.0 && config.adaptive_lambda.max_m == 30.0 &&
+            config.adaptive_lambda.smoothing == 0.2,
+        "likelihood λ defaults");
   memset(&large, 0xff, sizeof large);
   CHECK(f3loc_localizer_large_floor(loc, &large) == F3LOC_STATUS_OK && !large.coarse_to_fine && !large.fine &&
             large.windows == 0,

@@ -123,7 +123,7 @@ fun main(args: Array<String>) {
     val mem = FloorplanLocalizer.fromBytes(yaml, png, null, settings, null, null)
     // The memory twin's notifications on an executor of the app's.
     var executorThread: Thread? = null
-    val executor = java.util.concurrent.Executors.newSingleThreadExecutor { r -> Thread(r, "app-executor").also { executorThread = it } }
+    val executor = java.util.concurrent.Executors.newSingleThreadExecutor { r -> Thread(r, "app-executor").also { it.isDaemon = true; executorThread = it } }
     val onExecutor = OnExecutor { executorThread }
     mem.setListener(onExecutor.on(executor))
     try {
@@ -226,6 +226,25 @@ fun main(args: Array<String>) {
         error("a 5 m window was accepted")
     } catch (e: LocalizerException.InvalidArgument) {
         check(e.message!!.contains("large_floor.window_m")) { e.message!! }
+    }
+    // λ follows the rays' fit by default; an app may fix it instead, and an
+    // adaptation out of range is refused, naming its field.
+    check(settings.lambdaM == 5.0 && settings.adaptiveLambda == AdaptiveLambdaSettings(10.0, 5.0, 30.0, 0.2)) {
+        "${settings.lambdaM} ${settings.adaptiveLambda}"
+    }
+    FloorplanLocalizer(args[0], settings.copy(modelPath = "/nonexistent/models", scansOnly = true,
+        lambdaM = 12.0, adaptiveLambda = null)).use {
+        check(it.pushRays(0.0, scan, 0.0, 0.0, 0.0).keyframe) { "a fixed λ takes scans" }
+    }
+    for ((bad, field) in listOf(
+        settings.copy(lambdaM = 0.0) to "filter.lambda",
+        settings.copy(adaptiveLambda = settings.adaptiveLambda!!.copy(maxM = 1.0)) to "adaptive_lambda.max_m")) {
+        try {
+            FloorplanLocalizer(args[0], bad.copy(modelPath = "/nonexistent/models", scansOnly = true))
+            error("$field out of range was accepted")
+        } catch (e: LocalizerException.InvalidArgument) {
+            check(e.message!!.contains(field)) { e.message!! }
+        }
     }
     // A DESDF cache directory and the build's progress: the first localizer
     // builds it (progress up to its total) and caches it, the second loads it.

@@ -43,8 +43,9 @@ use sdk::geometry::{Motion2, Pose2};
 use sdk::localizer::{CameraFrame, Localizer, LocalizerConfig, Location, VioDelta};
 
 use crate::convert::{
-    state_of, DoorHandling, ErrorClass, LargeFloorSettings, LargeFloorState, LocalizationReason,
-    LocalizationState, MotionNoiseSettings, Settings, TrackerFromMapSettings,
+    state_of, AdaptiveLambdaSettings, DoorHandling, ErrorClass, LargeFloorSettings,
+    LargeFloorState, LocalizationReason, LocalizationState, MotionNoiseSettings, Settings,
+    TrackerFromMapSettings,
 };
 
 /// What a call did.
@@ -324,6 +325,18 @@ pub struct F3locConfig {
     /// values are refused with `F3LOC_STATUS_INVALID_ARGUMENT`, naming the
     /// field).
     pub large_floor: LargeFloorSettings,
+    // Version 4: the fields below. A caller compiled against an earlier
+    // version gets their defaults.
+    /// λ of the likelihood `exp(−‖r̂ − r‖₁ / λ)`, metres (default 5,
+    /// positive): fixed when `adaptive_lambda_enabled` is 0, else λ until the
+    /// first keyframe's misfit is known.
+    pub lambda_m: f64,
+    /// 1 (the default): λ follows how well the rays fit the floorplan, as
+    /// `adaptive_lambda` says; 0: `lambda_m` throughout.
+    pub adaptive_lambda_enabled: u8,
+    /// How λ follows the rays' fit (out-of-range values are refused with
+    /// `F3LOC_STATUS_INVALID_ARGUMENT`, naming the field).
+    pub adaptive_lambda: AdaptiveLambdaSettings,
 }
 
 /// A DESDF build's progress: `(done, total, user)`, rows of the grid's
@@ -856,6 +869,11 @@ fn config_of(d: &Settings, struct_size: usize) -> F3locConfig {
         large_floor: d
             .large_floor
             .unwrap_or_else(|| sdk::LargeFloorPolicy::default().into()),
+        lambda_m: d.lambda_m,
+        adaptive_lambda_enabled: d.adaptive_lambda.is_some() as u8,
+        adaptive_lambda: d
+            .adaptive_lambda
+            .unwrap_or_else(|| sdk::AdaptiveLambda::default().into()),
     }
 }
 
@@ -946,6 +964,8 @@ unsafe fn settings_of(config: *const F3locConfig) -> Result<Settings, Failure> {
         multi_view: c.multi_view.into(),
         scans_only: c.scans_only != 0,
         large_floor: (c.large_floor_enabled != 0).then_some(c.large_floor),
+        lambda_m: c.lambda_m,
+        adaptive_lambda: (c.adaptive_lambda_enabled != 0).then_some(c.adaptive_lambda),
     })
 }
 

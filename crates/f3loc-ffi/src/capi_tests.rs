@@ -206,6 +206,74 @@ fn config_struct_size_lets_old_and_new_callers_in_and_refuses_short_ones() {
 }
 
 #[test]
+fn the_likelihood_lambda_settings_reach_the_config_and_bad_ones_are_refused_by_name() {
+    let size = std::mem::size_of::<F3locConfig>();
+    let d = Settings::default();
+    assert_eq!(d.lambda_m, sdk::localizer::DEFAULT_LAMBDA);
+    assert_eq!(
+        d.adaptive_lambda,
+        Some(sdk::AdaptiveLambda::default().into())
+    );
+    // A caller built against version 3 (up to the large-floor policy) gets
+    // the default λ and its adaptation, whatever follows in its memory.
+    let v3 = std::mem::offset_of!(F3locConfig, lambda_m);
+    let mut old = vec![0xffu64; size.div_ceil(8)];
+    let p = old.as_mut_ptr().cast::<F3locConfig>();
+    // SAFETY: `old` is 8-aligned and writable for `size` bytes, more than asked.
+    assert_eq!(unsafe { f3loc_config_default(p, v3) }, F3locStatus::Ok);
+    // SAFETY: as above; only the first `v3` bytes are the caller's.
+    let s = unsafe { settings_of(p) }.unwrap();
+    assert_eq!(
+        (s.lambda_m, s.adaptive_lambda),
+        (d.lambda_m, d.adaptive_lambda)
+    );
+    assert_eq!(s.config(), LocalizerConfig::default());
+    // The fields become the configuration: a fixed λ of 12 m, or the
+    // adaptation with a lower ceiling.
+    let mut c = default_config();
+    assert_eq!(c.adaptive_lambda_enabled, 1);
+    c.lambda_m = 12.0;
+    c.adaptive_lambda_enabled = 0;
+    // SAFETY: `c` is a whole F3locConfig with NULL paths.
+    let cfg = unsafe { settings_of(&c) }.unwrap().config();
+    assert_eq!((cfg.filter.lambda, cfg.adaptive_lambda), (12.0, None));
+    c.adaptive_lambda_enabled = 1;
+    c.adaptive_lambda.max_m = 20.0;
+    // SAFETY: as above.
+    let cfg = unsafe { settings_of(&c) }.unwrap().config();
+    let a = cfg.adaptive_lambda.expect("adaptive λ enabled");
+    assert_eq!(
+        (a.max_m, a.min_m),
+        (20.0, sdk::AdaptiveLambda::default().min_m)
+    );
+    // Out-of-range values are refused when the localizer is made, naming
+    // the field; a disabled adaptation is not checked.
+    let mut base = default_config();
+    base.scans_only = 1;
+    assert!(create(&base).map(destroy).is_ok());
+    let cases: [(fn(&mut F3locConfig), &str); 4] = [
+        (|c| c.lambda_m = 0.0, "filter.lambda"),
+        (|c| c.lambda_m = f64::NAN, "filter.lambda"),
+        (|c| c.adaptive_lambda.max_m = 1.0, "adaptive_lambda.max_m"),
+        (
+            |c| c.adaptive_lambda.smoothing = 1.5,
+            "adaptive_lambda.smoothing",
+        ),
+    ];
+    for (spoil, field) in cases {
+        let mut bad = base;
+        spoil(&mut bad);
+        let (s, msg) = create(&bad).unwrap_err();
+        assert_eq!(s, F3locStatus::InvalidArgument, "{field}: {msg}");
+        assert!(msg.contains(field), "{field}: {msg}");
+    }
+    let mut off = base;
+    off.adaptive_lambda.max_m = 1.0;
+    off.adaptive_lambda_enabled = 0;
+    assert!(create(&off).map(destroy).is_ok());
+}
+
+#[test]
 fn errors_are_per_thread_and_statuses_have_names() {
     let mut config = default_config();
     config.door_model = 9;

@@ -258,6 +258,37 @@ mirror_from!(sdk::LargeFloorPolicy, LargeFloorSettings, {
     coarse_lambda_scale,
 });
 
+/// The likelihood's temperature λ following how well the rays fit the
+/// floorplan: λ = `per_misfit` × the running mean of the keyframes' ray
+/// misfit (mean |observed − floorplan| over the rays at the estimate,
+/// metres), kept within [`min_m`, `max_m`]; until the first misfit is known,
+/// the settings' fixed λ (`lambda_m`). See `f3loc::AdaptiveLambda` and
+/// docs/accuracy.md. C: `F3locAdaptiveLambda`.
+///
+/// [`min_m`]: AdaptiveLambdaSettings::min_m
+/// [`max_m`]: AdaptiveLambdaSettings::max_m
+#[repr(C)]
+#[derive(Debug, Clone, Copy, PartialEq)]
+#[cfg_attr(feature = "uniffi", derive(uniffi::Record))]
+pub struct AdaptiveLambdaSettings {
+    /// Metres of λ per metre of running misfit (default 10; positive).
+    pub per_misfit: f64,
+    /// Smallest λ, metres (default 5; positive).
+    pub min_m: f64,
+    /// Largest λ, metres (default 30; at least `min_m`).
+    pub max_m: f64,
+    /// Weight of each new keyframe's misfit in the running mean (default
+    /// 0.2; in (0, 1]).
+    pub smoothing: f64,
+}
+
+mirror_from!(sdk::AdaptiveLambda, AdaptiveLambdaSettings, {
+    per_misfit,
+    min_m,
+    max_m,
+    smoothing,
+});
+
 /// Where a localizer on a large floor stands (`f3loc::LargeFloorStatus`):
 /// which stage gave the last estimate and the fine windows so far. C:
 /// `F3locLargeFloorState`.
@@ -336,6 +367,13 @@ pub struct Settings {
     pub keyframe_rotation_rad: f64,
     /// Keyframe after this time, seconds.
     pub keyframe_interval_s: f64,
+    /// λ of the likelihood `exp(−‖r̂ − r‖₁ / λ)`, metres (positive): fixed
+    /// without `adaptive_lambda`, else its value until the first keyframe's
+    /// misfit is known.
+    pub lambda_m: f64,
+    /// λ following how well the rays fit the floorplan; `None`: `lambda_m`
+    /// throughout.
+    pub adaptive_lambda: Option<AdaptiveLambdaSettings>,
     /// How the likelihood treats the floorplan's doors.
     pub door_model: DoorHandling,
     /// With [`DoorHandling::Prior`]: the prior probability, in [0, 1], that a
@@ -368,6 +406,8 @@ impl Default for Settings {
             keyframe_distance_m: d.keyframes.min_distance_m,
             keyframe_rotation_rad: d.keyframes.min_rotation_rad,
             keyframe_interval_s: d.keyframes.max_interval_s,
+            lambda_m: d.filter.lambda,
+            adaptive_lambda: d.adaptive_lambda.map(Into::into),
             door_model,
             door_prior_closed,
             motion_noise: d
@@ -400,6 +440,8 @@ impl Settings {
         cfg.keyframes.min_distance_m = self.keyframe_distance_m;
         cfg.keyframes.min_rotation_rad = self.keyframe_rotation_rad;
         cfg.keyframes.max_interval_s = self.keyframe_interval_s;
+        cfg.filter.lambda = self.lambda_m;
+        cfg.adaptive_lambda = self.adaptive_lambda.map(Into::into);
         cfg.filter.doors = self.door_model.model(self.door_prior_closed);
         cfg.set_motion_noise(self.motion_noise.into());
         cfg.multi_view_policy = self.multi_view;

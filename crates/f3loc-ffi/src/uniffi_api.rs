@@ -21,8 +21,8 @@ use sdk::localizer::{CameraFrame, Location};
 
 use crate::convert::{state_of, ErrorClass, Settings, TrackerFromMapSettings};
 pub use crate::convert::{
-    DoorHandling, LargeFloorSettings, LargeFloorState, LocalizationReason, LocalizationState,
-    MotionNoiseSettings,
+    AdaptiveLambdaSettings, DoorHandling, LargeFloorSettings, LargeFloorState, LocalizationReason,
+    LocalizationState, MotionNoiseSettings,
 };
 
 /// What went wrong. Every variant carries the message as `detail` (Kotlin's
@@ -113,6 +113,13 @@ pub struct LocalizerSettings {
     pub keyframe_rotation_rad: f64,
     /// Keyframe after this time, seconds.
     pub keyframe_interval_s: f64,
+    /// λ of the likelihood `exp(−‖r̂ − r‖₁ / λ)`, metres (default 5,
+    /// positive): fixed without `adaptive_lambda`, else λ until the first
+    /// keyframe's misfit is known.
+    pub lambda_m: f64,
+    /// λ following how well the rays fit the floorplan (the default); `None`:
+    /// `lambda_m` throughout.
+    pub adaptive_lambda: Option<AdaptiveLambdaSettings>,
     /// How the likelihood treats the floorplan's doors (its door layer).
     pub door_model: DoorHandling,
     /// With [`DoorHandling::Prior`]: the prior probability, in [0, 1], that a door is closed.
@@ -266,6 +273,8 @@ pub fn default_settings() -> LocalizerSettings {
         keyframe_distance_m: d.keyframe_distance_m,
         keyframe_rotation_rad: d.keyframe_rotation_rad,
         keyframe_interval_s: d.keyframe_interval_s,
+        lambda_m: d.lambda_m,
+        adaptive_lambda: d.adaptive_lambda,
         door_model: d.door_model,
         door_prior_closed: d.door_prior_closed,
         motion_noise: d.motion_noise,
@@ -291,6 +300,8 @@ impl From<LocalizerSettings> for Settings {
             keyframe_distance_m: s.keyframe_distance_m,
             keyframe_rotation_rad: s.keyframe_rotation_rad,
             keyframe_interval_s: s.keyframe_interval_s,
+            lambda_m: s.lambda_m,
+            adaptive_lambda: s.adaptive_lambda,
             door_model: s.door_model,
             door_prior_closed: s.door_prior_closed,
             motion_noise: s.motion_noise,

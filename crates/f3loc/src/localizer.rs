@@ -1556,6 +1556,7 @@ fn check_config(c: &LocalizerConfig) -> Result<()> {
         ("max_step_m", c.max_step_m),
         ("states.tracking_accuracy_m", c.states.tracking_accuracy_m),
         ("states.misfit_m", c.states.misfit_m),
+        ("filter.lambda", c.filter.lambda),
     ] {
         if !(v.is_finite() && v > 0.0) {
             return Err(Error::invalid(name, format!("{v} must be positive")));

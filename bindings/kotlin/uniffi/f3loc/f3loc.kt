@@ -4019,6 +4019,78 @@ public object FfiConverterTypeVenueLocalizer: FfiConverter<VenueLocalizer, Long>
 
 
 /**
+ * The likelihood's temperature λ following how well the rays fit the
+ * floorplan: λ = `per_misfit` × the running mean of the keyframes' ray
+ * misfit (mean |observed − floorplan| over the rays at the estimate,
+ * metres), kept within [`min_m`, `max_m`]; until the first misfit is known,
+ * the settings' fixed λ (`lambda_m`). See `f3loc::AdaptiveLambda` and
+ * docs/accuracy.md. C: `F3locAdaptiveLambda`.
+ *
+ * [`min_m`]: AdaptiveLambdaSettings::min_m
+ * [`max_m`]: AdaptiveLambdaSettings::max_m
+ */
+data class AdaptiveLambdaSettings (
+    /**
+     * Metres of λ per metre of running misfit (default 10; positive).
+     */
+    var `perMisfit`: kotlin.Double
+    , 
+    /**
+     * Smallest λ, metres (default 5; positive).
+     */
+    var `minM`: kotlin.Double
+    , 
+    /**
+     * Largest λ, metres (default 30; at least `min_m`).
+     */
+    var `maxM`: kotlin.Double
+    , 
+    /**
+     * Weight of each new keyframe's misfit in the running mean (default
+     * 0.2; in (0, 1]).
+     */
+    var `smoothing`: kotlin.Double
+    
+){
+    
+
+    
+
+    
+    companion object
+}
+
+/**
+ * @suppress
+ */
+public object FfiConverterTypeAdaptiveLambdaSettings: FfiConverterRustBuffer<AdaptiveLambdaSettings> {
+    override fun read(buf: ByteBuffer): AdaptiveLambdaSettings {
+        return AdaptiveLambdaSettings(
+            FfiConverterDouble.read(buf),
+            FfiConverterDouble.read(buf),
+            FfiConverterDouble.read(buf),
+            FfiConverterDouble.read(buf),
+        )
+    }
+
+    override fun allocationSize(value: AdaptiveLambdaSettings) = (
+            FfiConverterDouble.allocationSize(value.`perMisfit`) +
+            FfiConverterDouble.allocationSize(value.`minM`) +
+            FfiConverterDouble.allocationSize(value.`maxM`) +
+            FfiConverterDouble.allocationSize(value.`smoothing`)
+    )
+
+    override fun write(value: AdaptiveLambdaSettings, buf: ByteBuffer) {
+            FfiConverterDouble.write(value.`perMisfit`, buf)
+            FfiConverterDouble.write(value.`minM`, buf)
+            FfiConverterDouble.write(value.`maxM`, buf)
+            FfiConverterDouble.write(value.`smoothing`, buf)
+    }
+}
+
+
+
+/**
  * A camera image with its intrinsics (pixels, OpenCV convention).
  */
 data class CameraImage (
@@ -4558,6 +4630,19 @@ data class LocalizerSettings (
     var `keyframeIntervalS`: kotlin.Double
     , 
     /**
+     * λ of the likelihood `exp(−‖r̂ − r‖₁ / λ)`, metres (default 5,
+     * positive): fixed without `adaptive_lambda`, else λ until the first
+     * keyframe's misfit is known.
+     */
+    var `lambdaM`: kotlin.Double
+    , 
+    /**
+     * λ following how well the rays fit the floorplan (the default); `None`:
+     * `lambda_m` throughout.
+     */
+    var `adaptiveLambda`: AdaptiveLambdaSettings?
+    , 
+    /**
      * How the likelihood treats the floorplan's doors (its door layer).
      */
     var `doorModel`: DoorHandling
@@ -4610,6 +4695,8 @@ data class LocalizerSettings (
         this.`keyframeDistanceM`,
         this.`keyframeRotationRad`,
         this.`keyframeIntervalS`,
+        this.`lambdaM`,
+        this.`adaptiveLambda`,
         this.`doorModel`,
         this.`doorPriorClosed`,
         this.`motionNoise`,
@@ -4638,6 +4725,8 @@ public object FfiConverterTypeLocalizerSettings: FfiConverterRustBuffer<Localize
             FfiConverterDouble.read(buf),
             FfiConverterDouble.read(buf),
             FfiConverterDouble.read(buf),
+            FfiConverterDouble.read(buf),
+            FfiConverterOptionalTypeAdaptiveLambdaSettings.read(buf),
             FfiConverterTypeDoorHandling.read(buf),
             FfiConverterDouble.read(buf),
             FfiConverterTypeMotionNoiseSettings.read(buf),
@@ -4658,6 +4747,8 @@ public object FfiConverterTypeLocalizerSettings: FfiConverterRustBuffer<Localize
             FfiConverterDouble.allocationSize(value.`keyframeDistanceM`) +
             FfiConverterDouble.allocationSize(value.`keyframeRotationRad`) +
             FfiConverterDouble.allocationSize(value.`keyframeIntervalS`) +
+            FfiConverterDouble.allocationSize(value.`lambdaM`) +
+            FfiConverterOptionalTypeAdaptiveLambdaSettings.allocationSize(value.`adaptiveLambda`) +
             FfiConverterTypeDoorHandling.allocationSize(value.`doorModel`) +
             FfiConverterDouble.allocationSize(value.`doorPriorClosed`) +
             FfiConverterTypeMotionNoiseSettings.allocationSize(value.`motionNoise`) +
@@ -4677,6 +4768,8 @@ public object FfiConverterTypeLocalizerSettings: FfiConverterRustBuffer<Localize
             FfiConverterDouble.write(value.`keyframeDistanceM`, buf)
             FfiConverterDouble.write(value.`keyframeRotationRad`, buf)
             FfiConverterDouble.write(value.`keyframeIntervalS`, buf)
+            FfiConverterDouble.write(value.`lambdaM`, buf)
+            FfiConverterOptionalTypeAdaptiveLambdaSettings.write(value.`adaptiveLambda`, buf)
             FfiConverterTypeDoorHandling.write(value.`doorModel`, buf)
             FfiConverterDouble.write(value.`doorPriorClosed`, buf)
             FfiConverterTypeMotionNoiseSettings.write(value.`motionNoise`, buf)
@@ -5955,6 +6048,38 @@ public object FfiConverterOptionalTypeLogListener: FfiConverterRustBuffer<LogLis
         } else {
             buf.put(1)
             FfiConverterTypeLogListener.write(value, buf)
+        }
+    }
+}
+
+
+
+
+/**
+ * @suppress
+ */
+public object FfiConverterOptionalTypeAdaptiveLambdaSettings: FfiConverterRustBuffer<AdaptiveLambdaSettings?> {
+    override fun read(buf: ByteBuffer): AdaptiveLambdaSettings? {
+        if (buf.get().toInt() == 0) {
+            return null
+        }
+        return FfiConverterTypeAdaptiveLambdaSettings.read(buf)
+    }
+
+    override fun allocationSize(value: AdaptiveLambdaSettings?): ULong {
+        if (value == null) {
+            return 1UL
+        } else {
+            return 1UL + FfiConverterTypeAdaptiveLambdaSettings.allocationSize(value)
+        }
+    }
+
+    override fun write(value: AdaptiveLambdaSettings?, buf: ByteBuffer) {
+        if (value == null) {
+            buf.put(0)
+        } else {
+            buf.put(1)
+            FfiConverterTypeAdaptiveLambdaSettings.write(value, buf)
         }
     }
 }
