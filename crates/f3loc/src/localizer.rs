@@ -40,7 +40,9 @@ use crate::desdf::{Desdf, DesdfParams, Progress};
 use crate::error::{Error, Result};
 use nalgebra::{Isometry3, Quaternion, Translation3, UnitQuaternion, Vector3};
 
-use crate::filter::{FilterConfig, HistogramFilter, MassMask, MotionNoise, TransitionModel};
+use crate::filter::{
+    DoorModel, FilterConfig, HistogramFilter, MassMask, MotionNoise, TransitionModel,
+};
 use crate::floorplan::{Floorplan, MemoryBudget};
 use crate::geometry::{wrap_angle, Motion2, Pose2};
 use crate::gravity::{AlignedImage, Aligner, Tilt};
@@ -783,7 +785,9 @@ pub struct Location {
     #[serde(default)]
     pub fused: bool,
     /// Mean absolute difference between the observed rays and the floorplan's
-    /// at the estimate, metres (keyframes only).
+    /// at the estimate, metres (keyframes only); with a door layer and a
+    /// door model that lets doors be shut, each ray's nearer of its open and
+    /// shut distances.
     pub ray_misfit_m: Option<f64>,
     /// How well this keyframe's rays fit the belief before they were applied:
     /// the likelihood averaged over the predicted belief, Σ p·L (1 a perfect
@@ -1982,7 +1986,9 @@ impl Inner {
         }
     }
 
-    /// Mean |observed − floorplan| over the rays at `pose`, metres.
+    /// Mean |observed − floorplan| over the rays at `pose`, metres; where
+    /// the likelihood lets doors be shut (a door layer, any door model but
+    /// `Open`), each ray's nearer of its open and shut distances.
     fn misfit(&self, pose: &Pose2) -> f64 {
         let g = *self.filter.geometry();
         let gp = g.world_to_grid(pose);
@@ -1992,15 +1998,33 @@ impl Inner {
         );
         let o = ((gp.theta / g.orientation_step()).round() as i64).rem_euclid(g.orientations as i64)
             as usize;
-        let mut want = self.filter.desdf().rays_at(row, col, o, self.rays.len());
+        let desdf = self.filter.desdf();
+        let mut want = desdf.rays_at(row, col, o, self.rays.len());
         // `rays_at` is left to right; ours are in grid order.
         g.rays_to_grid_order(&mut want);
-        self.rays
-            .iter()
-            .zip(&want)
-            .map(|(a, b)| (a - b).abs() as f64)
-            .sum::<f64>()
-            / self.rays.len() as f64
+        let shut = match self.config.filter.doors {
+            DoorModel::Open => None,
+            _ => desdf.doors().filter(|d| !d.is_empty()).map(|_| {
+                let mut c = desdf.rays_at_closed(row, col, o, self.rays.len());
+                g.rays_to_grid_order(&mut c);
+                c
+            }),
+        };
+        let sum: f64 = match shut {
+            None => self
+                .rays
+                .iter()
+                .zip(&want)
+                .map(|(a, b)| (a - b).abs() as f64)
+                .sum(),
+            Some(c) => self
+                .rays
+                .iter()
+                .zip(want.iter().zip(&c))
+                .map(|(a, (b, s))| (a - b).abs().min((a - s).abs()) as f64)
+                .sum(),
+        };
+        sum / self.rays.len() as f64
     }
 }
 

@@ -1584,3 +1584,60 @@ fn a_start_pose_on_a_large_floor_moves_with_the_camera_until_its_window_opens() 
     let off = (l.pose.x - 23.0).hypot(l.pose.y - 60.0);
     assert!(off < 0.3, "{off} m off at ({}, {})", l.pose.x, l.pose.y);
 }
+
+/// Where doors may be shut (a door layer, any door model but `Open`), a ray
+/// that stops at a shut door fits the plan: the misfit (and so the adaptive
+/// λ and the lost state) takes each ray's nearer of its open and shut
+/// distances; with the doors as drawn it counts the doorway's depth.
+#[test]
+fn the_misfit_lets_a_shut_door_fit_where_the_door_model_does() {
+    use f3loc::floorplan::Cell;
+    // A 6 × 4 m room split at x = 3 m by a wall with a 1 m doorway (a door)
+    // between y = 1.5 and 2.5 m; 0.1 m cells, rows from the top.
+    let (w, h) = (60, 40);
+    let mut cells = vec![Cell::Free; w * h];
+    let mut door = vec![false; w * h];
+    for r in 0..h {
+        for c in 0..w {
+            if r == 0 || r == h - 1 || c == 0 || c == w - 1 || c == 30 {
+                cells[r * w + c] = Cell::Occupied;
+            }
+            if c == 30 && (15..25).contains(&r) {
+                door[r * w + c] = true;
+            }
+        }
+    }
+    let map = Floorplan::from_cells("door", w, h, 0.1, Pose2::new(0.0, 0.0, 0.0), cells)
+        .unwrap()
+        .with_door_mask(&door)
+        .unwrap();
+    assert_eq!(map.door_count(), 1);
+    // Facing the doorway from 1.5 m, the door shut.
+    let pose = Pose2::new(1.55, 2.05, 0.0);
+    let shut = cast_fan(&map.with_doors_closed(|_| true), pose.x, pose.y, pose.yaw);
+    let open = cast_fan(&map, pose.x, pose.y, pose.yaw);
+    assert!(
+        shut.iter()
+            .zip(&open)
+            .filter(|(s, o)| *o - *s > 1.0)
+            .count()
+            >= 2
+    );
+    let misfit = |doors: f3loc::filter::DoorModel| {
+        let mut cfg = LocalizerConfig {
+            scans_only: true,
+            adaptive_lambda: None,
+            ..Default::default()
+        };
+        cfg.filter.doors = doors;
+        let loc = Localizer::new(Arc::new(map.clone()), cfg).unwrap();
+        loc.set_initial_pose(&pose, 0.05, 0.02).unwrap();
+        let l = loc.push_rays(0.0, &shut, &Motion2::default()).unwrap();
+        assert!(l.pose.distance(&pose) < 0.3, "{:?}", l.pose);
+        l.ray_misfit_m.unwrap()
+    };
+    let best_of = misfit(f3loc::filter::DoorModel::BestOf);
+    let as_drawn = misfit(f3loc::filter::DoorModel::Open);
+    assert!(best_of < 0.1, "best-of misfit {best_of:.3} m");
+    assert!(as_drawn > 0.3, "as-drawn misfit {as_drawn:.3} m");
+}
