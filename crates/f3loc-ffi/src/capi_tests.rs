@@ -251,7 +251,8 @@ fn the_likelihood_lambda_settings_reach_the_config_and_bad_ones_are_refused_by_n
     let mut base = default_config();
     base.scans_only = 1;
     assert!(create(&base).map(destroy).is_ok());
-    let cases: [(fn(&mut F3locConfig), &str); 4] = [
+    type Spoil = fn(&mut F3locConfig);
+    let cases: [(Spoil, &str); 4] = [
         (|c| c.lambda_m = 0.0, "filter.lambda"),
         (|c| c.lambda_m = f64::NAN, "filter.lambda"),
         (|c| c.adaptive_lambda.max_m = 1.0, "adaptive_lambda.max_m"),
