@@ -7,7 +7,7 @@ file names and order; times and poses as recorded):
     python tools/realdata/excerpt.py REC OUT [--every 8] [--first 0] [--last -1] [--quality 85]
 
 `tests/data/hololens_office` is `excerpt.py DATA/real/hololens/rec
-tests/data/hololens_office --every 8` (see its README.md).
+tests/data/hololens_office --first 243 --every 3` (see its README.md).
 """
 import argparse
 import io

@@ -624,8 +624,9 @@ fn sim_looks_change_the_pixels_not_the_walk() {
     assert!(!ok && err.contains("--look"), "{err}");
 }
 
-/// The real office excerpt (`tests/data/hololens_office`: 47 HoloLens
-/// photographs, their poses and the office's plan from the capture's depth)
+/// The real office excerpt (`tests/data/hololens_office`: 44 HoloLens
+/// photographs of the office's far end, their poses and the office's plan
+/// from the capture's depth)
 /// through `f3loc eval`: with the plan's own rays the filter follows the real
 /// walk on the derived plan; with the shipped model every frame is read
 /// (the model does not localize there yet: docs/real-photos.md).
@@ -640,8 +641,8 @@ fn a_real_office_walk_evaluates_and_localizes_with_true_rays() {
     let (ok, out, err) = f3loc(&["eval", rec, "--json"]);
     assert!(ok, "{err}");
     let per: serde_json::Value = serde_json::from_str(out.lines().next().unwrap()).unwrap();
-    assert_eq!(per["frames"], 47, "{per}");
-    assert_eq!(per["keyframes"], 46, "{per}");
+    assert_eq!(per["frames"], 44, "{per}");
+    assert_eq!(per["keyframes"], 36, "{per}");
     // Mono alone by default: nothing fused, nothing of the multi-view path run.
     assert_eq!(per["fused_keyframes"], 0, "{per}");
     assert_eq!(per["stages_ms"]["multi_view_ms"], 0.0, "{per}");

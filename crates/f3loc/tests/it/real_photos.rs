@@ -1,13 +1,15 @@
 //! Real photographs through the SDK's observation path: the excerpt of a real
-//! office captured with a HoloLens (`tests/data/hololens_office`, 47 frames
-//! of 540 × 360, fx ≈ 496 px, the camera pitched down about 22°; MIT, see its
+//! office captured with a HoloLens (`tests/data/hololens_office`, 44 frames
+//! of its far end, 540 × 360, fx ≈ 496 px, the camera pitched down about 22°; MIT, see its
 //! README.md) aligned with each frame's recorded gravity and read by the
 //! shipped mono model, against the depth the capture's own depth maps give.
 //!
 //! The figures asserted are the shipped model's, with a margin: they guard the
 //! real-photo path (a foreign camera's intrinsics, a real device's tilt,
 //! JPEG frames) and the model's real-photo accuracy against regressions. A
-//! model that reads these photographs better lowers them; re-measure with
+//! model that reads these photographs better lowers them (the shipped
+//! model: 599 columns, 1.38 m, correlation 0.55; the Lite0 model before it
+//! 1.84 m, 0.36); re-measure with
 //! `cargo test --release -p f3loc --test it real_photos:: -- --nocapture`.
 
 use std::sync::OnceLock;
@@ -111,9 +113,9 @@ fn score(frames: &Read, seen: &Read) -> (f64, f64, usize) {
 fn real_office_photographs_give_depth_that_follows_the_walls() {
     let (mae, corr, n) = score(recorded(), recorded());
     println!("hololens_office, recorded gravity: {n} columns, mean abs error {mae:.3} m, correlation {corr:.3}");
-    assert!(n > 600, "{n} labelled, observed columns");
-    assert!(mae < 1.6, "mean abs column-depth error {mae:.3} m");
-    assert!(corr > 0.35, "correlation with the true depth {corr:.3}");
+    assert!(n > 550, "{n} labelled, observed columns");
+    assert!(mae < 1.55, "mean abs column-depth error {mae:.3} m");
+    assert!(corr > 0.45, "correlation with the true depth {corr:.3}");
 }
 
 #[test]
