@@ -40,9 +40,7 @@ use crate::desdf::{Desdf, DesdfParams, Progress};
 use crate::error::{Error, Result};
 use nalgebra::{Isometry3, Quaternion, Translation3, UnitQuaternion, Vector3};
 
-use crate::filter::{
-    DoorModel, FilterConfig, HistogramFilter, MassMask, MotionNoise, TransitionModel,
-};
+use crate::filter::{FilterConfig, HistogramFilter, MassMask, MotionNoise, TransitionModel};
 use crate::floorplan::{Floorplan, MemoryBudget};
 use crate::geometry::{wrap_angle, Motion2, Pose2};
 use crate::gravity::{AlignedImage, Aligner, Tilt};
@@ -2002,29 +2000,19 @@ impl Inner {
         let mut want = desdf.rays_at(row, col, o, self.rays.len());
         // `rays_at` is left to right; ours are in grid order.
         g.rays_to_grid_order(&mut want);
-        let shut = match self.config.filter.doors {
-            DoorModel::Open => None,
-            _ => desdf.doors().filter(|d| !d.is_empty()).map(|_| {
-                let mut c = desdf.rays_at_closed(row, col, o, self.rays.len());
-                g.rays_to_grid_order(&mut c);
-                c
-            }),
-        };
-        let sum: f64 = match shut {
-            None => self
-                .rays
-                .iter()
-                .zip(&want)
-                .map(|(a, b)| (a - b).abs() as f64)
-                .sum(),
-            Some(c) => self
-                .rays
-                .iter()
-                .zip(want.iter().zip(&c))
-                .map(|(a, (b, s))| (a - b).abs().min((a - s).abs()) as f64)
-                .sum(),
-        };
-        sum / self.rays.len() as f64
+        let shut = self.config.filter.doors.doors_of(desdf).map(|_| {
+            let mut c = desdf.rays_at_closed(row, col, o, self.rays.len());
+            g.rays_to_grid_order(&mut c);
+            c
+        });
+        // Without doors in play the shut distances are the open ones.
+        let shut = shut.as_deref().unwrap_or(&want);
+        self.rays
+            .iter()
+            .zip(want.iter().zip(shut))
+            .map(|(a, (b, s))| (a - b).abs().min((a - s).abs()) as f64)
+            .sum::<f64>()
+            / self.rays.len() as f64
     }
 }
 

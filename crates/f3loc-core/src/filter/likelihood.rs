@@ -5,7 +5,7 @@
 //! row over a run of columns for every orientation, so that the observation
 //! update and the fused motion + observation pass share one implementation.
 
-use super::{kernels, DoorModel, FilterConfig, Pool};
+use super::{kernels, FilterConfig, Pool};
 use crate::desdf::{Desdf, DesdfData, DoorDistances};
 use crate::error::{Error, Result};
 
@@ -44,10 +44,7 @@ impl<'a> Scan<'a> {
                 format!("{on} is over {MAX_ORIENTATIONS}"),
             ));
         }
-        let doors = match config.doors {
-            DoorModel::Open => None,
-            _ => desdf.doors().filter(|d| !d.is_empty()),
-        };
+        let doors = config.doors.doors_of(desdf);
         let (po, pc) = config.doors.penalties(config.lambda);
         let mm = match desdf.data() {
             DesdfData::Millimetres(_) => {
@@ -343,6 +340,7 @@ pub(crate) fn ray_offsets(rays: &[f32], on: usize, step: usize) -> Result<Vec<us
 mod tests {
     use super::*;
     use crate::desdf::DesdfParams;
+    use crate::filter::DoorModel;
     use crate::floorplan::{Cell, Floorplan, MemoryBudget};
 
     /// An 8 × 6 m building of three rooms at 0.1 m: a wall down the middle

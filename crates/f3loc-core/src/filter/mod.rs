@@ -212,6 +212,16 @@ impl Default for FilterConfig {
 }
 
 impl DoorModel {
+    /// The door distances of `desdf` this model compares rays with: `None`
+    /// for [`DoorModel::Open`] or a DESDF without doors (the floorplan as
+    /// drawn).
+    pub fn doors_of<'a>(&self, desdf: &'a Desdf) -> Option<&'a crate::desdf::DoorDistances> {
+        match self {
+            DoorModel::Open => None,
+            _ => desdf.doors().filter(|d| !d.is_empty()),
+        }
+    }
+
     /// The extra cost in metres of the (open, closed) hypothesis for a
     /// likelihood of temperature `lambda` metres (infinite for an impossible one).
     pub fn penalties(&self, lambda: f64) -> (f32, f32) {
