@@ -44,7 +44,7 @@ use crate::desdf::Desdf;
 use crate::error::{Error, Result};
 use crate::floorplan::{Floorplan, MemoryBudget};
 use crate::geometry::{Motion2, Pose2};
-use crate::localizer::{Localizer, LocalizerConfig, Location, TrackingState};
+use crate::localizer::{require_positive, Localizer, LocalizerConfig, Location, TrackingState};
 
 /// How a large floor is split ([`LocalizerConfig::large_floor`]).
 #[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
@@ -118,13 +118,7 @@ impl LargeFloorPolicy {
                 format!("{} MB must be at least 0", self.dense_max_mb),
             ));
         }
-        if !(self.coarse_lambda_scale.is_finite() && self.coarse_lambda_scale > 0.0) {
-            return Err(Error::invalid(
-                "large_floor.coarse_lambda_scale",
-                format!("{} must be positive", self.coarse_lambda_scale),
-            ));
-        }
-        Ok(())
+        require_positive(&[("large_floor.coarse_lambda_scale", self.coarse_lambda_scale)])
     }
 }
 

@@ -152,15 +152,11 @@ impl AdaptiveLambda {
     }
 
     fn check(&self) -> Result<()> {
-        for (name, v) in [
+        require_positive(&[
             ("adaptive_lambda.per_misfit", self.per_misfit),
             ("adaptive_lambda.min_m", self.min_m),
             ("adaptive_lambda.max_m", self.max_m),
-        ] {
-            if !(v.is_finite() && v > 0.0) {
-                return Err(Error::invalid(name, format!("{v} must be positive")));
-            }
-        }
+        ])?;
         if self.max_m < self.min_m {
             return Err(Error::invalid(
                 "adaptive_lambda.max_m",
@@ -1550,7 +1546,7 @@ pub(crate) fn build_desdf(map: &Floorplan, config: &LocalizerConfig) -> Result<D
 
 fn check_config(c: &LocalizerConfig) -> Result<()> {
     let k = &c.keyframes;
-    for (name, v) in [
+    require_positive(&[
         ("keyframes.min_distance_m", k.min_distance_m),
         ("keyframes.min_rotation_rad", k.min_rotation_rad),
         ("keyframes.max_interval_s", k.max_interval_s),
@@ -1559,11 +1555,7 @@ fn check_config(c: &LocalizerConfig) -> Result<()> {
         ("states.tracking_accuracy_m", c.states.tracking_accuracy_m),
         ("states.misfit_m", c.states.misfit_m),
         ("filter.lambda", c.filter.lambda),
-    ] {
-        if !(v.is_finite() && v > 0.0) {
-            return Err(Error::invalid(name, format!("{v} must be positive")));
-        }
-    }
+    ])?;
     if !(0.0..=1.0).contains(&c.states.recovery_injection)
         || !(0.0..=1.0).contains(&c.states.tracking_mass)
     {
@@ -1595,6 +1587,15 @@ fn check_config(c: &LocalizerConfig) -> Result<()> {
         p.check(c.desdf.cell_size_m, c.desdf.max_range_m)?;
     }
     Ok(())
+}
+
+/// Refuses the first of `fields` (a setting's name, its value) that is not
+/// finite and positive, naming it.
+pub(crate) fn require_positive(fields: &[(&'static str, f64)]) -> Result<()> {
+    match fields.iter().find(|(_, v)| !(v.is_finite() && *v > 0.0)) {
+        Some(&(name, v)) => Err(Error::invalid(name, format!("{v} must be positive"))),
+        None => Ok(()),
+    }
 }
 
 fn check_motion(m: &Motion2, max_step_m: f64) -> Result<()> {
