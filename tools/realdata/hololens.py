@@ -9,7 +9,8 @@ K of the undistorted images) into f3loc real-photo checks:
 writes into --out
 * `plan/hololens.yaml` + `.png`: a map_server floorplan (0.05 m) derived from the
   fused depth: walls = points in a height band above the furniture and below the
-  ceiling, free = cells seen as floor, unknown elsewhere;
+  ceiling, less any piece of them the camera's path passes through (a door
+  header, a hanging fixture), free = cells seen as floor, unknown elsewhere;
 * `hololens.npz`: the column-depth check set (images (N,120,160,3) uint8 in the
   level model camera, masks, depth40 (N,40) z-depth to the first wall, NaN where
   the ray reaches unknown space or 15 m first, cam_height (N,), names), resampled
@@ -135,8 +136,11 @@ def level_on_floor(pts, cam_y_min, gap):
     return pts, lev, floor_y, (c, n, rms, cnt)
 
 
-def build_plan(pts, cams, floor_y, ceil_y, band_lo, band_hi, min_count=3, gap_m=0.4, min_wall_cells=12):
-    """Top-down occupancy at RES: map x = world x, map y = -world z."""
+def build_plan(pts, cams, floor_y, ceil_y, band_lo, band_hi, min_count=3, gap_m=0.4, min_wall_cells=12,
+               walk_clear_m=0.15):
+    """Top-down occupancy at RES: map x = world x, map y = -world z. A piece
+    of wall that the camera's path (`cams` in order) passes within
+    `walk_clear_m` of is a door header or a lamp, not a wall: it is dropped."""
     mx, my = pts[:, 0], -pts[:, 2]
     cx, cy = cams[:, 0], -cams[:, 2]
     margin = 1.0
@@ -159,6 +163,18 @@ def build_plan(pts, cams, floor_y, ceil_y, band_lo, band_hi, min_count=3, gap_m=
     lab, n = ndimage.label(wall, np.ones((3, 3)))
     sizes = ndimage.sum(wall, lab, np.arange(1, n + 1))
     wall = np.isin(lab, 1 + np.flatnonzero(sizes >= min_wall_cells))
+    # The path, sampled every RES / 2 between consecutive camera positions.
+    seg = np.diff(np.stack([cx, cy], 1), axis=0)
+    n_sub = np.maximum(1, np.ceil(np.linalg.norm(seg, axis=1) / (RES / 2)).astype(int))
+    path = np.concatenate([np.stack([cx[i], cy[i]]) + seg[i] * np.linspace(0, 1, n_sub[i] + 1)[:, None]
+                           for i in range(len(seg))])
+    pr, pc = plan.to_cell(path[:, 0], path[:, 1])
+    on_path = np.zeros((rows, cols), bool)
+    on_path[pr.astype(int), pc.astype(int)] = True
+    near_path = ndimage.binary_dilation(on_path, disk, iterations=int(round(walk_clear_m / RES)))
+    lab, n = ndimage.label(wall, np.ones((3, 3)))
+    walked_through = np.isin(lab, np.unique(lab[wall & near_path]))
+    wall &= ~walked_through
     floor_seen = count(floor) >= min_count
     # Where the wearer walked is floor too (the camera rarely sees the floor
     # right under it): a 0.3 m disc around every camera position.
@@ -178,7 +194,8 @@ def build_plan(pts, cams, floor_y, ceil_y, band_lo, band_hi, min_count=3, gap_m=
     plan.cells[free] = C.FREE
     plan.cells[wall] = C.WALL
     stats = {"cells": [rows, cols], "wall_cells": int(wall.sum()), "free_cells": int(free.sum()),
-             "floor_seen_cells": int(floor_seen.sum()), "band_points": int(band.sum())}
+             "floor_seen_cells": int(floor_seen.sum()), "band_points": int(band.sum()),
+             "wall_cells_walked_through": int(walked_through.sum())}
     return plan, stats
 
 

@@ -8,8 +8,8 @@
 //! real-photo path (a foreign camera's intrinsics, a real device's tilt,
 //! JPEG frames) and the model's real-photo accuracy against regressions. A
 //! model that reads these photographs better lowers them (the shipped
-//! model: 599 columns, 1.38 m, correlation 0.55; the Lite0 model before it
-//! 1.84 m, 0.36); re-measure with
+//! model: 582 columns, 0.95 m, correlation 0.70; taken as level 1.79 m,
+//! 0.36); re-measure with
 //! `cargo test --release -p f3loc --test it real_photos:: -- --nocapture`.
 
 use std::sync::OnceLock;
@@ -113,9 +113,9 @@ fn score(frames: &Read, seen: &Read) -> (f64, f64, usize) {
 fn real_office_photographs_give_depth_that_follows_the_walls() {
     let (mae, corr, n) = score(recorded(), recorded());
     println!("hololens_office, recorded gravity: {n} columns, mean abs error {mae:.3} m, correlation {corr:.3}");
-    assert!(n > 550, "{n} labelled, observed columns");
-    assert!(mae < 1.55, "mean abs column-depth error {mae:.3} m");
-    assert!(corr > 0.45, "correlation with the true depth {corr:.3}");
+    assert!(n > 540, "{n} labelled, observed columns");
+    assert!(mae < 1.1, "mean abs column-depth error {mae:.3} m");
+    assert!(corr > 0.6, "correlation with the true depth {corr:.3}");
 }
 
 #[test]
