@@ -137,10 +137,15 @@ def level_on_floor(pts, cam_y_min, gap):
 
 
 def build_plan(pts, cams, floor_y, ceil_y, band_lo, band_hi, min_count=3, gap_m=0.4, min_wall_cells=12,
-               walk_clear_m=0.15):
+               walk_clear_m=0.15, walked_piece_max_m=2.0, max_step_m=0.5):
     """Top-down occupancy at RES: map x = world x, map y = -world z. A piece
-    of wall that the camera's path (`cams` in order) passes within
-    `walk_clear_m` of is a door header or a lamp, not a wall: it is dropped."""
+    of wall (8-connected wall cells) that the camera's path (`cams` in order;
+    steps longer than `max_step_m`, tracking jumps, are not walked) passes
+    within `walk_clear_m` of is a door header or a lamp, not a wall: it is
+    dropped if it spans at most `walked_piece_max_m` along either axis. A
+    larger piece is kept and reported (`wall_pieces_walked_through_kept`):
+    dropping it could take a room's walls with it. `walk_clear_m` <= 0 drops
+    nothing."""
     mx, my = pts[:, 0], -pts[:, 2]
     cx, cy = cams[:, 0], -cams[:, 2]
     margin = 1.0
@@ -163,17 +168,32 @@ def build_plan(pts, cams, floor_y, ceil_y, band_lo, band_hi, min_count=3, gap_m=
     lab, n = ndimage.label(wall, np.ones((3, 3)))
     sizes = ndimage.sum(wall, lab, np.arange(1, n + 1))
     wall = np.isin(lab, 1 + np.flatnonzero(sizes >= min_wall_cells))
-    # The path, sampled every RES / 2 between consecutive camera positions.
-    seg = np.diff(np.stack([cx, cy], 1), axis=0)
-    n_sub = np.maximum(1, np.ceil(np.linalg.norm(seg, axis=1) / (RES / 2)).astype(int))
-    path = np.concatenate([np.stack([cx[i], cy[i]]) + seg[i] * np.linspace(0, 1, n_sub[i] + 1)[:, None]
-                           for i in range(len(seg))])
+    # The path: every camera position, and every RES / 2 between consecutive
+    # ones less than max_step_m apart.
+    xy = np.stack([cx, cy], 1)
+    seg = np.diff(xy, axis=0)
+    length = np.linalg.norm(seg, axis=1)
+    n_sub = np.maximum(1, np.ceil(length / (RES / 2)).astype(int))
+    path = np.concatenate([xy] + [xy[i] + seg[i] * np.linspace(0, 1, n_sub[i] + 1)[:, None]
+                                  for i in range(len(seg)) if length[i] <= max_step_m])
     pr, pc = plan.to_cell(path[:, 0], path[:, 1])
     on_path = np.zeros((rows, cols), bool)
     on_path[pr.astype(int), pc.astype(int)] = True
-    near_path = ndimage.binary_dilation(on_path, disk, iterations=int(round(walk_clear_m / RES)))
-    lab, n = ndimage.label(wall, np.ones((3, 3)))
-    walked_through = np.isin(lab, np.unique(lab[wall & near_path]))
+    walked_through = np.zeros_like(wall)
+    kept = []
+    if walk_clear_m > 0:
+        near_path = ndimage.distance_transform_edt(~on_path) * RES <= walk_clear_m
+        lab, n = ndimage.label(wall, np.ones((3, 3)))
+        pieces = ndimage.find_objects(lab)
+        drop = []
+        for p in np.unique(lab[wall & near_path]):
+            rs, cs = pieces[p - 1]
+            span_m = max(rs.stop - rs.start, cs.stop - cs.start) * RES
+            (drop if span_m <= walked_piece_max_m else kept).append(int(p))
+        walked_through = np.isin(lab, drop)
+        for p in kept:
+            print(f"plan: the camera's path passes through a piece of wall {int((lab == p).sum())} cells large, "
+                  f"over {walked_piece_max_m} m across: kept", file=sys.stderr)
     wall &= ~walked_through
     floor_seen = count(floor) >= min_count
     # Where the wearer walked is floor too (the camera rarely sees the floor
@@ -195,7 +215,8 @@ def build_plan(pts, cams, floor_y, ceil_y, band_lo, band_hi, min_count=3, gap_m=
     plan.cells[wall] = C.WALL
     stats = {"cells": [rows, cols], "wall_cells": int(wall.sum()), "free_cells": int(free.sum()),
              "floor_seen_cells": int(floor_seen.sum()), "band_points": int(band.sum()),
-             "wall_cells_walked_through": int(walked_through.sum())}
+             "wall_cells_walked_through": int(walked_through.sum()),
+             "wall_pieces_walked_through_kept": len(kept)}
     return plan, stats
 
 
