@@ -141,11 +141,14 @@ def build_plan(pts, cams, floor_y, ceil_y, band_lo, band_hi, min_count=3, gap_m=
     """Top-down occupancy at RES: map x = world x, map y = -world z. A piece
     of wall (8-connected wall cells) that the camera's path (`cams` in order;
     steps longer than `max_step_m`, tracking jumps, are not walked) passes
-    within `walk_clear_m` of is a door header or a lamp, not a wall: it is
-    dropped if it spans at most `walked_piece_max_m` along either axis. A
-    larger piece is kept and reported (`wall_pieces_walked_through_kept`):
-    dropping it could take a room's walls with it. `walk_clear_m` <= 0 drops
-    nothing."""
+    within `walk_clear_m` of is taken for something hanging in the wall band
+    (a free-standing door header, a lamp): it is dropped if it spans at most
+    `walked_piece_max_m` along either axis. A pillar or a short partition the
+    head brushes past within `walk_clear_m` would go too, so keep that
+    distance under a person's clearance. A larger piece is kept and reported
+    (`wall_pieces_walked_through_kept`): dropping it could take a room's walls
+    with it — a door header joined to the walls beside it is such a piece.
+    `walk_clear_m` <= 0 drops nothing."""
     mx, my = pts[:, 0], -pts[:, 2]
     cx, cy = cams[:, 0], -cams[:, 2]
     margin = 1.0
