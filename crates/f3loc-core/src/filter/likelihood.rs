@@ -46,15 +46,16 @@ impl<'a> Scan<'a> {
         }
         let doors = config.doors.doors_of(desdf);
         let (po, pc) = config.doors.penalties(config.lambda);
+        let rays = observed_rays(rays);
         let mm = match desdf.data() {
             DesdfData::Millimetres(_) => {
-                kernels::MmRays::new(rays, (desdf.max_range_m() * 1000.0).round() as u16)
+                kernels::MmRays::new(&rays, (desdf.max_range_m() * 1000.0).round() as u16)
             }
             DesdfData::Metres(_) => None,
         };
         let rays = match &mm {
-            Some(m) => std::borrow::Cow::Owned(m.metres(rays)),
-            None => std::borrow::Cow::Borrowed(rays),
+            Some(m) => std::borrow::Cow::Owned(m.metres(&rays)),
+            None => rays,
         };
         let planes = (0..on)
             .flat_map(|o| offs.iter().map(move |off| (o + off) % on))
@@ -314,8 +315,12 @@ fn clear_door_planes(
     }
 }
 
-/// For each ray k (left to right), the orientation offset (c − k)·step mod O of
-/// the DESDF plane it is compared with; validates the rays.
+/// For each observed ray k (left to right), the orientation offset
+/// (c − k)·step mod O of the DESDF plane it is compared with; validates the
+/// rays: an odd fan (at most 63, spanning under O orientations) of finite,
+/// non-negative metres or NaN where the ray was not observed (a depth
+/// sensor's gap), at least one observed. With a NaN the offsets are of the
+/// observed rays only, in order ([`observed_rays`] gives their distances).
 pub(crate) fn ray_offsets(rays: &[f32], on: usize, step: usize) -> Result<Vec<usize>> {
     let v = rays.len();
     if v == 0 || v.is_multiple_of(2) || v > 63 || (v - 1) * step >= on {
@@ -324,16 +329,34 @@ pub(crate) fn ray_offsets(rays: &[f32], on: usize, step: usize) -> Result<Vec<us
             format!("{v} rays: expected an odd number (at most 63) whose span (V − 1) × {step} bins is under {on} orientations"),
         ));
     }
-    if let Some(bad) = rays.iter().find(|r| !r.is_finite() || **r < 0.0) {
+    if let Some(bad) = rays.iter().find(|r| r.is_infinite() || **r < 0.0) {
         return Err(Error::invalid(
             "rays",
-            format!("distances must be finite and non-negative metres, found {bad}"),
+            format!(
+                "distances must be finite and non-negative metres (NaN: not observed), found {bad}"
+            ),
+        ));
+    }
+    if rays.iter().all(|r| r.is_nan()) {
+        return Err(Error::invalid(
+            "rays",
+            "every ray is NaN: at least one must be observed",
         ));
     }
     let c = (v as i64 - 1) / 2;
     Ok((0..v)
+        .filter(|&k| !rays[k].is_nan())
         .map(|k| ((c - k as i64) * step as i64).rem_euclid(on as i64) as usize)
         .collect())
+}
+
+/// The observed rays of `rays` (its NaN dropped), borrowed when none is NaN.
+pub(crate) fn observed_rays(rays: &[f32]) -> std::borrow::Cow<'_, [f32]> {
+    if rays.iter().any(|r| r.is_nan()) {
+        std::borrow::Cow::Owned(rays.iter().copied().filter(|r| !r.is_nan()).collect())
+    } else {
+        std::borrow::Cow::Borrowed(rays)
+    }
 }
 
 #[cfg(test)]

@@ -39,7 +39,7 @@ use crate::floorplan::{Cell, Floorplan};
 use crate::geometry::GridMotion;
 use crate::grid::{Convention, GridGeometry};
 pub use estimate::{Estimate, EstimateConfig, GridEstimate, GridMode};
-use likelihood::{ray_offsets, Scan};
+use likelihood::{observed_rays, ray_offsets, Scan};
 use sweep::PassRow;
 pub use transition::{MotionNoise, TransitionModel};
 
@@ -804,8 +804,10 @@ impl HistogramFilter {
     /// The observation update with a ray scan: `rays[k]` in metres, left to right
     /// in the grid's sense (ray k looks (c − k)·step bins anticlockwise of the
     /// heading in grid θ, c = (V−1)/2; see [`GridGeometry::rays_to_grid_order`]).
-    /// The number of rays must be odd. Invalid rays (NaN, negative, wrong count)
-    /// are refused and the belief is untouched.
+    /// The number of rays must be odd; a NaN ray was not observed (a depth
+    /// sensor's gap) and is left out of the likelihood, the others keep
+    /// their angles. Invalid rays (negative, infinite, every one NaN, a
+    /// wrong count) are refused and the belief is untouched.
     pub fn update(&mut self, rays: &[f32]) -> Result<UpdateReport> {
         let desdf = self.desdf.clone();
         let scan = Scan::new(&desdf, rays, &self.config)?;
@@ -1120,6 +1122,7 @@ pub fn likelihood_volume(
         ));
     }
     let offs = ray_offsets(rays, g.orientations, ray_step_bins.max(1))?;
+    let rays = &*observed_rays(rays);
     let (rows, cols, on) = (g.rows, g.cols, g.orientations);
     let mut out = vec![0f32; rows * cols * on];
     let inv = (1.0 / lambda) as f32;

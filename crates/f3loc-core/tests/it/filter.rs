@@ -614,3 +614,77 @@ fn fused_step_refuses_bad_input_and_changes_nothing() {
     );
     assert_eq!(before, f.belief_hwo());
 }
+
+/// A NaN ray is not observed: the likelihood leaves it out and keeps the
+/// others' angles. NaN at both ends gives the centred fan's update; a NaN in
+/// the middle gives the product of the observed rays' likelihoods written
+/// out (the reference's formula over the rays kept); infinite or negative
+/// rays, or every ray NaN, are still refused.
+#[test]
+fn nan_rays_are_left_out_and_the_others_keep_their_angles() {
+    let map = small_map();
+    let desdf = Desdf::build(
+        &map,
+        &DesdfParams::default(),
+        &MemoryBudget::default(),
+        None,
+    )
+    .unwrap();
+    let g = *desdf.geometry();
+    let p = GridPose {
+        row: (g.rows / 2) as f64,
+        col: (g.cols / 2) as f64,
+        theta: 0.7,
+    };
+    let base = setup(&map, FilterConfig::default());
+    let full = rays_at(&base, &p);
+    assert_eq!(full.len(), 11);
+    // Ends unobserved: the centred 7.
+    let mut gaps = full.clone();
+    for k in [0, 1, 9, 10] {
+        gaps[k] = f32::NAN;
+    }
+    let mut a = setup(&map, FilterConfig::default());
+    let mut b = setup(&map, FilterConfig::default());
+    a.update(&gaps).unwrap();
+    b.update(&full[2..9]).unwrap();
+    assert_eq!(a.belief_hwo(), b.belief_hwo());
+    // The centre and one side unobserved: each voxel's likelihood is the
+    // product over the rays kept, at their own angles.
+    let mut holes = full.clone();
+    for k in [3, 5, 6] {
+        holes[k] = f32::NAN;
+    }
+    let lambda = 0.5;
+    let vol = f3loc_core::filter::likelihood_volume(&desdf, &holes, lambda, 1).unwrap();
+    let on = g.orientations;
+    let c = 5i64;
+    for (row, col, o) in [
+        (g.rows / 2, g.cols / 2, 7),
+        (g.rows / 3, g.cols / 2, 20),
+        (g.rows / 2, g.cols / 4, 33),
+    ] {
+        let want: f64 = (0..11)
+            .filter(|k| !holes[*k].is_nan())
+            .map(|k| {
+                let plane = ((o as i64 + c - k as i64).rem_euclid(on as i64)) as usize;
+                let d = desdf.get(row, col, plane) as f64;
+                (-(holes[k] as f64 - d).abs() / lambda).exp()
+            })
+            .product();
+        let got = vol[(row * g.cols + col) * on + o] as f64;
+        assert!(
+            (got - want).abs() <= 1e-4 * want.max(1e-30),
+            "({row}, {col}, {o}): {got} against {want}"
+        );
+    }
+    let mut f = setup(&map, FilterConfig::default());
+    let before = f.belief_hwo();
+    let mut bad = full.clone();
+    bad[2] = f32::INFINITY;
+    assert_invalid(f.update(&bad), "rays");
+    bad[2] = -1.0;
+    assert_invalid(f.update(&bad), "rays");
+    assert_invalid(f.update(&[f32::NAN; 11]), "rays");
+    assert_eq!(before, f.belief_hwo());
+}
