@@ -383,6 +383,27 @@ typedef struct F3locEstimate {
   uint8_t fused;
 } F3locEstimate;
 
+// A depth sensor's image, borrowed for the duration of the call: z-depth
+// (along the optical axis) in the camera frame of its own intrinsics; 0, a
+// negative or non-finite value is no measurement.
+typedef struct F3locDepthImage {
+  // The pixels, `stride` bytes per row, aligned for their type (4 bytes
+  // for `MetresF32`, 2 for `MillimetresU16`).
+  const void *data;
+  // Bytes readable at `data`.
+  size_t data_len;
+  // Width, pixels.
+  uint32_t width;
+  // Height, pixels.
+  uint32_t height;
+  // Bytes per row (a `CVPixelBuffer`'s `bytesPerRow`): a multiple of the
+  // pixel's size.
+  size_t stride;
+  // The pixel format: an `F3locDepthFormat` value (an integer, so that a
+  // value outside the enum is refused with `F3LOC_STATUS_INVALID_ARGUMENT`).
+  uint32_t format;
+} F3locDepthImage;
+
 // Where the floorplan lies in the tracker's world (see
 // `f3loc::TrackerFromMap`): the floorplan's frame in the tracker's floor
 // plane, whose coordinates are (world x, −world z) seen from above,
@@ -615,6 +636,33 @@ enum F3locStatus f3loc_localizer_push_frame(const struct F3locLocalizer *localiz
                                             const struct F3locVioDelta *motion,
                                             struct F3locEstimate *out);
 
+// Processes a depth sensor's image in place of a camera frame (a phone's
+// LiDAR or time-of-flight camera, ARCore's Depth API, a headset's depth
+// camera): the rays are the farthest vertical surfaces it sees, no network
+// runs, and a localizer of scans only takes it too. `intrinsics`: the
+// depth image's (for ARKit's depth map, the colour camera's scaled to it).
+// `gravity`: 3 doubles, IMU gravity in the depth image's camera frame (x
+// right, y down, z forward), any magnitude. `camera_height_m`: the camera's
+// height above the floor in metres when the app knows it (ARKit's and
+// ARCore's floor plane), 0 when not (the floor in view is used). `motion`:
+// the tracker's motion since the previous frame (ignored on the first). On
+// success `*out` (if not NULL) receives the estimate. On failure nothing
+// changed.
+//
+// # Safety
+// `localizer` is NULL or a live handle; `depth`, `intrinsics` and `motion`
+// are NULL or valid for reads, and `depth`'s data valid for its length;
+// `gravity` is NULL or valid for reads of 3 doubles; `out` is NULL or valid
+// for writes.
+enum F3locStatus f3loc_localizer_push_depth(const struct F3locLocalizer *localizer,
+                                            double timestamp_s,
+                                            const struct F3locDepthImage *depth,
+                                            const struct F3locIntrinsics *intrinsics,
+                                            const double *gravity,
+                                            double camera_height_m,
+                                            const struct F3locVioDelta *motion,
+                                            struct F3locEstimate *out);
+
 // Processes a frame with the tracker's absolute pose of its camera
 // (`world_from_camera`); the library keeps the previous frame's pose and
 // derives the motion between the two (none on the first frame, or the
@@ -670,11 +718,12 @@ enum F3locStatus f3loc_tracker_from_map_to_map(const struct F3locTrackerFromMap 
 // floats, the fan's horizontal distances from the camera to the first wall
 // in metres, left to right, 10° apart and centred on the heading (11 of
 // them by default, or their centred middle, an odd number fewer: a sensor
-// narrower than the fan). `forward_m`, `left_m`, `yaw_rad`: the planar motion
-// since the previous frame or scan (metres, radians counter-clockwise, in
-// the previous level frame; ignored on the first). On success `*out` (if
+// narrower than the fan; NaN where a ray was not measured). `forward_m`,
+// `left_m`, `yaw_rad`: the planar motion since the previous frame or scan
+// (metres, radians counter-clockwise, in the previous level frame; ignored
+// on the first). On success `*out` (if
 // not NULL) receives the estimate. On failure (a wrong count, a negative or
-// non-finite distance, an absurd motion) nothing changed.
+// infinite distance, every ray NaN, an absurd motion) nothing changed.
 //
 // # Safety
 // `localizer` is NULL or a live handle; `rays` is NULL or valid for reads

@@ -12,6 +12,9 @@
 # `phone` renders the same walks through phone cameras narrower than the
 # reference's 106° instead (roll/pitch ±ROLL_PITCH_A): `fov64` (landscape,
 # 64° across, 320 x 240) and `p50` (portrait, 50° across, 240 x 320).
+# DEPTH_WIDTH=256 in the environment adds a simulated depth sensor's images
+# (`f3loc sim --depth-width 256`: an iPhone LiDAR's, for `eval --sensor-depth`)
+# to every walk; the walks and photographs are the same as without.
 set -euo pipefail
 out=${1:?usage: make_eval_set.sh OUT_DIR [LAYOUTS] [ROLL_PITCH_A] [ROLL_PITCH_B] [FIRST_SEED] [phone]}
 n=${2:-50}
@@ -38,7 +41,8 @@ for i in $(seq 0 $((n - 1))); do
     read -r name image fov rp <<< "$s"
     rec="$out/$name/$seed"
     [ -f "$rec/frames.jsonl" ] || "$bin" sim --map "$map/map.yaml" --seed "$seed" --frames 100 --fps 10 \
-      --roll-pitch "$rp" --image-size "$image" --fov "$fov" --out "$rec" > /dev/null
+      --roll-pitch "$rp" --image-size "$image" --fov "$fov" --out "$rec" \
+      ${DEPTH_WIDTH:+--depth-width "$DEPTH_WIDTH"} > /dev/null
   done
 done
 echo "evaluation set in $out: $n layouts, ${sets[*]}"

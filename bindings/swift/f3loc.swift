@@ -509,6 +509,22 @@ fileprivate struct FfiConverterUInt8: FfiConverterPrimitive {
 #if swift(>=5.8)
 @_documentation(visibility: private)
 #endif
+fileprivate struct FfiConverterUInt16: FfiConverterPrimitive {
+    typealias FfiType = UInt16
+    typealias SwiftType = UInt16
+
+    public static func read(from buf: inout (data: Data, offset: Data.Index)) throws -> UInt16 {
+        return try lift(readInt(&buf))
+    }
+
+    public static func write(_ value: SwiftType, into buf: inout [UInt8]) {
+        writeInt(&buf, lower(value))
+    }
+}
+
+#if swift(>=5.8)
+@_documentation(visibility: private)
+#endif
 fileprivate struct FfiConverterUInt32: FfiConverterPrimitive {
     typealias FfiType = UInt32
     typealias SwiftType = UInt32
@@ -932,6 +948,27 @@ public protocol FloorplanLocalizerProtocol: AnyObject, Sendable {
     func largeFloor()  -> LargeFloorState
     
     /**
+     * Processes a depth sensor's image in place of a camera frame (a
+     * phone's LiDAR or time-of-flight camera, ARCore's Depth API): the rays
+     * are the farthest vertical surfaces it sees, no network runs. Gravity
+     * in the depth image's camera frame (x right, y down, z forward; any
+     * magnitude); `camera_height_m`: the camera's height above the floor,
+     * metres, when the app knows it (the detected floor plane), `None` to
+     * use the floor in view; the tracker's motion since the previous frame.
+     * Refused input (naming `depth`, `camera`, `gravity`, …) changes nothing.
+     */
+    func pushDepth(timestampS: Double, depth: DepthMap, gravityX: Double, gravityY: Double, gravityZ: Double, cameraHeightM: Double?, motion: TrackerMotion) throws  -> LocationEstimate
+    
+    /**
+     * `push_depth` with the tracker's absolute pose of the depth image's
+     * camera (as `push_frame_at`; `gravity` `None` takes it from the
+     * pose); the estimate carries `tracker_from_map`. Mixes with
+     * `push_frame_at` (a LiDAR frame where there is one, a photograph where
+     * not).
+     */
+    func pushDepthAt(timestampS: Double, depth: DepthMap, worldFromCamera: TrackerPose, gravity: [Double]?, cameraHeightM: Double?) throws  -> LocationEstimate
+    
+    /**
      * Processes a frame: the image, IMU gravity (camera frame, x right, y down,
      * z forward; any magnitude) and the tracker's motion since the previous frame.
      */
@@ -956,11 +993,11 @@ public protocol FloorplanLocalizerProtocol: AnyObject, Sendable {
      * depth sensor: LiDAR, a laser scanner): `rays`, the fan's horizontal
      * distances from the camera to the first wall in metres, left to right,
      * 10° apart and centred on the heading (11 by default, or their centred
-     * middle, an odd number fewer: a sensor narrower than the fan); the planar
-     * motion since the previous frame or scan (metres forward and left,
-     * radians counter-clockwise, in the previous level frame; ignored on the
-     * first). A wrong count, a negative or non-finite distance is refused and
-     * changes nothing.
+     * middle, an odd number fewer: a sensor narrower than the fan; NaN where a
+     * ray was not measured); the planar motion since the previous frame or
+     * scan (metres forward and left, radians counter-clockwise, in the
+     * previous level frame; ignored on the first). A wrong count, a negative
+     * or infinite distance, every ray NaN is refused and changes nothing.
      */
     func pushRays(timestampS: Double, rays: [Float], forwardM: Double, leftM: Double, yawRad: Double) throws  -> LocationEstimate
     
@@ -1144,6 +1181,53 @@ open func largeFloor() -> LargeFloorState  {
 }
     
     /**
+     * Processes a depth sensor's image in place of a camera frame (a
+     * phone's LiDAR or time-of-flight camera, ARCore's Depth API): the rays
+     * are the farthest vertical surfaces it sees, no network runs. Gravity
+     * in the depth image's camera frame (x right, y down, z forward; any
+     * magnitude); `camera_height_m`: the camera's height above the floor,
+     * metres, when the app knows it (the detected floor plane), `None` to
+     * use the floor in view; the tracker's motion since the previous frame.
+     * Refused input (naming `depth`, `camera`, `gravity`, …) changes nothing.
+     */
+open func pushDepth(timestampS: Double, depth: DepthMap, gravityX: Double, gravityY: Double, gravityZ: Double, cameraHeightM: Double?, motion: TrackerMotion)throws  -> LocationEstimate  {
+    return try  FfiConverterTypeLocationEstimate_lift(try rustCallWithError(FfiConverterTypeLocalizerError_lift) {
+        uniffiCallStatus in
+    uniffi_f3loc_fn_method_floorplanlocalizer_push_depth(
+            self.uniffiCloneHandle(),
+        FfiConverterDouble.lower(timestampS),
+        FfiConverterTypeDepthMap_lower(depth),
+        FfiConverterDouble.lower(gravityX),
+        FfiConverterDouble.lower(gravityY),
+        FfiConverterDouble.lower(gravityZ),
+        FfiConverterOptionDouble.lower(cameraHeightM),
+        FfiConverterTypeTrackerMotion_lower(motion),uniffiCallStatus
+    )
+})
+}
+    
+    /**
+     * `push_depth` with the tracker's absolute pose of the depth image's
+     * camera (as `push_frame_at`; `gravity` `None` takes it from the
+     * pose); the estimate carries `tracker_from_map`. Mixes with
+     * `push_frame_at` (a LiDAR frame where there is one, a photograph where
+     * not).
+     */
+open func pushDepthAt(timestampS: Double, depth: DepthMap, worldFromCamera: TrackerPose, gravity: [Double]?, cameraHeightM: Double?)throws  -> LocationEstimate  {
+    return try  FfiConverterTypeLocationEstimate_lift(try rustCallWithError(FfiConverterTypeLocalizerError_lift) {
+        uniffiCallStatus in
+    uniffi_f3loc_fn_method_floorplanlocalizer_push_depth_at(
+            self.uniffiCloneHandle(),
+        FfiConverterDouble.lower(timestampS),
+        FfiConverterTypeDepthMap_lower(depth),
+        FfiConverterTypeTrackerPose_lower(worldFromCamera),
+        FfiConverterOptionSequenceDouble.lower(gravity),
+        FfiConverterOptionDouble.lower(cameraHeightM),uniffiCallStatus
+    )
+})
+}
+    
+    /**
      * Processes a frame: the image, IMU gravity (camera frame, x right, y down,
      * z forward; any magnitude) and the tracker's motion since the previous frame.
      */
@@ -1192,11 +1276,11 @@ open func pushFrameAt(timestampS: Double, image: CameraImage, worldFromCamera: T
      * depth sensor: LiDAR, a laser scanner): `rays`, the fan's horizontal
      * distances from the camera to the first wall in metres, left to right,
      * 10° apart and centred on the heading (11 by default, or their centred
-     * middle, an odd number fewer: a sensor narrower than the fan); the planar
-     * motion since the previous frame or scan (metres forward and left,
-     * radians counter-clockwise, in the previous level frame; ignored on the
-     * first). A wrong count, a negative or non-finite distance is refused and
-     * changes nothing.
+     * middle, an odd number fewer: a sensor narrower than the fan; NaN where a
+     * ray was not measured); the planar motion since the previous frame or
+     * scan (metres forward and left, radians counter-clockwise, in the
+     * previous level frame; ignored on the first). A wrong count, a negative
+     * or infinite distance, every ray NaN is refused and changes nothing.
      */
 open func pushRays(timestampS: Double, rays: [Float], forwardM: Double, leftM: Double, yawRad: Double)throws  -> LocationEstimate  {
     return try  FfiConverterTypeLocationEstimate_lift(try rustCallWithError(FfiConverterTypeLocalizerError_lift) {
@@ -2543,6 +2627,126 @@ public func FfiConverterTypeCandidate_lift(_ buf: RustBuffer) throws -> Candidat
 #endif
 @Sendable public func FfiConverterTypeCandidate_lower(_ value: Candidate) -> RustBuffer {
     return FfiConverterTypeCandidate.lower(value)
+}
+
+
+/**
+ * A depth sensor's image with its intrinsics (pixels, OpenCV convention:
+ * for ARKit's depth map, the colour camera's scaled to it).
+ */
+public struct DepthMap: Equatable, Hashable {
+    /**
+     * The pixels.
+     */
+    public var samples: DepthSamples
+    /**
+     * Width, pixels.
+     */
+    public var width: UInt32
+    /**
+     * Height, pixels.
+     */
+    public var height: UInt32
+    /**
+     * Focal length x, pixels.
+     */
+    public var fx: Double
+    /**
+     * Focal length y, pixels.
+     */
+    public var fy: Double
+    /**
+     * Principal point x, pixels.
+     */
+    public var cx: Double
+    /**
+     * Principal point y, pixels.
+     */
+    public var cy: Double
+
+    // Default memberwise initializers are never public by default, so we
+    // declare one manually.
+    public init(
+        /**
+         * The pixels.
+         */samples: DepthSamples, 
+        /**
+         * Width, pixels.
+         */width: UInt32, 
+        /**
+         * Height, pixels.
+         */height: UInt32, 
+        /**
+         * Focal length x, pixels.
+         */fx: Double, 
+        /**
+         * Focal length y, pixels.
+         */fy: Double, 
+        /**
+         * Principal point x, pixels.
+         */cx: Double, 
+        /**
+         * Principal point y, pixels.
+         */cy: Double) {
+        self.samples = samples
+        self.width = width
+        self.height = height
+        self.fx = fx
+        self.fy = fy
+        self.cx = cx
+        self.cy = cy
+    }
+
+    
+
+    
+}
+
+#if compiler(>=6)
+extension DepthMap: Sendable {}
+#endif
+
+#if swift(>=5.8)
+@_documentation(visibility: private)
+#endif
+public struct FfiConverterTypeDepthMap: FfiConverterRustBuffer {
+    public static func read(from buf: inout (data: Data, offset: Data.Index)) throws -> DepthMap {
+        return
+            try DepthMap(
+                samples: FfiConverterTypeDepthSamples.read(from: &buf), 
+                width: FfiConverterUInt32.read(from: &buf), 
+                height: FfiConverterUInt32.read(from: &buf), 
+                fx: FfiConverterDouble.read(from: &buf), 
+                fy: FfiConverterDouble.read(from: &buf), 
+                cx: FfiConverterDouble.read(from: &buf), 
+                cy: FfiConverterDouble.read(from: &buf)
+        )
+    }
+
+    public static func write(_ value: DepthMap, into buf: inout [UInt8]) {
+        FfiConverterTypeDepthSamples.write(value.samples, into: &buf)
+        FfiConverterUInt32.write(value.width, into: &buf)
+        FfiConverterUInt32.write(value.height, into: &buf)
+        FfiConverterDouble.write(value.fx, into: &buf)
+        FfiConverterDouble.write(value.fy, into: &buf)
+        FfiConverterDouble.write(value.cx, into: &buf)
+        FfiConverterDouble.write(value.cy, into: &buf)
+    }
+}
+
+
+#if swift(>=5.8)
+@_documentation(visibility: private)
+#endif
+public func FfiConverterTypeDepthMap_lift(_ buf: RustBuffer) throws -> DepthMap {
+    return try FfiConverterTypeDepthMap.lift(buf)
+}
+
+#if swift(>=5.8)
+@_documentation(visibility: private)
+#endif
+@Sendable public func FfiConverterTypeDepthMap_lower(_ value: DepthMap) -> RustBuffer {
+    return FfiConverterTypeDepthMap.lower(value)
 }
 
 
@@ -4160,6 +4364,94 @@ public func FfiConverterTypeVenueEstimate_lift(_ buf: RustBuffer) throws -> Venu
 
 
 /**
+ * A depth sensor's pixels: z-depth along the optical axis, row-major, rows
+ * packed; 0 (or a non-finite metre value) is no measurement.
+ */
+
+public enum DepthSamples: Equatable, Hashable {
+    
+    /**
+     * Metres (ARKit's `sceneDepth.depthMap`, Float32).
+     */
+    case metres(
+        /**
+         * `width × height` values.
+         */values: [Float]
+    )
+    /**
+     * Millimetres (ARCore's `acquireDepthImage16Bits`).
+     */
+    case millimetres(
+        /**
+         * `width × height` values.
+         */values: [UInt16]
+    )
+
+
+
+
+
+}
+
+#if compiler(>=6)
+extension DepthSamples: Sendable {}
+#endif
+
+#if swift(>=5.8)
+@_documentation(visibility: private)
+#endif
+public struct FfiConverterTypeDepthSamples: FfiConverterRustBuffer {
+    typealias SwiftType = DepthSamples
+
+    public static func read(from buf: inout (data: Data, offset: Data.Index)) throws -> DepthSamples {
+        let variant: Int32 = try readInt(&buf)
+        switch variant {
+        
+        case 1: return .metres(values: try FfiConverterSequenceFloat.read(from: &buf)
+        )
+        
+        case 2: return .millimetres(values: try FfiConverterSequenceUInt16.read(from: &buf)
+        )
+        
+        default: throw UniffiInternalError.unexpectedEnumCase
+        }
+    }
+
+    public static func write(_ value: DepthSamples, into buf: inout [UInt8]) {
+        switch value {
+        
+        
+        case let .metres(values):
+            writeInt(&buf, Int32(1))
+            FfiConverterSequenceFloat.write(values, into: &buf)
+            
+        
+        case let .millimetres(values):
+            writeInt(&buf, Int32(2))
+            FfiConverterSequenceUInt16.write(values, into: &buf)
+            
+        }
+    }
+}
+
+
+#if swift(>=5.8)
+@_documentation(visibility: private)
+#endif
+public func FfiConverterTypeDepthSamples_lift(_ buf: RustBuffer) throws -> DepthSamples {
+    return try FfiConverterTypeDepthSamples.lift(buf)
+}
+
+#if swift(>=5.8)
+@_documentation(visibility: private)
+#endif
+@Sendable public func FfiConverterTypeDepthSamples_lower(_ value: DepthSamples) -> RustBuffer {
+    return FfiConverterTypeDepthSamples.lower(value)
+}
+
+
+
+/**
  * How the likelihood treats a floorplan's doors (no effect on a map without
  * a door layer); see `f3loc::DoorModel`. C: `F3locDoorModel`,
  * `F3LOC_DOOR_MODEL_…`.
@@ -4990,6 +5282,31 @@ fileprivate struct FfiConverterOptionSequenceDouble: FfiConverterRustBuffer {
 #if swift(>=5.8)
 @_documentation(visibility: private)
 #endif
+fileprivate struct FfiConverterSequenceUInt16: FfiConverterRustBuffer {
+    typealias SwiftType = [UInt16]
+
+    public static func write(_ value: [UInt16], into buf: inout [UInt8]) {
+        let len = Int32(value.count)
+        writeInt(&buf, len)
+        for item in value {
+            FfiConverterUInt16.write(item, into: &buf)
+        }
+    }
+
+    public static func read(from buf: inout (data: Data, offset: Data.Index)) throws -> [UInt16] {
+        let len: Int32 = try readInt(&buf)
+        var seq = [UInt16]()
+        seq.reserveCapacity(Int(len))
+        for _ in 0 ..< len {
+            seq.append(try FfiConverterUInt16.read(from: &buf))
+        }
+        return seq
+    }
+}
+
+#if swift(>=5.8)
+@_documentation(visibility: private)
+#endif
 fileprivate struct FfiConverterSequenceFloat: FfiConverterRustBuffer {
     typealias SwiftType = [Float]
 
@@ -5256,13 +5573,19 @@ private let initializationResult: InitializationResult = {
     if (uniffi_f3loc_checksum_method_floorplanlocalizer_large_floor() != 40589) {
         return InitializationResult.apiChecksumMismatch
     }
+    if (uniffi_f3loc_checksum_method_floorplanlocalizer_push_depth() != 8164) {
+        return InitializationResult.apiChecksumMismatch
+    }
+    if (uniffi_f3loc_checksum_method_floorplanlocalizer_push_depth_at() != 61451) {
+        return InitializationResult.apiChecksumMismatch
+    }
     if (uniffi_f3loc_checksum_method_floorplanlocalizer_push_frame() != 18230) {
         return InitializationResult.apiChecksumMismatch
     }
     if (uniffi_f3loc_checksum_method_floorplanlocalizer_push_frame_at() != 42440) {
         return InitializationResult.apiChecksumMismatch
     }
-    if (uniffi_f3loc_checksum_method_floorplanlocalizer_push_rays() != 63928) {
+    if (uniffi_f3loc_checksum_method_floorplanlocalizer_push_rays() != 27417) {
         return InitializationResult.apiChecksumMismatch
     }
     if (uniffi_f3loc_checksum_method_floorplanlocalizer_reset() != 55987) {

@@ -364,6 +364,16 @@ RustBuffer uniffi_f3loc_fn_method_floorplanlocalizer_estimate(uint64_t ptr, Rust
 RustBuffer uniffi_f3loc_fn_method_floorplanlocalizer_large_floor(uint64_t ptr, RustCallStatus *_Nonnull out_status
 );
 #endif
+#ifndef UNIFFI_FFIDEF_UNIFFI_F3LOC_FN_METHOD_FLOORPLANLOCALIZER_PUSH_DEPTH
+#define UNIFFI_FFIDEF_UNIFFI_F3LOC_FN_METHOD_FLOORPLANLOCALIZER_PUSH_DEPTH
+RustBuffer uniffi_f3loc_fn_method_floorplanlocalizer_push_depth(uint64_t ptr, double timestamp_s, RustBuffer depth, double gravity_x, double gravity_y, double gravity_z, RustBuffer camera_height_m, RustBuffer motion, RustCallStatus *_Nonnull out_status
+);
+#endif
+#ifndef UNIFFI_FFIDEF_UNIFFI_F3LOC_FN_METHOD_FLOORPLANLOCALIZER_PUSH_DEPTH_AT
+#define UNIFFI_FFIDEF_UNIFFI_F3LOC_FN_METHOD_FLOORPLANLOCALIZER_PUSH_DEPTH_AT
+RustBuffer uniffi_f3loc_fn_method_floorplanlocalizer_push_depth_at(uint64_t ptr, double timestamp_s, RustBuffer depth, RustBuffer world_from_camera, RustBuffer gravity, RustBuffer camera_height_m, RustCallStatus *_Nonnull out_status
+);
+#endif
 #ifndef UNIFFI_FFIDEF_UNIFFI_F3LOC_FN_METHOD_FLOORPLANLOCALIZER_PUSH_FRAME
 #define UNIFFI_FFIDEF_UNIFFI_F3LOC_FN_METHOD_FLOORPLANLOCALIZER_PUSH_FRAME
 RustBuffer uniffi_f3loc_fn_method_floorplanlocalizer_push_frame(uint64_t ptr, double timestamp_s, RustBuffer image, double gravity_x, double gravity_y, double gravity_z, RustBuffer motion, RustCallStatus *_Nonnull out_status
@@ -876,6 +886,18 @@ uint16_t uniffi_f3loc_checksum_method_floorplanlocalizer_estimate(void
 #ifndef UNIFFI_FFIDEF_UNIFFI_F3LOC_CHECKSUM_METHOD_FLOORPLANLOCALIZER_LARGE_FLOOR
 #define UNIFFI_FFIDEF_UNIFFI_F3LOC_CHECKSUM_METHOD_FLOORPLANLOCALIZER_LARGE_FLOOR
 uint16_t uniffi_f3loc_checksum_method_floorplanlocalizer_large_floor(void
+    
+);
+#endif
+#ifndef UNIFFI_FFIDEF_UNIFFI_F3LOC_CHECKSUM_METHOD_FLOORPLANLOCALIZER_PUSH_DEPTH
+#define UNIFFI_FFIDEF_UNIFFI_F3LOC_CHECKSUM_METHOD_FLOORPLANLOCALIZER_PUSH_DEPTH
+uint16_t uniffi_f3loc_checksum_method_floorplanlocalizer_push_depth(void
+    
+);
+#endif
+#ifndef UNIFFI_FFIDEF_UNIFFI_F3LOC_CHECKSUM_METHOD_FLOORPLANLOCALIZER_PUSH_DEPTH_AT
+#define UNIFFI_FFIDEF_UNIFFI_F3LOC_CHECKSUM_METHOD_FLOORPLANLOCALIZER_PUSH_DEPTH_AT
+uint16_t uniffi_f3loc_checksum_method_floorplanlocalizer_push_depth_at(void
     
 );
 #endif

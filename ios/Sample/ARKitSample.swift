@@ -61,9 +61,17 @@ final class FloorplanSession: NSObject, ARSessionDelegate, LocalizerListener {
             try? rec.push(timestampS: frame.timestamp, image: image,
                           gravity: [Double(g.x), Double(-g.y), Double(-g.z)], worldFromCamera: pose)
         }
-        if let e = try? localizer.pushFrameAt(timestampS: frame.timestamp, image: image,
-                                              worldFromCamera: pose, gravity: nil),
-           let t = e.trackerFromMap {
+        // With a LiDAR (`configuration.frameSemantics.insert(.sceneDepth)`)
+        // its depth map replaces the photograph: no network runs.
+        let pushed: LocationEstimate?
+        if let d = frame.sceneDepth, let depth = DepthMap(depth: d, camera: frame.camera) {
+            pushed = try? localizer.pushDepthAt(timestampS: frame.timestamp, depth: depth,
+                                                worldFromCamera: pose, gravity: nil, cameraHeightM: nil)
+        } else {
+            pushed = try? localizer.pushFrameAt(timestampS: frame.timestamp, image: image,
+                                                worldFromCamera: pose, gravity: nil)
+        }
+        if let e = pushed, let t = e.trackerFromMap {
             // A floorplan point (here the plan's origin) in ARKit's world, e.g. for an anchor.
             _ = mapToTracker(transform: t, x: 0, y: 0, worldY: 0)
         }

@@ -279,7 +279,11 @@ def quat_xyzw(r):
 class RecordingWriter:
     """Writes docs/recording-format.md version 1."""
 
-    def __init__(self, root, k, width, height, floorplan=None, source="", extra=None):
+    def __init__(self, root, k, width, height, floorplan=None, source="", extra=None, depth_k=None,
+                 depth_size=None):
+        """depth_k, depth_size (width, height): the intrinsics of a depth
+        sensor's images registered to the photos, when each frame has one
+        (`write(..., depth_mm=)`: uint16 millimetres, 0 = none)."""
         self.root = root
         os.makedirs(os.path.join(root, "frames"), exist_ok=True)
         head = {
@@ -293,12 +297,18 @@ class RecordingWriter:
         head["source"] = source
         if extra:
             head["extra"] = extra
+        if depth_k is not None:
+            os.makedirs(os.path.join(root, "depth"), exist_ok=True)
+            head["depth"] = {"camera": {"fx": float(depth_k[0, 0]), "fy": float(depth_k[1, 1]),
+                                        "cx": float(depth_k[0, 2]), "cy": float(depth_k[1, 2]),
+                                        "width": int(depth_size[0]), "height": int(depth_size[1])},
+                             "scale_m": 0.001}
         with open(os.path.join(root, "session.json"), "w") as f:
             json.dump(head, f, indent=2)
         self.f = open(os.path.join(root, "frames.jsonl"), "w")
         self.n = 0
 
-    def write(self, t, img, gravity, r_wc_cv, p_w, truth=None, labels=None, ext="png"):
+    def write(self, t, img, gravity, r_wc_cv, p_w, truth=None, labels=None, ext="png", depth_mm=None):
         """r_wc_cv: world_from_camera rotation with OpenCV camera axes in a
         gravity-aligned y-up world; stored as VIO with the OpenGL camera axes."""
         name = f"frames/{self.n:06d}.{ext}"
@@ -316,6 +326,9 @@ class RecordingWriter:
             fr["truth"] = {"x": round(float(truth[0]), 5), "y": round(float(truth[1]), 5), "yaw": round(float(truth[2]), 6)}
         if labels is not None:
             fr["labels"] = labels
+        if depth_mm is not None:
+            fr["depth"] = f"depth/{self.n:06d}.png"
+            Image.fromarray(np.asarray(depth_mm, np.uint16)).save(os.path.join(self.root, fr["depth"]))
         self.f.write(json.dumps(fr) + "\n")
         self.n += 1
 
@@ -340,20 +353,22 @@ class CaptureWriter:
     `r_wc` is the OpenCV camera's orientation in the levelled y-up world, `p_w`
     its centre (floor at y = 0); the plan's x, y are world x and -z."""
 
-    def __init__(self, out, name, plan, k, width, height, ceiling_height, overlay_idx=(), source="", extra=None):
+    def __init__(self, out, name, plan, k, width, height, ceiling_height, overlay_idx=(), source="", extra=None,
+                 depth_k=None, depth_size=None):
         for d in ("rec/map", "overlays"):
             os.makedirs(os.path.join(out, d), exist_ok=True)
         self.out, self.name, self.plan, self.k = out, name, plan, k
         self.ceil = float(ceiling_height)
         self.overlay_idx = set(overlay_idx)
         self.rec = RecordingWriter(os.path.join(out, "rec"), k, width, height, floorplan=f"map/{name}.yaml",
-                                   source=source, extra=extra)
+                                   source=source, extra=extra, depth_k=depth_k, depth_size=depth_size)
         self.sets = {name: ([], []), name + "_sdk": ([], [])}
         self.strict, self.block, self.cam_h, self.names = [], [], [], []
 
-    def frame(self, t, name, img, r_wc, p_w):
-        """One photo (uint8 RGB, the camera k) at time t (s): its labels, both
-        sets' images, the recording's frame and any overlay. Returns the level
+    def frame(self, t, name, img, r_wc, p_w, depth_mm=None):
+        """One photo (uint8 RGB, the camera k) at time t (s), with the depth
+        sensor's image (uint16 mm) when the writer has a depth stream: its
+        labels, both sets' images, the recording's frame and any overlay. Returns the level
         rotation r_cg and the frame's depth40 (NaN where unlabelled)."""
         i = len(self.names)
         r_cg, r_wg = level_frame(r_wc)
@@ -377,7 +392,8 @@ class CaptureWriter:
                        labels={"depth40": [round(float(v), 4) for v in block],
                                "rays": [round(float(v), 4) for v in rays],
                                "roll": roll, "pitch": pitch, "cam_height": h,
-                               "depth40_walls": [None if not np.isfinite(v) else round(float(v), 4) for v in strict]})
+                               "depth40_walls": [None if not np.isfinite(v) else round(float(v), 4) for v in strict]},
+                       depth_mm=depth_mm)
         if i in self.overlay_idx:
             stem = os.path.join(self.out, "overlays", f"{i:04d}_{os.path.splitext(name)[0]}")
             overlay(self.sets[self.name][0][-1], self.sets[self.name][1][-1], strict, h,

@@ -18,7 +18,8 @@ writes into --out
   `hololens_sdk.npz`: the same resampled bilinearly from the full photo, as the
   SDK's Aligner does on the recording;
 * `rec/`: a recording in the SDK's format (the original photos as PNG, their
-  intrinsics, gravity from the pose, the pose as VIO, truth on the plan, labels
+  intrinsics, the HoloLens depth images beside them (`depth/`, uint16 mm, the
+  photos' camera), gravity from the pose, the pose as VIO, truth on the plan, labels
   depth40 / rays as the plan's DESDF sees them, unknown blocking) with the plan
   in rec/map/;
 * `overlays/`: a few frames with the label's floor line (green) and ceiling line
@@ -297,11 +298,13 @@ def main():
         args.out, "hololens", plan, k, 540, 360, ceil_y, {int(i) for i in args.overlays.split(",") if i},
         source="HoloLens sample of DeepVideoMVS (github ardaduz/deep-video-mvs, MIT), converted by tools/realdata/hololens.py",
         extra={"fps_assumed": args.fps, "ceiling_height_m": ceil_y},
+        depth_k=k, depth_size=(540, 360),
     )
     fl_check = {"agree": 0, "nearer": 0, "farther": 0}
     for i, name in enumerate(names):
         img = np.asarray(Image.open(os.path.join(args.src, "images", name)).convert("RGB"))
-        r_cg, strict = out.frame(i / args.fps, name, img, r_wc[i], p_w[i])
+        depth_mm = np.asarray(Image.open(os.path.join(args.src, "depth", name)))
+        r_cg, strict = out.frame(i / args.fps, name, img, r_wc[i], p_w[i], depth_mm=depth_mm)
         for key, v in floor_line_check(depth_m(args.src, name), k, r_cg, strict, cam_h[i]).items():
             fl_check[key] += v
     report.update(out.close())

@@ -432,6 +432,7 @@ def main():
         source="TUM RGB-D rgbd_dataset_freiburg1_rpy (CC BY 4.0, Sturm et al., IROS 2012), undistorted, "
                "converted by tools/realdata/tum.py",
         extra={"ceiling_height_m": ceil_y, "licence": "CC BY 4.0", "undistorted": True},
+        depth_k=k, depth_size=(640, 480),
     )
     fl_check = {"agree": 0, "nearer": 0, "farther": 0}
     wl_heights = [float(v) for v in args.wall_line_heights.split(",") if v]
@@ -439,7 +440,10 @@ def main():
     t0 = frames[0][0]
     for i, f in enumerate(frames):
         img = undistort_rgb(np.asarray(Image.open(os.path.join(args.src, f[1])).convert("RGB")), umx, umy)
-        out.frame(f[0] - t0, os.path.basename(f[1]), img, r_wc[i], p_w[i])
+        dimg = depth_m(args.src, f[3], umx, umy)
+        # The recording's depth image: the associated depth frame (within 0.02 s), millimetres.
+        depth_mm = np.where(np.isfinite(dimg) & (dimg > 0), np.round(dimg * 1000.0), 0).astype(np.uint16)
+        out.frame(f[0] - t0, os.path.basename(f[1]), img, r_wc[i], p_w[i], depth_mm=depth_mm)
         # The floor-line check against this frame's depth image, at the depth's own time (pose and labels).
         td = pose_at(gt, f[2])
         rd = lev @ A_YUP @ td[:3, :3]
@@ -448,7 +452,6 @@ def main():
         r_cgd, r_wgd = C.level_frame(rd)
         fd = r_wgd[:, 2]
         strict_d, _ = C.column_depths(plan, pd[0], -pd[2], float(np.arctan2(-fd[2], fd[0])))
-        dimg = depth_m(args.src, f[3], umx, umy)
         for key, v in HL.floor_line_check(dimg, k, r_cgd, strict_d, pd[1]).items():
             fl_check[key] += v
         # The same on the walls, at heights above the desks (the floor line is nearly always behind one).

@@ -112,6 +112,14 @@ enum Command {
         /// depth: for training data).
         #[arg(long, default_value = "classic")]
         look: String,
+        /// Also write a depth sensor's images (an iPhone LiDAR's: the
+        /// camera's view this many pixels along its longer side, 1 % noise,
+        /// 2 % missing, nothing beyond --depth-range), for `--sensor-depth`.
+        #[arg(long = "depth-width")]
+        depth_width: Option<u32>,
+        /// The simulated depth sensor's reach, metres.
+        #[arg(long = "depth-range", default_value_t = 5.0, requires = "depth_width")]
+        depth_range: f64,
     },
     /// Generate a procedural floorplan (rooms, corridors, doors, halls, L-shapes)
 
@@ -305,6 +313,12 @@ struct ReplayArgs {
     /// is read): what the filter does with perfect observations.
     #[arg(long = "oracle-rays")]
     oracle_rays: bool,
+    /// Each frame's depth sensor image (a recording with a `depth` stream:
+    /// LiDAR, time of flight, a headset's depth camera) instead of its
+    /// photograph: the rays are the farthest vertical surfaces the sensor
+    /// sees, no network runs.
+    #[arg(long = "sensor-depth", conflicts_with = "oracle_rays")]
+    sensor_depth: bool,
 }
 
 impl ReplayArgs {
@@ -314,6 +328,7 @@ impl ReplayArgs {
             floorplan: self.map,
             oracle_doors: self.oracle_doors,
             oracle_rays: self.oracle_rays,
+            sensor_depth: self.sensor_depth,
             ..Default::default()
         }
     }
@@ -752,6 +767,8 @@ fn run(cli: Cli) -> Result<(), String> {
             keep_path_doors_open,
             camera,
             look,
+            depth_width,
+            depth_range,
         } => {
             let look = match look.as_str() {
                 "classic" => f3loc_sim::sim::LookKind::Classic,
@@ -781,8 +798,16 @@ fn run(cli: Cli) -> Result<(), String> {
                 door_changes_per_min,
                 keep_path_doors_open,
                 look,
+                depth: depth_width.map(|width| f3loc_sim::sim::SimDepth {
+                    width,
+                    max_range_m: depth_range,
+                    ..Default::default()
+                }),
                 ..Default::default()
             };
+            if venue.is_some() && cfg.depth.is_some() {
+                return Err("--depth-width: not for a walk through a venue".into());
+            }
             if let Some(venue) = venue {
                 let v = f3loc::Venue::load(&venue, &f3loc::LargeFloorPolicy::default().budget())
                     .map_err(|e| e.to_string())?;

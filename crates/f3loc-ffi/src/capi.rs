@@ -119,6 +119,41 @@ pub struct F3locImage {
     pub chroma_stride: usize,
 }
 
+/// How a depth image's pixels are stored.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum F3locDepthFormat {
+    /// Metres as 32-bit floats (ARKit's `sceneDepth.depthMap`,
+    /// `kCVPixelFormatType_DepthFloat32`).
+    MetresF32 = 0,
+    /// Millimetres as unsigned 16-bit integers (ARCore's
+    /// `acquireDepthImage16Bits`).
+    MillimetresU16 = 1,
+}
+
+/// A depth sensor's image, borrowed for the duration of the call: z-depth
+/// (along the optical axis) in the camera frame of its own intrinsics; 0, a
+/// negative or non-finite value is no measurement.
+#[repr(C)]
+#[derive(Debug, Clone, Copy)]
+pub struct F3locDepthImage {
+    /// The pixels, `stride` bytes per row, aligned for their type (4 bytes
+    /// for `MetresF32`, 2 for `MillimetresU16`).
+    pub data: *const std::ffi::c_void,
+    /// Bytes readable at `data`.
+    pub data_len: usize,
+    /// Width, pixels.
+    pub width: u32,
+    /// Height, pixels.
+    pub height: u32,
+    /// Bytes per row (a `CVPixelBuffer`'s `bytesPerRow`): a multiple of the
+    /// pixel's size.
+    pub stride: usize,
+    /// The pixel format: an `F3locDepthFormat` value (an integer, so that a
+    /// value outside the enum is refused with `F3LOC_STATUS_INVALID_ARGUMENT`).
+    pub format: u32,
+}
+
 /// Pinhole intrinsics of the image, pixels (OpenCV convention; the image's
 /// width and height are the image's).
 #[repr(C)]
@@ -1252,6 +1287,105 @@ pub unsafe extern "C" fn f3loc_localizer_push_frame(
     }
 }
 
+/// The depth image of a `push_depth` call, checked: format, alignment,
+/// stride and size.
+///
+/// # Safety
+/// `d.data` is NULL or valid for reads of `d.data_len` bytes for `'a`.
+unsafe fn depth_view<'a>(d: &F3locDepthImage) -> Result<sdk::DepthImage<'a>, Failure> {
+    if d.data.is_null() {
+        return Err(null("depth.data"));
+    }
+    let (size, align) = match d.format {
+        0 => (4, std::mem::align_of::<f32>()),
+        1 => (2, std::mem::align_of::<u16>()),
+        other => {
+            return Err((
+                F3locStatus::InvalidArgument,
+                format!("depth.format: {other} is not an F3locDepthFormat (0 or 1)"),
+            ))
+        }
+    };
+    if !(d.data as usize).is_multiple_of(align) || !d.stride.is_multiple_of(size) {
+        return Err((
+            F3locStatus::InvalidArgument,
+            format!(
+                "depth: the data must be aligned to and the stride ({} bytes) a multiple of the pixel's {size} bytes",
+                d.stride
+            ),
+        ));
+    }
+    let (n, stride) = (d.data_len / size, d.stride / size);
+    // SAFETY: not NULL, aligned, `data_len` readable bytes (the contract).
+    let pixels = unsafe {
+        if size == 4 {
+            sdk::DepthPixels::Metres(std::slice::from_raw_parts(d.data.cast::<f32>(), n))
+        } else {
+            sdk::DepthPixels::Millimetres(std::slice::from_raw_parts(d.data.cast::<u16>(), n))
+        }
+    };
+    sdk::DepthImage::new(pixels, d.width, d.height, stride).map_err(err)
+}
+
+/// Processes a depth sensor's image in place of a camera frame (a phone's
+/// LiDAR or time-of-flight camera, ARCore's Depth API, a headset's depth
+/// camera): the rays are the farthest vertical surfaces it sees, no network
+/// runs, and a localizer of scans only takes it too. `intrinsics`: the
+/// depth image's (for ARKit's depth map, the colour camera's scaled to it).
+/// `gravity`: 3 doubles, IMU gravity in the depth image's camera frame (x
+/// right, y down, z forward), any magnitude. `camera_height_m`: the camera's
+/// height above the floor in metres when the app knows it (ARKit's and
+/// ARCore's floor plane), 0 when not (the floor in view is used). `motion`:
+/// the tracker's motion since the previous frame (ignored on the first). On
+/// success `*out` (if not NULL) receives the estimate. On failure nothing
+/// changed.
+///
+/// # Safety
+/// `localizer` is NULL or a live handle; `depth`, `intrinsics` and `motion`
+/// are NULL or valid for reads, and `depth`'s data valid for its length;
+/// `gravity` is NULL or valid for reads of 3 doubles; `out` is NULL or valid
+/// for writes.
+#[no_mangle]
+#[allow(clippy::too_many_arguments)]
+pub unsafe extern "C" fn f3loc_localizer_push_depth(
+    localizer: *const F3locLocalizer,
+    timestamp_s: f64,
+    depth: *const F3locDepthImage,
+    intrinsics: *const F3locIntrinsics,
+    gravity: *const f64,
+    camera_height_m: f64,
+    motion: *const F3locVioDelta,
+    out: *mut F3locEstimate,
+) -> F3locStatus {
+    // SAFETY: the contract above: each pointer is checked for NULL before it
+    // is read, and is valid for what is read when it is not.
+    unsafe {
+        with_handle(localizer, |loc| {
+            let d = depth.as_ref().ok_or_else(|| null("depth"))?;
+            let k = intrinsics.as_ref().ok_or_else(|| null("intrinsics"))?;
+            let g = gravity
+                .cast::<[f64; 3]>()
+                .as_ref()
+                .ok_or_else(|| null("gravity"))?;
+            let m = motion.as_ref().ok_or_else(|| null("motion"))?;
+            let frame = sdk::DepthFrame {
+                timestamp_s,
+                depth: depth_view(d)?,
+                camera: k.camera(d.width, d.height),
+                gravity: *g,
+                camera_height_m: (camera_height_m != 0.0).then_some(camera_height_m),
+            };
+            let delta = VioDelta {
+                translation: m.translation,
+                rotation: m.rotation,
+            };
+            let l = loc.push_depth(&frame, &delta).map_err(err)?;
+            put(out, to_c(&l));
+            Ok(())
+        })
+    }
+}
+
 /// Processes a frame with the tracker's absolute pose of its camera
 /// (`world_from_camera`); the library keeps the previous frame's pose and
 /// derives the motion between the two (none on the first frame, or the
@@ -1375,11 +1509,12 @@ pub unsafe extern "C" fn f3loc_tracker_from_map_to_map(
 /// floats, the fan's horizontal distances from the camera to the first wall
 /// in metres, left to right, 10° apart and centred on the heading (11 of
 /// them by default, or their centred middle, an odd number fewer: a sensor
-/// narrower than the fan). `forward_m`, `left_m`, `yaw_rad`: the planar motion
-/// since the previous frame or scan (metres, radians counter-clockwise, in
-/// the previous level frame; ignored on the first). On success `*out` (if
+/// narrower than the fan; NaN where a ray was not measured). `forward_m`,
+/// `left_m`, `yaw_rad`: the planar motion since the previous frame or scan
+/// (metres, radians counter-clockwise, in the previous level frame; ignored
+/// on the first). On success `*out` (if
 /// not NULL) receives the estimate. On failure (a wrong count, a negative or
-/// non-finite distance, an absurd motion) nothing changed.
+/// infinite distance, every ray NaN, an absurd motion) nothing changed.
 ///
 /// # Safety
 /// `localizer` is NULL or a live handle; `rays` is NULL or valid for reads

@@ -418,3 +418,123 @@ fn a_large_floor_opens_and_tracks_through_the_c_abi() {
         destroy(h);
     }
 }
+
+/// A depth image goes through `f3loc_localizer_push_depth` as through the
+/// Rust API (the same estimate); a NULL pointer, a format outside the enum,
+/// misaligned data or a stride that is not a whole number of pixels are
+/// refused by name and leave the localizer usable.
+#[test]
+fn depth_images_through_the_c_abi() {
+    let mut config = default_config();
+    config.scans_only = 1;
+    let h = create(&config).unwrap();
+    let rust = sdk::Localizer::from_map_file(
+        Recording::open(demo()).unwrap().floorplan_path().unwrap(),
+        sdk::LocalizerConfig {
+            scans_only: true,
+            ..Default::default()
+        },
+    )
+    .unwrap();
+    // A level camera 2 m from a wall that fills its view.
+    let (w, hgt) = (64u32, 48u32);
+    let metres = vec![2.0f32; (w * hgt) as usize];
+    let mm: Vec<u16> = vec![2000; (w * hgt) as usize + 1];
+    let k = F3locIntrinsics {
+        fx: 40.0,
+        fy: 40.0,
+        cx: 31.5,
+        cy: 23.5,
+    };
+    let gravity = [0.0, 9.81, 0.0];
+    let still = F3locVioDelta {
+        translation: [0.0; 3],
+        rotation: [0.0, 0.0, 0.0, 1.0],
+    };
+    let image =
+        |data: *const std::ffi::c_void, bytes: usize, stride: usize, format: u32| F3locDepthImage {
+            data,
+            data_len: bytes,
+            width: w,
+            height: hgt,
+            stride,
+            format,
+        };
+    let f32_image = image(metres.as_ptr().cast(), metres.len() * 4, w as usize * 4, 0);
+    let push = |t: f64, d: *const F3locDepthImage, out: *mut F3locEstimate| {
+        // SAFETY: `h` is live; `d` NULL or valid with its data; `k`,
+        // `gravity`, `still` valid; `out` writable.
+        unsafe { f3loc_localizer_push_depth(h, t, d, &k, gravity.as_ptr(), 0.0, &still, out) }
+    };
+    let mut est = std::mem::MaybeUninit::<F3locEstimate>::zeroed();
+    assert_eq!(
+        push(0.0, &f32_image, est.as_mut_ptr()),
+        F3locStatus::Ok,
+        "{}",
+        last_error()
+    );
+    let frame = sdk::DepthFrame {
+        timestamp_s: 0.0,
+        depth: sdk::DepthImage::metres(&metres, w, hgt).unwrap(),
+        camera: k.camera(w, hgt),
+        gravity,
+        camera_height_m: None,
+    };
+    let r = rust.push_depth(&frame, &sdk::VioDelta::IDENTITY).unwrap();
+    // SAFETY: the push filled it.
+    let est = unsafe { est.assume_init() };
+    assert_eq!((est.x, est.y, est.yaw), (r.pose.x, r.pose.y, r.pose.yaw));
+    assert!(r.times.align_ms > 0.0);
+    let mut seen = sdk::KeyframeColumns::default();
+    assert!(rust.last_observation(&mut seen));
+    assert_eq!(seen.rays_used, 7, "{seen:?}");
+    for (r, a) in seen.rays_m[2..9].iter().zip(&seen.ray_angles_rad[2..9]) {
+        assert!((r - 2.0 / a.cos()).abs() < 0.06, "{r} at {a}");
+    }
+
+    // Refused by name, nothing changed.
+    assert_eq!(
+        push(1.0, std::ptr::null(), std::ptr::null_mut()),
+        F3locStatus::NullPointer
+    );
+    assert!(last_error().contains("depth"), "{}", last_error());
+    let bad_format = image(metres.as_ptr().cast(), metres.len() * 4, w as usize * 4, 7);
+    assert_eq!(
+        push(1.0, &bad_format, std::ptr::null_mut()),
+        F3locStatus::InvalidArgument
+    );
+    assert!(last_error().contains("depth.format"), "{}", last_error());
+    // SAFETY: one byte into `mm`, still inside it.
+    let odd = unsafe { mm.as_ptr().cast::<u8>().add(1) };
+    let misaligned = image(odd.cast(), (w * hgt) as usize * 2, w as usize * 2, 1);
+    assert_eq!(
+        push(1.0, &misaligned, std::ptr::null_mut()),
+        F3locStatus::InvalidArgument
+    );
+    assert!(last_error().contains("aligned"), "{}", last_error());
+    let odd_stride = image(mm.as_ptr().cast(), mm.len() * 2, w as usize * 2 + 1, 1);
+    assert_eq!(
+        push(1.0, &odd_stride, std::ptr::null_mut()),
+        F3locStatus::InvalidArgument
+    );
+    let short = image(mm.as_ptr().cast(), 100, w as usize * 2, 1);
+    assert_eq!(
+        push(1.0, &short, std::ptr::null_mut()),
+        F3locStatus::InvalidArgument
+    );
+    assert!(last_error().contains("depth"), "{}", last_error());
+    // Millimetres, later: accepted.
+    let u16_image = image(
+        mm.as_ptr().cast(),
+        (w * hgt) as usize * 2,
+        w as usize * 2,
+        1,
+    );
+    assert_eq!(
+        push(1.0, &u16_image, std::ptr::null_mut()),
+        F3locStatus::Ok,
+        "{}",
+        last_error()
+    );
+    destroy(h);
+}

@@ -370,15 +370,9 @@ impl SessionRecorder {
         world_from_camera: TrackerPose,
     ) -> Result<(), LocalizerError> {
         guarded(|| {
-            let g = <[f64; 3]>::try_from(gravity.as_slice()).map_err(|_| {
-                sdk::Error::invalid("gravity", format!("{} values; gravity is 3", gravity.len()))
-            })?;
+            let g = gravity_of(&gravity)?;
             let (view, _) = image_parts(&image)?;
-            let p = world_from_camera;
-            let pose = sdk::VioPose {
-                p: [p.tx, p.ty, p.tz],
-                q: [p.qx, p.qy, p.qz, p.qw],
-            };
+            let pose = world_from_camera.vio();
             let mut w = self.inner.lock().unwrap_or_else(|e| e.into_inner());
             let w = w
                 .as_mut()
@@ -466,6 +460,71 @@ pub struct CameraImage {
     pub cy: f64,
 }
 
+/// A depth sensor's pixels: z-depth along the optical axis, row-major, rows
+/// packed; 0 (or a non-finite metre value) is no measurement.
+#[derive(Debug, Clone, uniffi::Enum)]
+pub enum DepthSamples {
+    /// Metres (ARKit's `sceneDepth.depthMap`, Float32).
+    Metres {
+        /// `width × height` values.
+        values: Vec<f32>,
+    },
+    /// Millimetres (ARCore's `acquireDepthImage16Bits`).
+    Millimetres {
+        /// `width × height` values.
+        values: Vec<u16>,
+    },
+}
+
+/// A depth sensor's image with its intrinsics (pixels, OpenCV convention:
+/// for ARKit's depth map, the colour camera's scaled to it).
+#[derive(Debug, Clone, uniffi::Record)]
+pub struct DepthMap {
+    /// The pixels.
+    pub samples: DepthSamples,
+    /// Width, pixels.
+    pub width: u32,
+    /// Height, pixels.
+    pub height: u32,
+    /// Focal length x, pixels.
+    pub fx: f64,
+    /// Focal length y, pixels.
+    pub fy: f64,
+    /// Principal point x, pixels.
+    pub cx: f64,
+    /// Principal point y, pixels.
+    pub cy: f64,
+}
+
+impl DepthMap {
+    /// The SDK's depth frame of this image, borrowing its pixels.
+    fn frame(
+        &self,
+        timestamp_s: f64,
+        gravity: [f64; 3],
+        camera_height_m: Option<f64>,
+    ) -> Result<sdk::DepthFrame<'_>, sdk::Error> {
+        let pixels = match &self.samples {
+            DepthSamples::Metres { values } => sdk::DepthPixels::Metres(values),
+            DepthSamples::Millimetres { values } => sdk::DepthPixels::Millimetres(values),
+        };
+        Ok(sdk::DepthFrame {
+            timestamp_s,
+            depth: sdk::DepthImage::new(pixels, self.width, self.height, self.width as usize)?,
+            camera: Intrinsics {
+                fx: self.fx,
+                fy: self.fy,
+                cx: self.cx,
+                cy: self.cy,
+                width: self.width,
+                height: self.height,
+            },
+            gravity,
+            camera_height_m,
+        })
+    }
+}
+
 /// The tracker's motion since the previous frame (ARKit / ARCore camera axes):
 /// translation in metres, rotation quaternion.
 #[derive(Debug, Clone, Copy, uniffi::Record)]
@@ -506,6 +565,21 @@ pub struct TrackerPose {
     pub qz: f64,
     /// Rotation quaternion w.
     pub qw: f64,
+}
+
+/// A gravity vector given as a list: exactly 3 values, refused by name.
+fn gravity_of(g: &[f64]) -> Result<[f64; 3], sdk::Error> {
+    <[f64; 3]>::try_from(g)
+        .map_err(|_| sdk::Error::invalid("gravity", format!("{} values; gravity is 3", g.len())))
+}
+
+impl TrackerPose {
+    fn vio(&self) -> sdk::VioPose {
+        sdk::VioPose {
+            p: [self.tx, self.ty, self.tz],
+            q: [self.qx, self.qy, self.qz, self.qw],
+        }
+    }
 }
 
 /// The tracker pose of a 4 × 4 `world_from_camera` matrix in column-major
@@ -808,11 +882,16 @@ fn frame_of<'a>(
         camera,
         gravity,
     };
-    let delta = sdk::VioDelta {
-        translation: [motion.tx, motion.ty, motion.tz],
-        rotation: [motion.qx, motion.qy, motion.qz, motion.qw],
-    };
-    Ok((frame, delta))
+    Ok((frame, motion.delta()))
+}
+
+impl TrackerMotion {
+    fn delta(&self) -> sdk::VioDelta {
+        sdk::VioDelta {
+            translation: [self.tx, self.ty, self.tz],
+            rotation: [self.qx, self.qy, self.qz, self.qw],
+        }
+    }
 }
 
 /// An estimate over a venue's levels: the active level's estimate and what
@@ -1072,20 +1151,70 @@ impl FloorplanLocalizer {
     ) -> Result<LocationEstimate, LocalizerError> {
         guarded(|| {
             let (view, camera) = image_parts(&image)?;
-            let g = match gravity {
-                None => None,
-                Some(g) => Some(<[f64; 3]>::try_from(g.as_slice()).map_err(|_| {
-                    sdk::Error::invalid("gravity", format!("{} values; gravity is 3", g.len()))
-                })?),
-            };
-            let p = world_from_camera;
-            let pose = sdk::VioPose {
-                p: [p.tx, p.ty, p.tz],
-                q: [p.qx, p.qy, p.qz, p.qw],
-            };
+            let g = gravity.as_deref().map(gravity_of).transpose()?;
+            let pose = world_from_camera.vio();
             let l = self
                 .inner
                 .push_frame_at(timestamp_s, &view, &camera, &pose, g)?;
+            let e = LocationEstimate::from(&l);
+            self.notify(&e);
+            Ok(e)
+        })
+    }
+
+    /// Processes a depth sensor's image in place of a camera frame (a
+    /// phone's LiDAR or time-of-flight camera, ARCore's Depth API): the rays
+    /// are the farthest vertical surfaces it sees, no network runs. Gravity
+    /// in the depth image's camera frame (x right, y down, z forward; any
+    /// magnitude); `camera_height_m`: the camera's height above the floor,
+    /// metres, when the app knows it (the detected floor plane), `None` to
+    /// use the floor in view; the tracker's motion since the previous frame.
+    /// Refused input (naming `depth`, `camera`, `gravity`, …) changes nothing.
+    #[allow(clippy::too_many_arguments)]
+    pub fn push_depth(
+        &self,
+        timestamp_s: f64,
+        depth: DepthMap,
+        gravity_x: f64,
+        gravity_y: f64,
+        gravity_z: f64,
+        camera_height_m: Option<f64>,
+        motion: TrackerMotion,
+    ) -> Result<LocationEstimate, LocalizerError> {
+        guarded(|| {
+            let frame = depth.frame(
+                timestamp_s,
+                [gravity_x, gravity_y, gravity_z],
+                camera_height_m,
+            )?;
+            let l = self.inner.push_depth(&frame, &motion.delta())?;
+            let e = LocationEstimate::from(&l);
+            self.notify(&e);
+            Ok(e)
+        })
+    }
+
+    /// `push_depth` with the tracker's absolute pose of the depth image's
+    /// camera (as `push_frame_at`; `gravity` `None` takes it from the
+    /// pose); the estimate carries `tracker_from_map`. Mixes with
+    /// `push_frame_at` (a LiDAR frame where there is one, a photograph where
+    /// not).
+    pub fn push_depth_at(
+        &self,
+        timestamp_s: f64,
+        depth: DepthMap,
+        world_from_camera: TrackerPose,
+        gravity: Option<Vec<f64>>,
+        camera_height_m: Option<f64>,
+    ) -> Result<LocationEstimate, LocalizerError> {
+        guarded(|| {
+            let pose = world_from_camera.vio();
+            let g = match gravity {
+                None => pose.gravity(),
+                Some(g) => gravity_of(&g)?,
+            };
+            let frame = depth.frame(timestamp_s, g, camera_height_m)?;
+            let l = self.inner.push_depth_at(&frame, &pose)?;
             let e = LocationEstimate::from(&l);
             self.notify(&e);
             Ok(e)
@@ -1096,11 +1225,11 @@ impl FloorplanLocalizer {
     /// depth sensor: LiDAR, a laser scanner): `rays`, the fan's horizontal
     /// distances from the camera to the first wall in metres, left to right,
     /// 10° apart and centred on the heading (11 by default, or their centred
-    /// middle, an odd number fewer: a sensor narrower than the fan); the planar
-    /// motion since the previous frame or scan (metres forward and left,
-    /// radians counter-clockwise, in the previous level frame; ignored on the
-    /// first). A wrong count, a negative or non-finite distance is refused and
-    /// changes nothing.
+    /// middle, an odd number fewer: a sensor narrower than the fan; NaN where a
+    /// ray was not measured); the planar motion since the previous frame or
+    /// scan (metres forward and left, radians counter-clockwise, in the
+    /// previous level frame; ignored on the first). A wrong count, a negative
+    /// or infinite distance, every ray NaN is refused and changes nothing.
     pub fn push_rays(
         &self,
         timestamp_s: f64,

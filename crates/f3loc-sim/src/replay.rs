@@ -37,6 +37,11 @@ pub struct ReplayOptions {
     /// tracker's motion reduced to the plane by the frame's gravity: what the
     /// filter does with perfect observations. Needs recordings from `f3loc sim`.
     pub oracle_rays: bool,
+    /// Each frame's depth sensor image (its `depth`, [`f3loc::recording::Header::depth`])
+    /// to [`Localizer::push_depth`] instead of its photograph to the
+    /// networks (no photograph is read, no network loaded). Needs a
+    /// recording with depth images; not for a walk through a venue.
+    pub sensor_depth: bool,
 }
 
 /// One frame's result.
@@ -164,8 +169,8 @@ pub fn floorplan_as_recorded(map: &f3loc::Floorplan, rec: &Recording) -> Result<
 fn localizer_for(dir: &Path, rec: &Recording, options: &ReplayOptions) -> Result<Localizer> {
     let map_path = floorplan_of(dir, rec, options)?;
     let mut config = options.config.clone();
-    // The ray oracle needs no network.
-    config.scans_only |= options.oracle_rays;
+    // The ray oracle and the depth sensor need no network.
+    config.scans_only |= options.oracle_rays || options.sensor_depth;
     if !options.oracle_doors {
         return Localizer::from_map_file(&map_path, config);
     }
@@ -193,6 +198,12 @@ impl Target {
             return Err(Error::invalid(
                 "oracle_doors",
                 "not for a walk through a venue (its doors stay open)",
+            ));
+        }
+        if options.sensor_depth {
+            return Err(Error::invalid(
+                "sensor_depth",
+                "not for a walk through a venue: its localizer takes camera frames and rays",
             ));
         }
         let mut config = options.config.clone();
@@ -327,6 +338,34 @@ fn push_recorded(
         let took = t0.elapsed().as_secs_f64() * 1e3;
         return l
             .map(|(l, c)| (l, took, c))
+            .map_err(|e| at_frame(e.to_string()));
+    }
+    if options.sensor_depth {
+        let Target::One(loc) = target else {
+            return Err(at_frame("depth frames are not for a venue".into()));
+        };
+        let depth = rec.load_depth(f)?.ok_or_else(|| {
+            at_frame(
+                "no depth image (`--sensor-depth` needs a recording with a depth sensor's images)"
+                    .into(),
+            )
+        })?;
+        let stream = rec
+            .header()
+            .depth
+            .ok_or_else(|| at_frame("no depth stream".into()))?;
+        let frame = f3loc::DepthFrame {
+            timestamp_s: f.t,
+            depth: depth.view()?,
+            camera: stream.camera,
+            gravity: f.gravity,
+            camera_height_m: None,
+        };
+        let t0 = std::time::Instant::now();
+        let l = loc.push_depth(&frame, &delta);
+        let took = t0.elapsed().as_secs_f64() * 1e3;
+        return l
+            .map(|l| (l, took, None))
             .map_err(|e| at_frame(e.to_string()));
     }
     let img = rec.load_image(f)?;

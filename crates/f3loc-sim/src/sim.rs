@@ -475,6 +475,52 @@ impl Scene {
         }
     }
 
+    /// The z-depth image a depth sensor at `pose` with intrinsics `k` would
+    /// give (a phone's LiDAR: the colour camera's view at a lower
+    /// resolution), millimetres, 0 = no measurement: beyond `max_range_m`
+    /// (along the pixel's ray), and a share `dropout` of the pixels at
+    /// random; Gaussian noise of `noise` times the depth (σ), drawn from
+    /// `frame` and the scene's seed.
+    pub fn depth_image(
+        &self,
+        pose: &CameraPose,
+        k: &Intrinsics,
+        max_range_m: f64,
+        noise: f64,
+        dropout: f64,
+        frame: u64,
+    ) -> Vec<u16> {
+        let (w, h) = (k.width as usize, k.height as usize);
+        let mut out = vec![0u16; w * h];
+        let [ax, ay, az] = pose.axes();
+        let view = self.view_from(pose);
+        use rayon::prelude::*;
+        out.par_chunks_mut(w).enumerate().for_each(|(v, row)| {
+            for (u, o) in row.iter_mut().enumerate() {
+                let xn = (u as f64 - k.cx) / k.fx;
+                let yn = (v as f64 - k.cy) / k.fy;
+                let d = [
+                    ax[0] * xn + ay[0] * yn + az[0],
+                    ax[1] * xn + ay[1] * yn + az[1],
+                    ax[2] * xn + ay[2] * yn + az[2],
+                ];
+                let (t, ..) = self.trace(pose, &view, d);
+                let len = (1.0 + xn * xn + yn * yn).sqrt();
+                let key = self.seed ^ (frame << 32) ^ ((v * w + u) as u64) ^ 0xde97;
+                if !t.is_finite() || t * len > max_range_m || (unit(hash(key)) as f64) < dropout {
+                    continue;
+                }
+                // d's component along the optical axis is 1: t is the z-depth.
+                let g =
+                    (unit(hash(key ^ 1)) + unit(hash(key ^ 2)) + unit(hash(key ^ 3)) - 1.5) * 2.0;
+                *o = (t * (1.0 + noise * g as f64) * 1000.0)
+                    .round()
+                    .clamp(1.0, 65535.0) as u16;
+            }
+        });
+        out
+    }
+
     /// The colour seen along direction `d` (world, not normalised) from the camera.
     /// Per-frame tables: the wall distance for HEADINGS headings around the
     /// camera, and for each of BOX_BINS heading sectors the furniture in it.
@@ -524,11 +570,14 @@ impl Scene {
         View { walls, boxes }
     }
 
-    fn shade(&self, p: &CameraPose, view: &View, d: [f64; 3], exposure: f32) -> [f32; 3] {
+    /// What direction `d` (world, not normalised) from the camera meets
+    /// first: the ray parameter `t` (the point is `p + t d`), the surface (1
+    /// floor, 2 ceiling, 3 wall, 4 furniture) and, on furniture, its colour
+    /// and whether it is a top face; `t` infinite when nothing is met.
+    fn trace(&self, p: &CameraPose, view: &View, d: [f64; 3]) -> (f64, u8, [f32; 3], bool) {
         let hn = (d[0] * d[0] + d[1] * d[1]).sqrt();
         // The ray's heading in [0, 2π), shared by the wall table and the furniture bins.
         let heading = fast_atan2(d[1], d[0]).rem_euclid(std::f64::consts::TAU);
-        let norm = (hn * hn + d[2] * d[2]).sqrt();
         // Planes: floor z = 0, ceiling z = H.
         let mut t = f64::INFINITY;
         let mut hit = 0u8; // 1 floor, 2 ceiling, 3 wall, 4 furniture
@@ -574,6 +623,13 @@ impl Scene {
                 }
             }
         }
+        (t, hit, fcol, fnormal_z)
+    }
+
+    fn shade(&self, p: &CameraPose, view: &View, d: [f64; 3], exposure: f32) -> [f32; 3] {
+        let hn = (d[0] * d[0] + d[1] * d[1]).sqrt();
+        let norm = (hn * hn + d[2] * d[2]).sqrt();
+        let (t, hit, fcol, fnormal_z) = self.trace(p, view, d);
         if !t.is_finite() {
             return [0.0; 3];
         }
@@ -1154,6 +1210,60 @@ pub struct SimConfig {
     /// which is not written, so that classic recordings stay as they were).
     #[serde(default, skip_serializing_if = "LookKind::is_classic")]
     pub look: LookKind,
+    /// A depth sensor's images beside the photographs (the recording's
+    /// depth stream); `None` (the default): none, and nothing is written.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub depth: Option<SimDepth>,
+}
+
+/// A simulated depth sensor (a phone's LiDAR): the colour camera's view at
+/// `width` pixels along its longer side (the image's aspect kept: 256 × 192
+/// for a 4:3 landscape camera, 192 × 256 for a portrait one), z-depth in
+/// millimetres, none beyond `max_range_m` along the pixel's ray, a share
+/// `dropout` of the pixels missing, Gaussian noise of `noise` times the
+/// depth (σ).
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct SimDepth {
+    /// The depth images' longer side, pixels.
+    pub width: u32,
+    /// The sensor's reach, metres.
+    pub max_range_m: f64,
+    /// Relative noise (σ / depth).
+    pub noise: f64,
+    /// Share of missing pixels, 0–1.
+    pub dropout: f64,
+}
+
+impl Default for SimDepth {
+    /// An iPhone's LiDAR as ARKit gives it: 256 pixels across, 5 m, 1 %, 2 %.
+    fn default() -> Self {
+        SimDepth {
+            width: 256,
+            max_range_m: 5.0,
+            noise: 0.01,
+            dropout: 0.02,
+        }
+    }
+}
+
+impl SimDepth {
+    /// The depth images' intrinsics for the colour camera `k` (the same
+    /// field of view, pixel centres at integers).
+    pub fn intrinsics(&self, k: &Intrinsics) -> Intrinsics {
+        let s = self.width as f64 / k.width.max(k.height) as f64;
+        let (width, height) = (
+            ((k.width as f64 * s).round() as u32).max(1),
+            ((k.height as f64 * s).round() as u32).max(1),
+        );
+        Intrinsics {
+            fx: k.fx * s,
+            fy: k.fy * s,
+            cx: width as f64 / 2.0 - 0.5,
+            cy: height as f64 / 2.0 - 0.5,
+            width,
+            height,
+        }
+    }
 }
 
 impl Default for SimConfig {
@@ -1175,6 +1285,7 @@ impl Default for SimConfig {
             door_changes_per_min: 0.0,
             keep_path_doors_open: false,
             look: LookKind::Classic,
+            depth: None,
         }
     }
 }
@@ -1533,6 +1644,23 @@ pub fn record(
     header.floorplan = Some("map/map.yaml".into());
     header.source = Some(format!("f3loc sim, seed {}", cfg.seed));
     header.extra = Some(serde_json::to_value(cfg).expect("config serialises"));
+    if let Some(d) = &cfg.depth {
+        if !(d.width >= 8
+            && d.width <= k.width.max(k.height)
+            && d.max_range_m > 0.0
+            && (0.0..0.5).contains(&d.noise)
+            && (0.0..1.0).contains(&d.dropout))
+        {
+            return Err(f3loc::Error::invalid(
+                "depth",
+                "width in 8 ..= the image's longer side, max_range_m > 0, noise in [0, 0.5), dropout in [0, 1)",
+            ));
+        }
+        header.depth = Some(f3loc::recording::DepthStream {
+            camera: d.intrinsics(&k),
+            scale_m: 1e-3,
+        });
+    }
     let mut w = RecordingWriter::create(out, &header, ImageFormat::Jpeg(90))?;
     let t0 = std::time::Instant::now();
     let mut path_m = 0.0;
@@ -1620,8 +1748,16 @@ pub fn record(
                     .collect();
                 serde_json::json!({ "depth40": depth, "rays": rays, "roll": pose.roll, "pitch": pose.pitch, "doors_closed": closed })
             }),
+            depth: None,
         };
-        w.write(frame, &img)?;
+        match &cfg.depth {
+            Some(d) => {
+                let kd = d.intrinsics(&k);
+                let mm = scene.depth_image(&pose, &kd, d.max_range_m, d.noise, d.dropout, i as u64);
+                w.write_with_depth(frame, &img, &mm)?;
+            }
+            None => w.write(frame, &img)?,
+        }
     }
     w.finish()?;
     Ok(SimSummary {

@@ -316,6 +316,7 @@ pub fn record_venue(
                 "level_ordinal": l.ordinal,
                 "elevation_m": elevation,
             })),
+            depth: None,
         };
         w.write(frame, &img)?;
     }

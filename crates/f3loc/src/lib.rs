@@ -44,6 +44,7 @@ pub use f3loc_core::{desdf, error, filter, floorplan, geo, geometry, grid, venue
 pub use nalgebra;
 
 pub mod camera;
+pub mod depth;
 pub mod gravity;
 pub mod large_floor;
 pub mod localizer;
@@ -55,6 +56,7 @@ pub mod tracker;
 pub mod venue_localizer;
 
 pub use camera::{ImageView, Intrinsics, PixelFormat};
+pub use depth::{DepthFrame, DepthImage, DepthPixels, DepthRays, DepthScanner};
 pub use f3loc_core::{
     Cell, Convention, Desdf, DesdfParams, DoorDistances, DoorModel, Error, Estimate, FilterConfig,
     Floorplan, Georeference, GridEstimate, GridGeometry, GridMotion, GridPose, HistogramFilter,

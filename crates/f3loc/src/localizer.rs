@@ -36,6 +36,7 @@ use std::sync::{Arc, Mutex, RwLock};
 use std::time::Instant;
 
 use crate::camera::{ImageView, Intrinsics};
+use crate::depth::{DepthFrame, DepthRays, DepthScanner};
 use crate::desdf::{Desdf, DesdfParams, Progress};
 use crate::error::{Error, Result};
 use nalgebra::{Isometry3, Quaternion, Translation3, UnitQuaternion, Vector3};
@@ -221,6 +222,8 @@ pub struct LocalizerConfig {
     pub wall_clearance_m: f64,
     /// The rays taken from the model's columns.
     pub rays: RayFan,
+    /// How a depth image becomes rays ([`Localizer::push_depth`]).
+    pub depth: DepthRays,
     /// Keyframe selection.
     pub keyframes: KeyframePolicy,
     /// Tracking / lost decisions.
@@ -264,6 +267,7 @@ impl Default for LocalizerConfig {
             adaptive_lambda: Some(AdaptiveLambda::default()),
             wall_clearance_m: 0.1,
             rays: RayFan::default(),
+            depth: DepthRays::default(),
             keyframes: KeyframePolicy::default(),
             states: StatePolicy::default(),
             max_tilt_rad: 40f64.to_radians(),
@@ -1021,6 +1025,12 @@ struct Inner {
     /// `None` for a localizer of scans only.
     camera: Option<Camera>,
     rays: Vec<f32>,
+    /// The depth images' ray finder and its fan-sized output.
+    depth: DepthScanner,
+    depth_rays: Vec<f32>,
+    /// The last depth keyframe's rays, for [`Localizer::last_observation`]
+    /// (`None` before the first, and after a reset).
+    depth_seen: Option<KeyframeColumns>,
     config: LocalizerConfig,
     frames: u64,
     last_t: Option<f64>,
@@ -1156,6 +1166,9 @@ impl Localizer {
             filter,
             camera,
             rays: vec![0.0; config.rays.count],
+            depth: DepthScanner::new(),
+            depth_rays: vec![0.0; config.rays.count],
+            depth_seen: None,
             config,
             frames: 0,
             last_t: None,
@@ -1213,19 +1226,29 @@ impl Localizer {
     }
 
     /// Copies what the observation model saw on the last observed keyframe
-    /// (its column depths and rays, [`KeyframeColumns`]) into `out`, reusing
-    /// its buffers; false (and `out` untouched) before the first observed
-    /// keyframe, after a reset, or for a localizer of scans only. Call it
+    /// (its column depths and rays, [`KeyframeColumns`]; a depth keyframe's
+    /// rays) into `out`, reusing its buffers; false (and `out` untouched)
+    /// before the first observed keyframe, after a reset, or for a localizer
+    /// of scans only that took no depth frame. Call it
     /// after a `push_frame` whose `Location::keyframe` is true to see that
     /// keyframe's depths (`out.frame` says which frame they are of).
     pub fn last_observation(&self, out: &mut KeyframeColumns) -> bool {
         let inner = lock(&self.inner);
-        match inner.camera.as_ref() {
-            Some(cam) if cam.has_last => {
-                out.clone_from(&cam.last);
+        let camera = inner
+            .camera
+            .as_ref()
+            .filter(|c| c.has_last)
+            .map(|c| &c.last);
+        let newest = match (camera, inner.depth_seen.as_ref()) {
+            (Some(c), Some(d)) => Some(if d.frame > c.frame { d } else { c }),
+            (c, d) => c.or(d),
+        };
+        match newest {
+            Some(seen) => {
+                out.clone_from(seen);
                 true
             }
-            _ => false,
+            None => false,
         }
     }
 
@@ -1276,16 +1299,7 @@ impl Localizer {
     /// frame (ignored on the first frame). See the module documentation.
     pub fn push_frame(&self, frame: &CameraFrame, vio_delta: &VioDelta) -> Result<Location> {
         let mut inner = lock(&self.inner);
-        vio_delta.check(inner.config.max_step_m)?;
-        let motion = match inner.last_gravity {
-            Some(g) => vio_delta.planar(g).ok_or_else(|| {
-                Error::invalid(
-                    "vio_delta",
-                    "the previous camera looked straight up or down: no heading",
-                )
-            })?,
-            None => Motion2::new(0.0, 0.0, 0.0),
-        };
+        let motion = inner.delta_motion(vio_delta)?;
         let loc = inner.frame(frame, motion)?;
         let loc = self.refine(&inner, loc, &motion, None);
         self.publish(&loc);
@@ -1321,22 +1335,20 @@ impl Localizer {
             camera: *camera,
             gravity: gravity.unwrap_or_else(|| world_from_camera.gravity()),
         };
-        let delta = match &inner.tracker {
-            Some(prev) => VioDelta::between(prev, world_from_camera),
-            None => VioDelta::IDENTITY,
-        };
-        delta.check(inner.config.max_step_m)?;
-        let motion = match (inner.last_gravity, inner.tracker.is_some()) {
-            (Some(g), true) => delta.planar(g).ok_or_else(|| {
-                Error::invalid(
-                    "world_from_camera",
-                    "the previous camera looked straight up or down: no heading",
-                )
-            })?,
-            _ => Motion2::new(0.0, 0.0, 0.0),
-        };
+        let motion = inner.tracker_motion(world_from_camera)?;
         let loc = inner.frame(&frame, motion)?;
-        let mut loc = self.refine(&inner, loc, &motion, None);
+        let loc = self.refine(&inner, loc, &motion, None);
+        Ok(self.placed_in_tracker(&mut inner, loc, world_from_camera))
+    }
+
+    /// Keeps the tracker pose of an accepted frame and gives its location
+    /// `tracker_from_map`; publishes it.
+    fn placed_in_tracker(
+        &self,
+        inner: &mut Inner,
+        mut loc: Location,
+        world_from_camera: &VioPose,
+    ) -> Location {
         inner.tracker = Some(*world_from_camera);
         loc.tracker_from_map = TrackerFromMap::new(
             &loc.pose,
@@ -1345,7 +1357,7 @@ impl Localizer {
             loc.heading_accuracy_rad,
         );
         self.publish(&loc);
-        Ok(loc)
+        loc
     }
 
     /// Processes a frame with the planar motion since the previous frame
@@ -1372,12 +1384,14 @@ impl Localizer {
     /// first wall, metres, left to right at the angles [`RayFan::angle`]
     /// gives (`spacing` apart, centred on the heading) — what the networks'
     /// depths become on a camera frame —, or its centred middle (`count −
-    /// 2m` rays: a sensor that sees less than the fan); longer ones are
-    /// clamped to the DESDF's range. `motion`: the planar motion since the
-    /// previous frame or scan, as for [`Localizer::push_frame_planar`]
-    /// (ignored on the first). The keyframe policy applies as to frames. All or nothing: a
-    /// wrong count, a negative or non-finite distance, an absurd motion or
-    /// a timestamp that does not increase is refused and changes nothing.
+    /// 2m` rays: a sensor that sees less than the fan); NaN where a ray was
+    /// not measured (the filter leaves it out, the others keep their
+    /// angles); longer ones are clamped to the DESDF's range. `motion`: the
+    /// planar motion since the previous frame or scan, as for
+    /// [`Localizer::push_frame_planar`] (ignored on the first). The keyframe
+    /// policy applies as to frames. All or nothing: a wrong count, a negative
+    /// or infinite distance, every ray NaN, an absurd motion or a timestamp
+    /// that does not increase is refused and changes nothing.
     /// (A later `push_frame` reduces its tracker motion with the gravity of
     /// the last camera frame.)
     pub fn push_rays(&self, timestamp_s: f64, rays: &[f32], motion: &Motion2) -> Result<Location> {
@@ -1392,6 +1406,48 @@ impl Localizer {
         let loc = self.refine(&inner, loc, &m, Some(rays));
         self.publish(&loc);
         Ok(loc)
+    }
+
+    /// Processes a depth image (a phone's LiDAR or time-of-flight camera,
+    /// ARCore's Depth API, a headset's depth camera) in place of a
+    /// photograph: its rays are the farthest vertical surfaces it sees
+    /// ([`crate::depth`], settings `config.depth`), no network runs, and
+    /// a localizer of scans only (`scans_only`) takes it too. `vio_delta`:
+    /// the tracker's 6-DoF motion since the previous frame, as for
+    /// [`Localizer::push_frame`] (ignored on the first). The filter takes
+    /// the rays the image shows a wall for, each at its own angle; a depth
+    /// frame with none (walls beyond the sensor's reach) or tilted beyond
+    /// `max_tilt_rad` is used for its motion only; the location's `times.align_ms` is the conversion's.
+    /// Errors name the argument (`depth`, `camera`, `imu_gravity`,
+    /// `timestamp_s`, `vio_delta`); a refused frame changes nothing.
+    pub fn push_depth(&self, frame: &DepthFrame, vio_delta: &VioDelta) -> Result<Location> {
+        let mut inner = lock(&self.inner);
+        let motion = inner.delta_motion(vio_delta)?;
+        let loc = inner.depth_frame(frame, motion)?;
+        let loc = self.refine(&inner, loc, &motion, inner.depth_used());
+        self.publish(&loc);
+        Ok(loc)
+    }
+
+    /// [`Localizer::push_depth`] with the tracker's absolute pose of the
+    /// depth image's camera, as [`Localizer::push_frame_at`] takes it
+    /// (`world_from_camera`: ARKit's `ARCamera.transform`, ARCore's
+    /// `Camera.getPose()`); the location carries
+    /// [`Location::tracker_from_map`]. `frame.gravity` may come from the pose
+    /// ([`VioPose::gravity`]). Mixes with `push_frame_at` on one localizer
+    /// (a LiDAR frame where there is one, a photograph where not), not with
+    /// `push_frame` or `push_depth` without a reset.
+    pub fn push_depth_at(
+        &self,
+        frame: &DepthFrame,
+        world_from_camera: &VioPose,
+    ) -> Result<Location> {
+        world_from_camera.check()?;
+        let mut inner = lock(&self.inner);
+        let motion = inner.tracker_motion(world_from_camera)?;
+        let loc = inner.depth_frame(frame, motion)?;
+        let loc = self.refine(&inner, loc, &motion, inner.depth_used());
+        Ok(self.placed_in_tracker(&mut inner, loc, world_from_camera))
     }
 
     /// Applies a planar motion without an image (a frame that was refused, or
@@ -1503,6 +1559,7 @@ impl Localizer {
             cam.observer.clear();
             cam.has_last = false;
         }
+        inner.depth_seen = None;
         inner.frames = 0;
         inner.last_t = None;
         inner.last_gravity = None;
@@ -1582,6 +1639,7 @@ fn check_config(c: &LocalizerConfig) -> Result<()> {
     if let Some(a) = &c.adaptive_lambda {
         a.check()?;
     }
+    c.depth.check(&c.rays)?;
     // Checked on every floor, not only on the large ones it applies to.
     if let Some(p) = &c.large_floor {
         p.check(c.desdf.cell_size_m, c.desdf.max_range_m)?;
@@ -1595,6 +1653,16 @@ pub(crate) fn require_positive(fields: &[(&'static str, f64)]) -> Result<()> {
     match fields.iter().find(|(_, v)| !(v.is_finite() && *v > 0.0)) {
         Some(&(name, v)) => Err(Error::invalid(name, format!("{v} must be positive"))),
         None => Ok(()),
+    }
+}
+
+/// A ray clamped to `max` metres (the DESDF's range); NaN (not measured)
+/// stays NaN, as `f32::min` would not keep it.
+fn clamp_ray(r: f32, max: f32) -> f32 {
+    if r > max {
+        max
+    } else {
+        r
     }
 }
 
@@ -1741,11 +1809,17 @@ impl Inner {
         if let Some((k, r)) = rays
             .iter()
             .enumerate()
-            .find(|(_, r)| !(r.is_finite() && **r >= 0.0))
+            .find(|(_, r)| !(r.is_nan() || (r.is_finite() && **r >= 0.0)))
         {
             return Err(Error::invalid(
                 "rays",
-                format!("ray {k} is {r}: distances must be finite and ≥ 0 m"),
+                format!("ray {k} is {r}: distances must be finite and ≥ 0 m (NaN: not measured)"),
+            ));
+        }
+        if rays.iter().all(|r| r.is_nan()) {
+            return Err(Error::invalid(
+                "rays",
+                "every ray is NaN: push_motion takes a frame without measurements",
             ));
         }
         let pending = compose(&self.pending, &motion);
@@ -1758,7 +1832,7 @@ impl Inner {
         }
         let max = self.config.desdf.max_range_m as f32;
         self.rays.clear();
-        self.rays.extend(rays.iter().map(|r| r.min(max)));
+        self.rays.extend(rays.iter().map(|&r| clamp_ray(r, max)));
         self.filter.geometry().rays_to_grid_order(&mut self.rays);
         self.commit_frame(t, gravity, pending);
         // No image: nothing for the multi-view history.
@@ -1766,6 +1840,131 @@ impl Inner {
             cam.observer.commit(t, &pending, false);
         }
         self.keyframe(t, true, false, false, StageTimes::default())
+    }
+
+    /// The tracker's motion `vio_delta` in the previous frame's level frame
+    /// (none before the first frame); refused as `vio_delta` when
+    /// implausible or without heading.
+    fn delta_motion(&self, vio_delta: &VioDelta) -> Result<Motion2> {
+        vio_delta.check(self.config.max_step_m)?;
+        match self.last_gravity {
+            Some(g) => vio_delta.planar(g).ok_or_else(|| {
+                Error::invalid(
+                    "vio_delta",
+                    "the previous camera looked straight up or down: no heading",
+                )
+            }),
+            None => Ok(Motion2::new(0.0, 0.0, 0.0)),
+        }
+    }
+
+    /// The planar motion from the last frame's tracker pose to
+    /// `world_from_camera` (none on the first frame with a pose); refused as
+    /// `world_from_camera` when implausible or without heading.
+    fn tracker_motion(&self, world_from_camera: &VioPose) -> Result<Motion2> {
+        let delta = match &self.tracker {
+            Some(prev) => VioDelta::between(prev, world_from_camera),
+            None => VioDelta::IDENTITY,
+        };
+        delta.check(self.config.max_step_m)?;
+        Ok(match (self.last_gravity, self.tracker.is_some()) {
+            (Some(g), true) => delta.planar(g).ok_or_else(|| {
+                Error::invalid(
+                    "world_from_camera",
+                    "the previous camera looked straight up or down: no heading",
+                )
+            })?,
+            _ => Motion2::new(0.0, 0.0, 0.0),
+        })
+    }
+
+    /// A depth frame (see [`Localizer::push_depth`]).
+    fn depth_frame(&mut self, frame: &DepthFrame, motion: Motion2) -> Result<Location> {
+        let t = frame.timestamp_s;
+        self.check_timestamp(t)?;
+        let tilt = Tilt::from_gravity(frame.gravity)?;
+        let pending = compose(&self.pending, &motion);
+        let due = self.keyframe_due(t, &pending);
+        let too_tilted = tilt.angle() > self.config.max_tilt_rad;
+        let t0 = Instant::now();
+        // Converted (and so checked) before anything changes; between
+        // keyframes only the sizes are checked.
+        let n = if due && !too_tilted {
+            self.depth.rays(
+                frame,
+                &self.config.rays,
+                &self.config.depth,
+                &mut self.depth_rays,
+            )?
+        } else {
+            frame.check()?;
+            self.depth_rays.fill(f32::NAN);
+            0
+        };
+        if !due {
+            self.commit_frame(t, Some(frame.gravity), pending);
+            return self
+                .predicted(t, false, StageTimes::default())
+                .ok_or_else(|| Error::invalid("depth", "no keyframe yet"));
+        }
+        let times = StageTimes {
+            align_ms: ms(t0),
+            ..StageTimes::default()
+        };
+        // The whole fan, NaN where the sensor saw no wall: the filter leaves
+        // those out.
+        self.rays.clear();
+        if n > 0 {
+            let max = self.config.desdf.max_range_m as f32;
+            self.rays
+                .extend(self.depth_rays.iter().map(|&r| clamp_ray(r, max)));
+        }
+        self.filter.geometry().rays_to_grid_order(&mut self.rays);
+        self.remember_depth(n);
+        self.commit_frame(t, Some(frame.gravity), pending);
+        if let Some(cam) = self.camera.as_mut() {
+            cam.observer.commit(t, &pending, false);
+        }
+        self.keyframe(t, n > 0, false, too_tilted, times)
+    }
+
+    /// Keeps the depth keyframe about to be committed (`n` rays observed, all
+    /// used) for [`Localizer::last_observation`]: rays (NaN where not
+    /// observed) and their angles, coverage 1 or 0, no columns.
+    fn remember_depth(&mut self, n: usize) {
+        let fan = self.config.rays;
+        let max = self.config.desdf.max_range_m as f32;
+        let seen = self.depth_seen.get_or_insert_with(KeyframeColumns::default);
+        seen.frame = self.frames;
+        seen.depths_m.clear();
+        seen.column_angles_rad.clear();
+        seen.rays_m.clear();
+        // NaN (not observed) stays NaN: `f32::min` would give `max`.
+        seen.rays_m.extend(
+            self.depth_rays
+                .iter()
+                .map(|&r| if r > max { max } else { r }),
+        );
+        seen.ray_angles_rad.clear();
+        seen.ray_angles_rad
+            .extend((0..fan.count).map(|k| fan.angle(k) as f32));
+        seen.ray_coverage.clear();
+        seen.ray_coverage.extend(
+            self.depth_rays
+                .iter()
+                .map(|r| f32::from(u8::from(r.is_finite()))),
+        );
+        seen.rays_used = n;
+        seen.fused = false;
+    }
+
+    /// The rays of the last depth frame (the fan, left to right, NaN where
+    /// not observed); `None` when it observed none or was not a keyframe.
+    fn depth_used(&self) -> Option<&[f32]> {
+        self.depth_rays
+            .iter()
+            .any(|r| r.is_finite())
+            .then_some(&self.depth_rays[..])
     }
 
     /// The rest of an accepted keyframe: the filter's motion and observation
@@ -2008,12 +2207,16 @@ impl Inner {
         });
         // Without doors in play the shut distances are the open ones.
         let shut = shut.as_deref().unwrap_or(&want);
-        self.rays
+        // NaN rays (not measured) are left out.
+        let (sum, n) = self
+            .rays
             .iter()
             .zip(want.iter().zip(shut))
-            .map(|(a, (b, s))| (a - b).abs().min((a - s).abs()) as f64)
-            .sum::<f64>()
-            / self.rays.len() as f64
+            .filter(|(a, _)| !a.is_nan())
+            .fold((0.0, 0usize), |(sum, n), (a, (b, s))| {
+                (sum + (a - b).abs().min((a - s).abs()) as f64, n + 1)
+            });
+        sum / n.max(1) as f64
     }
 }
 

@@ -95,7 +95,10 @@ pub struct Observation {
 
 /// What the observation model saw on one keyframe: its column depths and the
 /// rays taken from them, in the gravity-aligned model camera (x right, z
-/// forward, level). For looking at what the network sees
+/// forward, level); on a depth keyframe ([`crate::Localizer::push_depth`])
+/// the rays found in the depth image, with no columns (`depths_m` and
+/// `column_angles_rad` empty, `ray_coverage` 1 where a ray was found and 0
+/// with a NaN ray where not). For looking at what the network sees
 /// ([`crate::Localizer::last_observation`], `f3loc replay --json`,
 /// `f3loc observe`); the buffers are reused by every call that fills them.
 #[derive(Debug, Clone, Default, PartialEq, serde::Serialize)]
@@ -116,7 +119,9 @@ pub struct KeyframeColumns {
     /// column its direction falls in ([`crate::rays::RayFan::observed_count`]).
     pub ray_coverage: Vec<f32>,
     /// How many rays, centred, the filter took (those the camera saw,
-    /// [`crate::rays::RayFan::min_coverage`]); 0: none (the keyframe's motion only).
+    /// [`crate::rays::RayFan::min_coverage`]); 0: none (the keyframe's motion
+    /// only). On a depth keyframe: every finite ray, wherever it is in the
+    /// fan (`used_range` is then not the rays used).
     pub rays_used: usize,
     /// True when the multi-view model contributed to the depths.
     pub fused: bool,

@@ -62,6 +62,47 @@ pub struct Header {
     /// Extra data a producer wants to keep (ignored by the reader).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub extra: Option<serde_json::Value>,
+    /// A depth sensor's images beside the photographs (each frame's
+    /// `depth`), when the device has one.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub depth: Option<DepthStream>,
+}
+
+/// A recording's depth images ([`Header::depth`]): 16-bit grey PNGs of
+/// z-depth, registered to the photographs' camera (the same camera frame,
+/// pose and gravity; their own size and intrinsics), 0 = no measurement.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct DepthStream {
+    /// Intrinsics of the depth images, pixels.
+    pub camera: Intrinsics,
+    /// Metres per unit of the PNGs' values (0.001: millimetres, the default).
+    #[serde(default = "DepthStream::default_scale")]
+    pub scale_m: f64,
+}
+
+impl DepthStream {
+    fn default_scale() -> f64 {
+        1e-3
+    }
+}
+
+/// A decoded depth image of a recording: z-depth, metres, row-major, NaN
+/// where there is no measurement.
+#[derive(Debug, Clone, PartialEq)]
+pub struct DepthMap {
+    /// Width, pixels.
+    pub width: u32,
+    /// Height, pixels.
+    pub height: u32,
+    /// `width × height` z-depths, metres.
+    pub metres: Vec<f32>,
+}
+
+impl DepthMap {
+    /// The map as a borrowed [`crate::DepthImage`].
+    pub fn view(&self) -> Result<crate::depth::DepthImage<'_>> {
+        crate::depth::DepthImage::metres(&self.metres, self.width, self.height)
+    }
 }
 
 impl Header {
@@ -75,6 +116,7 @@ impl Header {
             venue: None,
             source: None,
             extra: None,
+            depth: None,
         }
     }
 }
@@ -184,6 +226,10 @@ pub struct Frame {
     /// Training labels a simulator may add (e.g. per-column floorplan depth).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub labels: Option<serde_json::Value>,
+    /// The depth sensor's image of this frame (a 16-bit PNG, relative to the
+    /// recording's directory; [`Header::depth`] describes it), when there is one.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub depth: Option<String>,
 }
 
 impl Frame {
@@ -228,13 +274,16 @@ impl Frame {
                 return Err("truth pose has a non-finite value".into());
             }
         }
-        if self.image.is_empty()
-            || Path::new(&self.image).is_absolute()
-            || self.image.contains("..")
-        {
+        let inside = |p: &str| !(p.is_empty() || Path::new(p).is_absolute() || p.contains(".."));
+        if !inside(&self.image) {
             return Err(format!(
                 "image `{}` must be a relative path inside the recording",
                 self.image
+            ));
+        }
+        if let Some(d) = self.depth.as_deref().filter(|d| !inside(d)) {
+            return Err(format!(
+                "depth `{d}` must be a relative path inside the recording"
             ));
         }
         Ok(())
@@ -317,6 +366,17 @@ impl Recording {
         let header: Header =
             serde_json::from_value(v).map_err(|e| bad(format!("bad header: {e}")))?;
         header.camera.validate().map_err(bad)?;
+        if let Some(d) = &header.depth {
+            d.camera
+                .validate()
+                .map_err(|m| bad(format!("depth stream: {m}")))?;
+            if !(d.scale_m.is_finite() && d.scale_m > 0.0) {
+                return Err(bad(format!(
+                    "depth stream: scale_m {} must be positive",
+                    d.scale_m
+                )));
+            }
+        }
         Ok(Recording { dir, header })
     }
 
@@ -383,6 +443,58 @@ impl Recording {
             height: h,
             data: rgb.into_raw(),
         })
+    }
+}
+
+impl Recording {
+    /// Decodes the depth image of `frame` ([`Frame::depth`]) into metres;
+    /// `None` when the frame has none. Errors name the file and the frame: a
+    /// frame with depth in a recording whose header has no depth stream, a
+    /// missing or undecodable file, one that is not 16-bit grey or not of the
+    /// depth stream's size.
+    pub fn load_depth(&self, frame: &Frame) -> Result<Option<DepthMap>> {
+        let Some(file) = &frame.depth else {
+            return Ok(None);
+        };
+        let path = self.dir.join(file);
+        let bad = |m: String| Error::Recording {
+            path: path.clone(),
+            frame: Some(frame.index),
+            message: m,
+        };
+        let Some(stream) = &self.header.depth else {
+            return Err(bad(
+                "the frame has a depth image but session.json no `depth` stream".into(),
+            ));
+        };
+        let bytes =
+            std::fs::read(&path).map_err(|e| bad(format!("cannot read the depth image: {e}")))?;
+        let img = image::load_from_memory(&bytes)
+            .map_err(|e| bad(format!("cannot decode the depth image: {e}")))?;
+        let image::DynamicImage::ImageLuma16(img) = img else {
+            return Err(bad(format!(
+                "the depth image is {:?}, not 16-bit grey",
+                img.color()
+            )));
+        };
+        let (w, h) = img.dimensions();
+        if (w, h) != (stream.camera.width, stream.camera.height) {
+            return Err(bad(format!(
+                "depth image is {w} x {h}, the depth stream says {} x {}",
+                stream.camera.width, stream.camera.height
+            )));
+        }
+        let s = stream.scale_m as f32;
+        let metres = img
+            .into_raw()
+            .into_iter()
+            .map(|v| if v == 0 { f32::NAN } else { v as f32 * s })
+            .collect();
+        Ok(Some(DepthMap {
+            width: w,
+            height: h,
+            metres,
+        }))
     }
 }
 
@@ -514,6 +626,48 @@ impl RecordingWriter {
         })
     }
 
+    /// Writes a frame with its depth sensor's image: `depth_mm`, the depth
+    /// stream's `width × height` z-depths in units of its `scale_m` (0 = no
+    /// measurement), as `depth/NNNNNN.png` (16-bit grey); then as
+    /// [`RecordingWriter::write`]. Errors when the header has no depth
+    /// stream or the image is not of its size.
+    pub fn write_with_depth(
+        &mut self,
+        mut frame: Frame,
+        rgb: &RgbImage,
+        depth_mm: &[u16],
+    ) -> Result<()> {
+        let Some(stream) = self.header.depth else {
+            return Err(Error::invalid(
+                "depth",
+                "the recording's header has no depth stream",
+            ));
+        };
+        let (w, h) = (stream.camera.width, stream.camera.height);
+        if depth_mm.len() != (w * h) as usize {
+            return Err(Error::invalid(
+                "depth",
+                format!("{} values for a {w} x {h} depth stream", depth_mm.len()),
+            ));
+        }
+        let name = format!("depth/{:06}.png", self.next_index);
+        let path = self.dir.join(&name);
+        std::fs::create_dir_all(self.dir.join("depth")).map_err(|e| Error::io(&self.dir, e))?;
+        let file = std::fs::File::create(&path).map_err(|e| Error::io(&path, e))?;
+        // 16-bit samples go to the encoder in native byte order.
+        let bytes: Vec<u8> = depth_mm.iter().flat_map(|v| v.to_ne_bytes()).collect();
+        image::ImageEncoder::write_image(
+            image::codecs::png::PngEncoder::new(BufWriter::new(file)),
+            &bytes,
+            w,
+            h,
+            image::ExtendedColorType::L16,
+        )
+        .map_err(|e| Error::io(&path, std::io::Error::other(e)))?;
+        frame.depth = Some(name);
+        self.write(frame, rgb)
+    }
+
     /// Appends a frame: encodes `rgb` (of the header's size) into
     /// `frames/NNNNNN.jpg|png` and writes its record. `frame.index` and
     /// `frame.image` are filled in here.
@@ -613,6 +767,7 @@ impl RecordingWriter {
             vio: *world_from_camera,
             truth: None,
             labels: None,
+            depth: None,
         };
         self.write(frame, &image.to_rgb())
     }
@@ -663,6 +818,7 @@ mod tests {
             vio: VioPose { p, q: yaw_q(yaw) },
             truth: Some(Pose2::new(1.0, 2.0, 0.5)),
             labels: None,
+            depth: None,
         }
     }
 
@@ -703,6 +859,66 @@ mod tests {
                 "PNG is lossless"
             );
         }
+    }
+
+    #[test]
+    fn depth_images_round_trip_and_bad_ones_name_the_file() {
+        let dir = tempfile::tempdir().unwrap();
+        let mut h = Header::new(cam());
+        let dk = Intrinsics {
+            width: 40,
+            height: 30,
+            ..cam().scaled(0.5)
+        };
+        h.depth = Some(DepthStream {
+            camera: dk,
+            scale_m: 1e-3,
+        });
+        let mm: Vec<u16> = (0..40 * 30).map(|i| (i * 7 % 5000) as u16).collect();
+        let mut w = RecordingWriter::create(dir.path(), &h, ImageFormat::Png).unwrap();
+        w.write_with_depth(frame(0.0, [0.0, 1.5, 0.0], 0.0), &img(1), &mm)
+            .unwrap();
+        w.write(frame(0.1, [0.1, 1.5, 0.0], 0.0), &img(2)).unwrap();
+        let e = w
+            .write_with_depth(frame(0.2, [0.2, 1.5, 0.0], 0.0), &img(3), &mm[..10])
+            .unwrap_err();
+        assert!(e.to_string().contains("depth"), "{e}");
+        w.finish().unwrap();
+        let r = Recording::open(dir.path()).unwrap();
+        assert_eq!(r.header(), &h);
+        let frames: Vec<Frame> = r.frames().unwrap().collect::<Result<_>>().unwrap();
+        let d = r.load_depth(&frames[0]).unwrap().unwrap();
+        assert_eq!((d.width, d.height), (40, 30));
+        for (m, v) in d.metres.iter().zip(&mm) {
+            if *v == 0 {
+                assert!(m.is_nan());
+            } else {
+                assert!((m - *v as f32 * 1e-3).abs() < 1e-6, "{m} for {v}");
+            }
+        }
+        assert!(r.load_depth(&frames[1]).unwrap().is_none());
+        // An 8-bit image where a depth image belongs.
+        let path = dir.path().join(frames[0].depth.as_ref().unwrap());
+        image::GrayImage::new(40, 30).save(&path).unwrap();
+        let e = r.load_depth(&frames[0]).unwrap_err();
+        assert!(
+            e.to_string().contains("16-bit") && e.to_string().contains("depth/000000.png"),
+            "{e}"
+        );
+        // A header without a depth stream.
+        let mut plain = h.clone();
+        plain.depth = None;
+        let text = serde_json::to_string(&plain).unwrap();
+        std::fs::write(dir.path().join("session.json"), text).unwrap();
+        let e = Recording::open(dir.path())
+            .unwrap()
+            .load_depth(&frames[0])
+            .unwrap_err();
+        assert!(e.to_string().contains("no `depth` stream"), "{e}");
+        // Paths outside the recording are refused when the frame is read.
+        let mut f = frames[0].clone();
+        f.depth = Some("../x.png".into());
+        assert!(f.validate().unwrap_err().contains("depth"));
     }
 
     #[test]

@@ -1,5 +1,6 @@
 // Conveniences over the uniffi bindings (f3loc.swift) for ARKit apps.
 // Not compiled in this repository's CI (no Swift toolchain there).
+import ARKit
 import Foundation
 import simd
 
@@ -10,6 +11,32 @@ extension TrackerPose {
     public init(transform m: simd_float4x4) throws {
         let cols = [m.columns.0, m.columns.1, m.columns.2, m.columns.3]
         self = try trackerPoseFromMatrix(matrix: cols.flatMap { [Double($0.x), Double($0.y), Double($0.z), Double($0.w)] })
+    }
+}
+
+extension DepthMap {
+    /// ARKit's scene depth (`frame.sceneDepth` on a LiDAR device: Float32
+    /// metres, 256 × 192) with `camera`'s intrinsics scaled to it, as
+    /// `FloorplanLocalizer.pushDepthAt` takes it (with `frame.camera.transform`).
+    /// `nil` for another pixel format.
+    public init?(depth: ARDepthData, camera: ARCamera) {
+        let map = depth.depthMap
+        guard CVPixelBufferGetPixelFormatType(map) == kCVPixelFormatType_DepthFloat32 else { return nil }
+        CVPixelBufferLockBaseAddress(map, .readOnly)
+        defer { CVPixelBufferUnlockBaseAddress(map, .readOnly) }
+        let w = CVPixelBufferGetWidth(map), h = CVPixelBufferGetHeight(map)
+        let stride = CVPixelBufferGetBytesPerRow(map) / MemoryLayout<Float32>.size
+        guard let base = CVPixelBufferGetBaseAddress(map)?.assumingMemoryBound(to: Float32.self) else { return nil }
+        var values = [Float](repeating: 0, count: w * h)
+        for r in 0..<h {
+            for c in 0..<w { values[r * w + c] = base[r * stride + c] }
+        }
+        // Pixel centres stay on the same rays: (c + 0.5) · s − 0.5.
+        let k = camera.intrinsics, res = camera.imageResolution
+        let sx = Double(w) / Double(res.width), sy = Double(h) / Double(res.height)
+        self.init(samples: .metres(values: values), width: UInt32(w), height: UInt32(h),
+                  fx: Double(k[0][0]) * sx, fy: Double(k[1][1]) * sy,
+                  cx: (Double(k[2][0]) + 0.5) * sx - 0.5, cy: (Double(k[2][1]) + 0.5) * sy - 0.5)
     }
 }
 

@@ -831,6 +831,10 @@ internal object IntegrityCheckingUniffiLib {
     ): Int
     external fun uniffi_f3loc_checksum_method_floorplanlocalizer_large_floor(
     ): Int
+    external fun uniffi_f3loc_checksum_method_floorplanlocalizer_push_depth(
+    ): Int
+    external fun uniffi_f3loc_checksum_method_floorplanlocalizer_push_depth_at(
+    ): Int
     external fun uniffi_f3loc_checksum_method_floorplanlocalizer_push_frame(
     ): Int
     external fun uniffi_f3loc_checksum_method_floorplanlocalizer_push_frame_at(
@@ -920,6 +924,10 @@ internal object UniffiLib {
     external fun uniffi_f3loc_fn_method_floorplanlocalizer_estimate(`ptr`: Long,uniffi_out_err: Pointer, 
     ): RustBuffer.ByValue
     external fun uniffi_f3loc_fn_method_floorplanlocalizer_large_floor(`ptr`: Long,uniffi_out_err: Pointer, 
+    ): RustBuffer.ByValue
+    external fun uniffi_f3loc_fn_method_floorplanlocalizer_push_depth(`ptr`: Long,`timestampS`: Double,`depth`: RustBuffer.ByValue,`gravityX`: Double,`gravityY`: Double,`gravityZ`: Double,`cameraHeightM`: RustBuffer.ByValue,`motion`: RustBuffer.ByValue,uniffi_out_err: Pointer, 
+    ): RustBuffer.ByValue
+    external fun uniffi_f3loc_fn_method_floorplanlocalizer_push_depth_at(`ptr`: Long,`timestampS`: Double,`depth`: RustBuffer.ByValue,`worldFromCamera`: RustBuffer.ByValue,`gravity`: RustBuffer.ByValue,`cameraHeightM`: RustBuffer.ByValue,uniffi_out_err: Pointer, 
     ): RustBuffer.ByValue
     external fun uniffi_f3loc_fn_method_floorplanlocalizer_push_frame(`ptr`: Long,`timestampS`: Double,`image`: RustBuffer.ByValue,`gravityX`: Double,`gravityY`: Double,`gravityZ`: Double,`motion`: RustBuffer.ByValue,uniffi_out_err: Pointer, 
     ): RustBuffer.ByValue
@@ -1149,13 +1157,19 @@ private fun uniffiCheckApiChecksums(lib: IntegrityCheckingUniffiLib) {
     if ((lib.uniffi_f3loc_checksum_method_floorplanlocalizer_large_floor() and 0xFFFF) != 40589) {
         throw RuntimeException("UniFFI API checksum mismatch: try cleaning and rebuilding your project")
     }
+    if ((lib.uniffi_f3loc_checksum_method_floorplanlocalizer_push_depth() and 0xFFFF) != 8164) {
+        throw RuntimeException("UniFFI API checksum mismatch: try cleaning and rebuilding your project")
+    }
+    if ((lib.uniffi_f3loc_checksum_method_floorplanlocalizer_push_depth_at() and 0xFFFF) != 61451) {
+        throw RuntimeException("UniFFI API checksum mismatch: try cleaning and rebuilding your project")
+    }
     if ((lib.uniffi_f3loc_checksum_method_floorplanlocalizer_push_frame() and 0xFFFF) != 18230) {
         throw RuntimeException("UniFFI API checksum mismatch: try cleaning and rebuilding your project")
     }
     if ((lib.uniffi_f3loc_checksum_method_floorplanlocalizer_push_frame_at() and 0xFFFF) != 42440) {
         throw RuntimeException("UniFFI API checksum mismatch: try cleaning and rebuilding your project")
     }
-    if ((lib.uniffi_f3loc_checksum_method_floorplanlocalizer_push_rays() and 0xFFFF) != 63928) {
+    if ((lib.uniffi_f3loc_checksum_method_floorplanlocalizer_push_rays() and 0xFFFF) != 27417) {
         throw RuntimeException("UniFFI API checksum mismatch: try cleaning and rebuilding your project")
     }
     if ((lib.uniffi_f3loc_checksum_method_floorplanlocalizer_reset() and 0xFFFF) != 55987) {
@@ -1421,6 +1435,33 @@ public object FfiConverterUByte: FfiConverter<UByte, Byte> {
 
     override fun write(value: UByte, buf: ByteBuffer) {
         buf.put(value.toByte())
+    }
+}
+
+/**
+ * @suppress
+ */
+public object FfiConverterUShort: FfiConverter<UShort, Short> {
+    override fun lift(value: Short): UShort {
+        return value.toUShort()
+    }
+
+    fun lift(value: Int): UShort {
+        return value.toUShort()
+    }
+
+    override fun read(buf: ByteBuffer): UShort {
+        return lift(buf.getShort())
+    }
+
+    override fun lower(value: UShort): Short {
+        return value.toShort()
+    }
+
+    override fun allocationSize(value: UShort) = 2UL
+
+    override fun write(value: UShort, buf: ByteBuffer) {
+        buf.putShort(value.toShort())
     }
 }
 
@@ -2105,6 +2146,27 @@ public interface FloorplanLocalizerInterface {
     fun `largeFloor`(): LargeFloorState
     
     /**
+     * Processes a depth sensor's image in place of a camera frame (a
+     * phone's LiDAR or time-of-flight camera, ARCore's Depth API): the rays
+     * are the farthest vertical surfaces it sees, no network runs. Gravity
+     * in the depth image's camera frame (x right, y down, z forward; any
+     * magnitude); `camera_height_m`: the camera's height above the floor,
+     * metres, when the app knows it (the detected floor plane), `None` to
+     * use the floor in view; the tracker's motion since the previous frame.
+     * Refused input (naming `depth`, `camera`, `gravity`, …) changes nothing.
+     */
+    fun `pushDepth`(`timestampS`: kotlin.Double, `depth`: DepthMap, `gravityX`: kotlin.Double, `gravityY`: kotlin.Double, `gravityZ`: kotlin.Double, `cameraHeightM`: kotlin.Double?, `motion`: TrackerMotion): LocationEstimate
+    
+    /**
+     * `push_depth` with the tracker's absolute pose of the depth image's
+     * camera (as `push_frame_at`; `gravity` `None` takes it from the
+     * pose); the estimate carries `tracker_from_map`. Mixes with
+     * `push_frame_at` (a LiDAR frame where there is one, a photograph where
+     * not).
+     */
+    fun `pushDepthAt`(`timestampS`: kotlin.Double, `depth`: DepthMap, `worldFromCamera`: TrackerPose, `gravity`: List<kotlin.Double>?, `cameraHeightM`: kotlin.Double?): LocationEstimate
+    
+    /**
      * Processes a frame: the image, IMU gravity (camera frame, x right, y down,
      * z forward; any magnitude) and the tracker's motion since the previous frame.
      */
@@ -2129,11 +2191,11 @@ public interface FloorplanLocalizerInterface {
      * depth sensor: LiDAR, a laser scanner): `rays`, the fan's horizontal
      * distances from the camera to the first wall in metres, left to right,
      * 10° apart and centred on the heading (11 by default, or their centred
-     * middle, an odd number fewer: a sensor narrower than the fan); the planar
-     * motion since the previous frame or scan (metres forward and left,
-     * radians counter-clockwise, in the previous level frame; ignored on the
-     * first). A wrong count, a negative or non-finite distance is refused and
-     * changes nothing.
+     * middle, an odd number fewer: a sensor narrower than the fan; NaN where a
+     * ray was not measured); the planar motion since the previous frame or
+     * scan (metres forward and left, radians counter-clockwise, in the
+     * previous level frame; ignored on the first). A wrong count, a negative
+     * or infinite distance, every ray NaN is refused and changes nothing.
      */
     fun `pushRays`(`timestampS`: kotlin.Double, `rays`: List<kotlin.Float>, `forwardM`: kotlin.Double, `leftM`: kotlin.Double, `yawRad`: kotlin.Double): LocationEstimate
     
@@ -2373,6 +2435,63 @@ open class FloorplanLocalizer: Disposable, AutoCloseable, FloorplanLocalizerInte
 
     
     /**
+     * Processes a depth sensor's image in place of a camera frame (a
+     * phone's LiDAR or time-of-flight camera, ARCore's Depth API): the rays
+     * are the farthest vertical surfaces it sees, no network runs. Gravity
+     * in the depth image's camera frame (x right, y down, z forward; any
+     * magnitude); `camera_height_m`: the camera's height above the floor,
+     * metres, when the app knows it (the detected floor plane), `None` to
+     * use the floor in view; the tracker's motion since the previous frame.
+     * Refused input (naming `depth`, `camera`, `gravity`, …) changes nothing.
+     */
+    @Throws(LocalizerException::class)override fun `pushDepth`(`timestampS`: kotlin.Double, `depth`: DepthMap, `gravityX`: kotlin.Double, `gravityY`: kotlin.Double, `gravityZ`: kotlin.Double, `cameraHeightM`: kotlin.Double?, `motion`: TrackerMotion): LocationEstimate {
+            return FfiConverterTypeLocationEstimate.lift(
+    callWithHandle {
+    uniffiRustCallWithError(LocalizerException) { _status ->
+    UniffiLib.uniffi_f3loc_fn_method_floorplanlocalizer_push_depth(
+        it,
+        
+        FfiConverterDouble.lower(`timestampS`),
+        FfiConverterTypeDepthMap.lower(`depth`),
+        FfiConverterDouble.lower(`gravityX`),
+        FfiConverterDouble.lower(`gravityY`),
+        FfiConverterDouble.lower(`gravityZ`),
+        FfiConverterOptionalDouble.lower(`cameraHeightM`),
+        FfiConverterTypeTrackerMotion.lower(`motion`),_status)
+}
+    }
+    )
+    }
+    
+
+    
+    /**
+     * `push_depth` with the tracker's absolute pose of the depth image's
+     * camera (as `push_frame_at`; `gravity` `None` takes it from the
+     * pose); the estimate carries `tracker_from_map`. Mixes with
+     * `push_frame_at` (a LiDAR frame where there is one, a photograph where
+     * not).
+     */
+    @Throws(LocalizerException::class)override fun `pushDepthAt`(`timestampS`: kotlin.Double, `depth`: DepthMap, `worldFromCamera`: TrackerPose, `gravity`: List<kotlin.Double>?, `cameraHeightM`: kotlin.Double?): LocationEstimate {
+            return FfiConverterTypeLocationEstimate.lift(
+    callWithHandle {
+    uniffiRustCallWithError(LocalizerException) { _status ->
+    UniffiLib.uniffi_f3loc_fn_method_floorplanlocalizer_push_depth_at(
+        it,
+        
+        FfiConverterDouble.lower(`timestampS`),
+        FfiConverterTypeDepthMap.lower(`depth`),
+        FfiConverterTypeTrackerPose.lower(`worldFromCamera`),
+        FfiConverterOptionalSequenceDouble.lower(`gravity`),
+        FfiConverterOptionalDouble.lower(`cameraHeightM`),_status)
+}
+    }
+    )
+    }
+    
+
+    
+    /**
      * Processes a frame: the image, IMU gravity (camera frame, x right, y down,
      * z forward; any magnitude) and the tracker's motion since the previous frame.
      */
@@ -2431,11 +2550,11 @@ open class FloorplanLocalizer: Disposable, AutoCloseable, FloorplanLocalizerInte
      * depth sensor: LiDAR, a laser scanner): `rays`, the fan's horizontal
      * distances from the camera to the first wall in metres, left to right,
      * 10° apart and centred on the heading (11 by default, or their centred
-     * middle, an odd number fewer: a sensor narrower than the fan); the planar
-     * motion since the previous frame or scan (metres forward and left,
-     * radians counter-clockwise, in the previous level frame; ignored on the
-     * first). A wrong count, a negative or non-finite distance is refused and
-     * changes nothing.
+     * middle, an odd number fewer: a sensor narrower than the fan; NaN where a
+     * ray was not measured); the planar motion since the previous frame or
+     * scan (metres forward and left, radians counter-clockwise, in the
+     * previous level frame; ignored on the first). A wrong count, a negative
+     * or infinite distance, every ray NaN is refused and changes nothing.
      */
     @Throws(LocalizerException::class)override fun `pushRays`(`timestampS`: kotlin.Double, `rays`: List<kotlin.Float>, `forwardM`: kotlin.Double, `leftM`: kotlin.Double, `yawRad`: kotlin.Double): LocationEstimate {
             return FfiConverterTypeLocationEstimate.lift(
@@ -4257,6 +4376,94 @@ public object FfiConverterTypeCandidate: FfiConverterRustBuffer<Candidate> {
 
 
 /**
+ * A depth sensor's image with its intrinsics (pixels, OpenCV convention:
+ * for ARKit's depth map, the colour camera's scaled to it).
+ */
+data class DepthMap (
+    /**
+     * The pixels.
+     */
+    var `samples`: DepthSamples
+    , 
+    /**
+     * Width, pixels.
+     */
+    var `width`: kotlin.UInt
+    , 
+    /**
+     * Height, pixels.
+     */
+    var `height`: kotlin.UInt
+    , 
+    /**
+     * Focal length x, pixels.
+     */
+    var `fx`: kotlin.Double
+    , 
+    /**
+     * Focal length y, pixels.
+     */
+    var `fy`: kotlin.Double
+    , 
+    /**
+     * Principal point x, pixels.
+     */
+    var `cx`: kotlin.Double
+    , 
+    /**
+     * Principal point y, pixels.
+     */
+    var `cy`: kotlin.Double
+    
+){
+    
+
+    
+
+    
+    companion object
+}
+
+/**
+ * @suppress
+ */
+public object FfiConverterTypeDepthMap: FfiConverterRustBuffer<DepthMap> {
+    override fun read(buf: ByteBuffer): DepthMap {
+        return DepthMap(
+            FfiConverterTypeDepthSamples.read(buf),
+            FfiConverterUInt.read(buf),
+            FfiConverterUInt.read(buf),
+            FfiConverterDouble.read(buf),
+            FfiConverterDouble.read(buf),
+            FfiConverterDouble.read(buf),
+            FfiConverterDouble.read(buf),
+        )
+    }
+
+    override fun allocationSize(value: DepthMap) = (
+            FfiConverterTypeDepthSamples.allocationSize(value.`samples`) +
+            FfiConverterUInt.allocationSize(value.`width`) +
+            FfiConverterUInt.allocationSize(value.`height`) +
+            FfiConverterDouble.allocationSize(value.`fx`) +
+            FfiConverterDouble.allocationSize(value.`fy`) +
+            FfiConverterDouble.allocationSize(value.`cx`) +
+            FfiConverterDouble.allocationSize(value.`cy`)
+    )
+
+    override fun write(value: DepthMap, buf: ByteBuffer) {
+            FfiConverterTypeDepthSamples.write(value.`samples`, buf)
+            FfiConverterUInt.write(value.`width`, buf)
+            FfiConverterUInt.write(value.`height`, buf)
+            FfiConverterDouble.write(value.`fx`, buf)
+            FfiConverterDouble.write(value.`fy`, buf)
+            FfiConverterDouble.write(value.`cx`, buf)
+            FfiConverterDouble.write(value.`cy`, buf)
+    }
+}
+
+
+
+/**
  * A level an IMDF import wrote.
  */
 data class ImportedLevel (
@@ -5461,6 +5668,105 @@ public object FfiConverterTypeVenueEstimate: FfiConverterRustBuffer<VenueEstimat
 
 
 /**
+ * A depth sensor's pixels: z-depth along the optical axis, row-major, rows
+ * packed; 0 (or a non-finite metre value) is no measurement.
+ */
+sealed class DepthSamples {
+    
+    /**
+     * Metres (ARKit's `sceneDepth.depthMap`, Float32).
+     */
+    data class Metres(
+        /**
+         * `width × height` values.
+         */
+        val `values`: List<kotlin.Float>) : DepthSamples()
+        
+    {
+        
+
+        companion object
+    }
+    
+    /**
+     * Millimetres (ARCore's `acquireDepthImage16Bits`).
+     */
+    data class Millimetres(
+        /**
+         * `width × height` values.
+         */
+        val `values`: List<kotlin.UShort>) : DepthSamples()
+        
+    {
+        
+
+        companion object
+    }
+    
+
+    
+
+    
+    
+
+
+    companion object
+}
+
+/**
+ * @suppress
+ */
+public object FfiConverterTypeDepthSamples : FfiConverterRustBuffer<DepthSamples>{
+    override fun read(buf: ByteBuffer): DepthSamples {
+        return when(buf.getInt()) {
+            1 -> DepthSamples.Metres(
+                FfiConverterSequenceFloat.read(buf),
+                )
+            2 -> DepthSamples.Millimetres(
+                FfiConverterSequenceUShort.read(buf),
+                )
+            else -> throw RuntimeException("invalid enum value, something is very wrong!!")
+        }
+    }
+
+    override fun allocationSize(value: DepthSamples): ULong = when(value) {
+        is DepthSamples.Metres -> {
+            // Add the size for the Int that specifies the variant plus the size needed for all fields
+            (
+                4UL
+                + FfiConverterSequenceFloat.allocationSize(value.`values`)
+            )
+        }
+        is DepthSamples.Millimetres -> {
+            // Add the size for the Int that specifies the variant plus the size needed for all fields
+            (
+                4UL
+                + FfiConverterSequenceUShort.allocationSize(value.`values`)
+            )
+        }
+    }
+
+    override fun write(value: DepthSamples, buf: ByteBuffer) {
+        when(value) {
+            is DepthSamples.Metres -> {
+                buf.putInt(1)
+                FfiConverterSequenceFloat.write(value.`values`, buf)
+                Unit
+            }
+            is DepthSamples.Millimetres -> {
+                buf.putInt(2)
+                FfiConverterSequenceUShort.write(value.`values`, buf)
+                Unit
+            }
+        }.let { /* this makes the `when` an expression, which ensures it is exhaustive */ }
+    }
+}
+
+
+
+
+
+/**
  * How the likelihood treats a floorplan's doors (no effect on a map without
  * a door layer); see `f3loc::DoorModel`. C: `F3locDoorModel`,
  * `F3LOC_DOOR_MODEL_…`.
@@ -6208,6 +6514,34 @@ public object FfiConverterOptionalSequenceDouble: FfiConverterRustBuffer<List<ko
         } else {
             buf.put(1)
             FfiConverterSequenceDouble.write(value, buf)
+        }
+    }
+}
+
+
+
+
+/**
+ * @suppress
+ */
+public object FfiConverterSequenceUShort: FfiConverterRustBuffer<List<kotlin.UShort>> {
+    override fun read(buf: ByteBuffer): List<kotlin.UShort> {
+        val len = buf.getInt()
+        return List<kotlin.UShort>(len) {
+            FfiConverterUShort.read(buf)
+        }
+    }
+
+    override fun allocationSize(value: List<kotlin.UShort>): ULong {
+        val sizeForLength = 4UL
+        val sizeForItems = value.map { FfiConverterUShort.allocationSize(it) }.sum()
+        return sizeForLength + sizeForItems
+    }
+
+    override fun write(value: List<kotlin.UShort>, buf: ByteBuffer) {
+        buf.putInt(value.size)
+        value.iterator().forEach {
+            FfiConverterUShort.write(it, buf)
         }
     }
 }

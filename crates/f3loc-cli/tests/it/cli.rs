@@ -648,3 +648,97 @@ fn a_real_office_walk_evaluates_and_localizes_with_true_rays() {
     assert_eq!(per["stages_ms"]["multi_view_ms"], 0.0, "{per}");
     assert!(per["rmse_last10_m"].as_f64().unwrap().is_finite(), "{per}");
 }
+
+/// `f3loc sim --depth-width` writes a depth sensor's images beside the same
+/// walk and photographs, and `eval --sensor-depth` localizes from them with no
+/// network (a single depth frame sees all 11 rays of the fan); replay's JSON
+/// carries each depth keyframe's rays; a recording without depth images is
+/// refused by name.
+#[test]
+fn a_simulated_depth_sensor_localizes_through_eval_sensor_depth() {
+    let dir = tempfile::tempdir().unwrap();
+    let sim = |name: &str, depth: bool| {
+        let rec = dir.path().join(name);
+        let mut args = vec![
+            "sim",
+            "--map",
+            "tests/maps/small.yaml",
+            "--seed",
+            "7",
+            "--frames",
+            "40",
+            "--fps",
+            "10",
+            "--roll-pitch",
+            "2",
+            "--image-size",
+            "160x120",
+            "--out",
+        ];
+        let path = rec.to_str().unwrap().to_string();
+        args.push(&path);
+        if depth {
+            args.extend(["--depth-width", "128"]);
+        }
+        let (ok, _, err) = f3loc(&args);
+        assert!(ok, "{err}");
+        rec
+    };
+    let with = sim("with", true);
+    let without = sim("without", false);
+    let read = |p: &std::path::Path| std::fs::read_to_string(p.join("frames.jsonl")).unwrap();
+    let plain: Vec<String> = read(&with)
+        .lines()
+        .map(|l| {
+            let mut v: serde_json::Value = serde_json::from_str(l).unwrap();
+            assert!(v["depth"].as_str().unwrap().starts_with("depth/"), "{v}");
+            v.as_object_mut().unwrap().remove("depth");
+            v.to_string()
+        })
+        .collect();
+    let other: Vec<String> = read(&without)
+        .lines()
+        .map(|l| {
+            serde_json::from_str::<serde_json::Value>(l)
+                .unwrap()
+                .to_string()
+        })
+        .collect();
+    assert_eq!(plain, other, "the depth sensor changed the walk");
+    let (ok, out, err) = f3loc(&["eval", with.to_str().unwrap(), "--sensor-depth", "--json"]);
+    assert!(ok, "{err}");
+    let per: serde_json::Value = serde_json::from_str(out.lines().next().unwrap()).unwrap();
+    assert_eq!(per["success_05m"], true, "{per}");
+    assert!(per["rmse_last10_m"].as_f64().unwrap() < 0.15, "{per}");
+    let (ok, out, err) = f3loc(&["replay", with.to_str().unwrap(), "--sensor-depth", "--json"]);
+    assert!(ok, "{err}");
+    let first: serde_json::Value = serde_json::from_str(out.lines().next().unwrap()).unwrap();
+    let obs = &first["observation"];
+    assert_eq!(obs["rays_used"], 11, "{obs}");
+    assert_eq!(obs["depths_m"].as_array().unwrap().len(), 0, "{obs}");
+    let (ok, _, err) = f3loc(&["eval", without.to_str().unwrap(), "--sensor-depth"]);
+    assert!(!ok && err.contains("depth"), "{err}");
+}
+
+/// The real office excerpt's HoloLens depth images (`tests/data/hololens_office/depth`,
+/// every 2nd pixel: 270 × 180) through `eval --sensor-depth`: every keyframe
+/// is converted, some see walls (the far end's walls are mostly beyond the
+/// sensor's returns: no fix there, docs/real-photos.md).
+#[test]
+fn the_real_office_depth_images_evaluate_through_sensor_depth() {
+    let (ok, out, err) = f3loc(&[
+        "eval",
+        "tests/data/hololens_office",
+        "--sensor-depth",
+        "--json",
+    ]);
+    assert!(ok, "{err}");
+    let per: serde_json::Value = serde_json::from_str(out.lines().next().unwrap()).unwrap();
+    assert_eq!(per["frames"], 44, "{per}");
+    assert_eq!(per["keyframes"], 36, "{per}");
+    assert!(
+        per["stages_ms"]["align_ms"].as_f64().unwrap() > 0.0,
+        "{per}"
+    );
+    assert_eq!(per["stages_ms"]["inference_ms"], 0.0, "{per}");
+}

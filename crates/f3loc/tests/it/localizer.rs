@@ -643,7 +643,7 @@ fn the_same_recording_gives_bit_identical_estimates_with_1_or_2_threads() {
 }
 
 #[test]
-fn bad_input_scans_of_the_wrong_count_nan_or_negative_are_refused_and_change_nothing() {
+fn bad_input_scans_of_the_wrong_count_infinite_or_negative_are_refused_and_change_nothing() {
     let rec = Recording::open(sim_recording()).unwrap();
     let loc = Localizer::from_map_file(rec.floorplan_path().unwrap(), LocalizerConfig::default())
         .unwrap();
@@ -660,15 +660,16 @@ fn bad_input_scans_of_the_wrong_count_nan_or_negative_are_refused_and_change_not
     let step = Motion2::new(0.3, 0.0, 0.0);
     loc.push_rays(0.5, &fan, &step).unwrap();
     let before = loc.estimate();
-    let mut nan = fan.clone();
-    nan[3] = f32::NAN;
+    let mut infinite = fan.clone();
+    infinite[3] = f32::INFINITY;
     let mut negative = fan.clone();
     negative[10] = -0.5;
     for (what, argument, rays, t, motion) in [
         ("10 rays", "rays", fan[..10].to_vec(), 1.0, step),
         ("12 rays", "rays", [&fan[..], &[1.0]].concat(), 1.0, step),
         ("no ray", "rays", Vec::new(), 1.0, step),
-        ("a NaN ray", "rays", nan, 1.0, step),
+        ("an infinite ray", "rays", infinite, 1.0, step),
+        ("every ray NaN", "rays", vec![f32::NAN; 11], 1.0, step),
         ("a negative ray", "rays", negative, 1.0, step),
         (
             "a timestamp going back",
@@ -704,6 +705,13 @@ fn bad_input_scans_of_the_wrong_count_nan_or_negative_are_refused_and_change_not
     let l = loc.push_rays(1.5, &fan[2..9], &step).unwrap();
     assert!(l.keyframe && l.ray_misfit_m.is_some(), "{l:?}");
     assert_eq!(loc.keyframes(), 4);
+    // A NaN ray is one not measured: taken, its misfit over the others.
+    let mut gaps = fan.clone();
+    gaps[4] = f32::NAN;
+    gaps[6] = f32::NAN;
+    let l = loc.push_rays(2.0, &gaps, &step).unwrap();
+    assert!(l.keyframe && l.ray_misfit_m.unwrap().is_finite(), "{l:?}");
+    assert_eq!(loc.keyframes(), 5);
 }
 
 proptest::proptest! {
@@ -1640,4 +1648,105 @@ fn the_misfit_lets_a_shut_door_fit_where_the_door_model_does() {
     let as_drawn = misfit(f3loc::filter::DoorModel::Open);
     assert!(best_of < 0.1, "best-of misfit {best_of:.3} m");
     assert!(as_drawn > 0.3, "as-drawn misfit {as_drawn:.3} m");
+}
+
+/// Recorded frame `f`'s depth image `d` as the localizer takes it.
+fn depth_frame<'a>(
+    f: &recording::Frame,
+    d: &'a recording::DepthMap,
+    stream: &recording::DepthStream,
+) -> DepthFrame<'a> {
+    DepthFrame {
+        timestamp_s: f.t,
+        depth: d.view().unwrap(),
+        camera: stream.camera,
+        gravity: f.gravity,
+        camera_height_m: None,
+    }
+}
+
+/// Depth frames (`push_depth`, the real office excerpt's HoloLens depth
+/// images) through a localizer of scans only: keyframes convert, the others
+/// are predicted; a depth image of the wrong size, a NaN camera height or a
+/// step back in time is refused by name and changes nothing; the last depth
+/// keyframe's rays are `last_observation`'s until a reset.
+#[test]
+fn depth_frames_are_taken_refused_by_name_and_observed() {
+    let rec = Recording::open(root().join("tests/data/hololens_office")).unwrap();
+    let stream = rec.header().depth.unwrap();
+    let loc = Localizer::from_map_file(
+        rec.floorplan_path().unwrap(),
+        LocalizerConfig {
+            scans_only: true,
+            ..Default::default()
+        },
+    )
+    .unwrap();
+    let mut prev: Option<VioPose> = None;
+    let (mut keyframes, mut seen_rays) = (0, 0);
+    let mut seen = KeyframeColumns::default();
+    for f in rec.frames().unwrap() {
+        let f = f.unwrap();
+        let d = rec.load_depth(&f).unwrap().unwrap();
+        let frame = depth_frame(&f, &d, &stream);
+        let delta = prev.map_or(VioDelta::IDENTITY, |p| VioDelta::between(&p, &f.vio));
+        if f.index == 10 {
+            // Refused, each by name; the localizer goes on as if not called.
+            let small = DepthImage::metres(&d.metres[..100], 10, 10).unwrap();
+            let bad = DepthFrame {
+                depth: small,
+                ..frame
+            };
+            assert_invalid(loc.push_depth(&bad, &delta), "depth");
+            let bad = DepthFrame {
+                camera_height_m: Some(f64::NAN),
+                ..frame
+            };
+            assert_invalid(loc.push_depth(&bad, &delta), "camera_height_m");
+            let bad = DepthFrame {
+                timestamp_s: 0.0,
+                ..frame
+            };
+            assert_invalid(loc.push_depth(&bad, &delta), "timestamp_s");
+        }
+        let l = loc.push_depth(&frame, &delta).unwrap();
+        assert_eq!(l.frame, f.index);
+        if l.keyframe {
+            keyframes += 1;
+            assert!(loc.last_observation(&mut seen));
+            assert_eq!(seen.frame, l.frame);
+            assert_eq!(seen.rays_m.len(), 11);
+            assert!(seen.depths_m.is_empty());
+            seen_rays += seen.rays_used;
+            // Every ray found is used, wherever it is in the fan.
+            let found = seen.rays_m.iter().filter(|r| r.is_finite()).count();
+            assert_eq!(seen.rays_used, found);
+            for (r, c) in seen.rays_m.iter().zip(&seen.ray_coverage) {
+                assert_eq!(*c, f32::from(u8::from(r.is_finite())));
+            }
+            assert_eq!(l.times.inference_ms, 0.0);
+        }
+        prev = Some(f.vio);
+    }
+    assert_eq!(keyframes, 36);
+    assert!(seen_rays > 40, "{seen_rays} rays used");
+    let last = loc.estimate().unwrap();
+    loc.reset();
+    assert!(!loc.last_observation(&mut seen));
+    // The same walk with the tracker's absolute poses: the same estimates,
+    // placed in the tracker's world.
+    for f in rec.frames().unwrap() {
+        let f = f.unwrap();
+        let d = rec.load_depth(&f).unwrap().unwrap();
+        let frame = depth_frame(&f, &d, &stream);
+        let l = loc.push_depth_at(&frame, &f.vio).unwrap();
+        assert!(l.tracker_from_map.is_some());
+    }
+    let again = loc.estimate().unwrap();
+    assert!(
+        again.pose.distance(&last.pose) < 1e-6,
+        "{:?} against {:?}",
+        again.pose,
+        last.pose
+    );
 }

@@ -137,3 +137,54 @@ fn the_recorded_tilt_is_what_makes_real_photographs_readable() {
         "level {corr_level:.3} against {corr:.3}"
     );
 }
+
+/// The excerpt's real depth images (the HoloLens's own, every 2nd pixel: 270
+/// × 180, as a phone LiDAR's 256 × 192) through [`DepthScanner`]: the rays it
+/// finds against the plan's true rays (the `rays` label). The plan's walls
+/// are the capture's fused points 1.9–2.9 m above the floor; the camera
+/// looks down 22° and sees furniture, floor and the lower walls, and often
+/// no wall at all within the sensor's returns (the far end's 5–9 m walls):
+/// the asserted figures guard that what it finds is walls, not that it
+/// finds many.
+#[test]
+fn real_depth_images_give_rays_on_the_walls() {
+    let rec = Recording::open(root().join(EXCERPT)).unwrap();
+    let stream = rec.header().depth.expect("the excerpt has depth images");
+    let fan = LocalizerConfig::default().rays;
+    let cfg = DepthRays::default();
+    let mut scanner = DepthScanner::new();
+    let mut rays = vec![0.0f32; fan.count];
+    let (mut errors, mut used, mut frames) = (Vec::new(), 0usize, 0usize);
+    for f in rec.frames().unwrap() {
+        let f = f.unwrap();
+        let depth = rec.load_depth(&f).unwrap().expect("every frame has one");
+        let frame = DepthFrame {
+            timestamp_s: f.t,
+            depth: depth.view().unwrap(),
+            camera: stream.camera,
+            gravity: f.gravity,
+            camera_height_m: None,
+        };
+        used += scanner.rays(&frame, &fan, &cfg, &mut rays).unwrap();
+        let truth = f.true_rays().unwrap();
+        errors.extend(
+            rays.iter()
+                .zip(&truth)
+                .filter(|(r, _)| r.is_finite())
+                .map(|(r, t)| (r - t).abs()),
+        );
+        frames += 1;
+    }
+    errors.sort_by(f32::total_cmp);
+    let n = errors.len();
+    let median = errors[n / 2];
+    let within = errors.iter().filter(|e| **e < 0.25).count() as f64 / n as f64;
+    println!(
+        "hololens_office depth: {frames} frames, {n} rays found, {used} used, median error {median:.3} m, {:.1} % within 0.25 m",
+        within * 100.0
+    );
+    assert_eq!(frames, 44);
+    assert!(n >= 100, "{n} rays found");
+    assert!(median < 0.55, "median error {median:.3} m");
+    assert!(within > 0.3, "{:.1} % within 0.25 m", within * 100.0);
+}

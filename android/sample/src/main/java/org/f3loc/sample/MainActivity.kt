@@ -16,6 +16,8 @@ import uniffi.f3loc.LocationEstimate
 import uniffi.f3loc.defaultSettings
 import org.f3loc.on
 import uniffi.f3loc.CameraImage
+import uniffi.f3loc.DepthMap
+import uniffi.f3loc.DepthSamples
 import uniffi.f3loc.ImageFormat
 import uniffi.f3loc.SessionRecorder
 import uniffi.f3loc.TrackerPose
@@ -84,6 +86,36 @@ class MainActivity : Activity() {
                 w.toUInt(), h.toUInt(), intr.focalLength[0].toDouble(), intr.focalLength[1].toDouble(),
                 intr.principalPoint[0].toDouble(), intr.principalPoint[1].toDouble(), 90u)
         }
+    }
+
+    /**
+     * With ARCore's Depth API on (`Config.DepthMode.AUTOMATIC`): the frame's
+     * depth image (16-bit millimetres, aligned with the camera texture) in
+     * place of its photograph, no network run. False when there is none yet.
+     * Use it instead of [onFrame] on a localizer (it pushes the tracker's
+     * absolute pose, `onFrame` its motion: mixing them needs a reset).
+     */
+    fun pushDepth(frame: Frame): Boolean {
+        val loc = localizer ?: return false
+        val image = try { frame.acquireDepthImage16Bits() } catch (e: Exception) { return false }
+        image.use { d ->
+            val plane = d.planes[0]
+            val shorts = plane.buffer.order(java.nio.ByteOrder.nativeOrder()).asShortBuffer()
+            val perRow = plane.rowStride / 2
+            val mm = List(d.width * d.height) { i -> shorts.get((i / d.width) * perRow + i % d.width).toUShort() }
+            // The texture's intrinsics scaled to the depth image (pixel centres on the same rays).
+            val intr = frame.camera.textureIntrinsics
+            val sx = d.width.toDouble() / intr.imageDimensions[0]
+            val sy = d.height.toDouble() / intr.imageDimensions[1]
+            val depth = DepthMap(DepthSamples.Millimetres(mm), d.width.toUInt(), d.height.toUInt(),
+                intr.focalLength[0] * sx, intr.focalLength[1] * sy,
+                (intr.principalPoint[0] + 0.5) * sx - 0.5, (intr.principalPoint[1] + 0.5) * sy - 0.5)
+            val p = frame.camera.pose
+            loc.pushDepthAt(frame.timestamp * 1e-9, depth,
+                TrackerPose(p.tx().toDouble(), p.ty().toDouble(), p.tz().toDouble(),
+                    p.qx().toDouble(), p.qy().toDouble(), p.qz().toDouble(), p.qw().toDouble()), null, null)
+        }
+        return true
     }
 
     /** Call once per ARCore frame (from the GL thread's onDrawFrame). */
