@@ -99,6 +99,16 @@ typedef enum F3locPixelFormat {
   F3LOC_PIXEL_FORMAT_NV21 = 4,
 } F3locPixelFormat;
 
+// How a depth image's pixels are stored.
+typedef enum F3locDepthFormat {
+  // Metres as 32-bit floats (ARKit's `sceneDepth.depthMap`,
+  // `kCVPixelFormatType_DepthFloat32`).
+  F3LOC_DEPTH_FORMAT_METRES_F32 = 0,
+  // Millimetres as unsigned 16-bit integers (ARCore's
+  // `acquireDepthImage16Bits`).
+  F3LOC_DEPTH_FORMAT_MILLIMETRES_U16 = 1,
+} F3locDepthFormat;
+
 // How the likelihood treats a floorplan's doors (no effect on a map without
 // a door layer); see `f3loc::DoorModel`. C: `F3locDoorModel`,
 // `F3LOC_DOOR_MODEL_…`.

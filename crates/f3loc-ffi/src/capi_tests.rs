@@ -487,10 +487,24 @@ fn depth_images_through_the_c_abi() {
     assert!(r.times.align_ms > 0.0);
     let mut seen = sdk::KeyframeColumns::default();
     assert!(rust.last_observation(&mut seen));
-    assert_eq!(seen.rays_used, 7, "{seen:?}");
+    let found = |seen: &sdk::KeyframeColumns| seen.rays_m.iter().filter(|r| r.is_finite()).count();
+    assert_eq!(found(&seen), 7, "{seen:?}");
     for (r, a) in seen.rays_m[2..9].iter().zip(&seen.ray_angles_rad[2..9]) {
         assert!((r - 2.0 / a.cos()).abs() < 0.06, "{r} at {a}");
     }
+    // Held in portrait, its landscape depth map rolled 90°: still a wall.
+    let portrait = sdk::DepthFrame {
+        timestamp_s: 10.0,
+        gravity: [9.81, 0.0, 0.0],
+        ..frame
+    };
+    let l = rust
+        .push_depth(&portrait, &sdk::VioDelta::IDENTITY)
+        .unwrap();
+    assert!(l.keyframe);
+    assert!(rust.last_observation(&mut seen));
+    assert_eq!(seen.frame, l.frame);
+    assert!(found(&seen) >= 5, "{seen:?}");
 
     // Refused by name, nothing changed.
     assert_eq!(

@@ -76,12 +76,14 @@ impl<'a> DepthImage<'a> {
                 format!("{width} × {height} is not a usable depth image size"),
             ));
         }
-        let need = (height as usize - 1) * stride + width as usize;
-        if stride < width as usize || len < need {
+        let need = (height as usize - 1)
+            .checked_mul(stride)
+            .and_then(|n| n.checked_add(width as usize));
+        if stride < width as usize || need.is_none_or(|need| len < need) {
             return Err(Error::invalid(
                 "depth",
                 format!(
-                    "{len} values with a stride of {stride} cannot hold {width} × {height} pixels (need a stride ≥ {width} and {need} values)"
+                    "{len} values with a stride of {stride} cannot hold {width} × {height} pixels (need a stride ≥ {width} and (height − 1) × stride + width values)"
                 ),
             ));
         }
@@ -188,8 +190,9 @@ pub struct DepthRays {
     pub window_rad: f64,
     /// Points nearer than this (horizontally) are ignored, metres.
     pub min_range_m: f64,
-    /// Points farther than this are ignored, metres: the sensor's reliable
-    /// reach (an iPhone's LiDAR about 5 m, ARCore's Depth API 8 m).
+    /// Points farther than this are ignored, metres: at most the sensor's
+    /// reliable reach (an iPhone's LiDAR about 5 m, ARCore's Depth API 8 m;
+    /// the default suits a sensor that returns nothing beyond its reach).
     pub max_range_m: f64,
     /// The range bins, metres.
     pub bin_m: f64,
@@ -206,7 +209,8 @@ pub struct DepthRays {
     /// Where no floor is known (none in view): the height relative to the
     /// camera a wall must reach, metres (negative: below the camera).
     pub wall_top_m: f64,
-    /// The points a wall needs in a ray's window (of those read).
+    /// The points a wall needs (of those read), in its range bin and the
+    /// next nearer one.
     pub min_points: u32,
     /// At most about this many pixels are read a frame: the image is
     /// subsampled evenly above it.
@@ -246,7 +250,7 @@ const SEEN_PAST: f32 = 0.05;
 const MIN_PAST: u32 = 3;
 
 /// How deep a wall's points may reach across a ray's window, as a share of
-/// its range: a wall seen at 75° from square across ±2.5°.
+/// its range: a wall seen at 75° from square across a ±2° window, with margin.
 const MAX_WALL_DEPTH: f32 = 0.3;
 
 impl DepthRays {

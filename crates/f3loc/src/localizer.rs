@@ -1416,8 +1416,9 @@ impl Localizer {
     /// the tracker's 6-DoF motion since the previous frame, as for
     /// [`Localizer::push_frame`] (ignored on the first). The filter takes
     /// the rays the image shows a wall for, each at its own angle; a depth
-    /// frame with none (walls beyond the sensor's reach) or tilted beyond
-    /// `max_tilt_rad` is used for its motion only; the location's `times.align_ms` is the conversion's.
+    /// frame with none (walls beyond the sensor's reach) or pitched up or
+    /// down by more than `max_tilt_rad` is used for its motion only. Any
+    /// roll is fine (a phone in portrait with its landscape depth map); the location's `times.align_ms` is the conversion's.
     /// Errors name the argument (`depth`, `camera`, `imu_gravity`,
     /// `timestamp_s`, `vio_delta`); a refused frame changes nothing.
     pub fn push_depth(&self, frame: &DepthFrame, vio_delta: &VioDelta) -> Result<Location> {
@@ -1882,10 +1883,15 @@ impl Inner {
     fn depth_frame(&mut self, frame: &DepthFrame, motion: Motion2) -> Result<Location> {
         let t = frame.timestamp_s;
         self.check_timestamp(t)?;
+        // A depth image's points are levelled with the whole gravity, so any
+        // roll is fine (a phone held in portrait gives its landscape depth
+        // map 90°); `max_tilt_rad` bounds the optical axis's pitch alone: a
+        // view steeply down sees furniture cut by the image's top edge, and
+        // takes it for walls.
         let tilt = Tilt::from_gravity(frame.gravity)?;
+        let too_tilted = tilt.pitch.abs() > self.config.max_tilt_rad;
         let pending = compose(&self.pending, &motion);
         let due = self.keyframe_due(t, &pending);
-        let too_tilted = tilt.angle() > self.config.max_tilt_rad;
         let t0 = Instant::now();
         // Converted (and so checked) before anything changes; between
         // keyframes only the sizes are checked.
@@ -1920,7 +1926,9 @@ impl Inner {
                 .extend(self.depth_rays.iter().map(|&r| clamp_ray(r, max)));
         }
         self.filter.geometry().rays_to_grid_order(&mut self.rays);
-        self.remember_depth(n);
+        if n > 0 {
+            self.remember_depth();
+        }
         self.commit_frame(t, Some(frame.gravity), pending);
         if let Some(cam) = self.camera.as_mut() {
             cam.observer.commit(t, &pending, false);
@@ -1928,10 +1936,11 @@ impl Inner {
         self.keyframe(t, n > 0, false, too_tilted, times)
     }
 
-    /// Keeps the depth keyframe about to be committed (`n` rays observed, all
-    /// used) for [`Localizer::last_observation`]: rays (NaN where not
-    /// observed) and their angles, coverage 1 or 0, no columns.
-    fn remember_depth(&mut self, n: usize) {
+    /// Keeps the depth keyframe about to be committed, which observed a ray,
+    /// for [`Localizer::last_observation`]: the fan's rays (NaN where not
+    /// observed; all of them what the filter took) and their angles,
+    /// coverage 1 or 0, no columns.
+    fn remember_depth(&mut self) {
         let fan = self.config.rays;
         let max = self.config.desdf.max_range_m as f32;
         let seen = self.depth_seen.get_or_insert_with(KeyframeColumns::default);
@@ -1954,7 +1963,7 @@ impl Inner {
                 .iter()
                 .map(|r| f32::from(u8::from(r.is_finite()))),
         );
-        seen.rays_used = n;
+        seen.rays_used = fan.count;
         seen.fused = false;
     }
 

@@ -120,8 +120,8 @@ pub struct KeyframeColumns {
     pub ray_coverage: Vec<f32>,
     /// How many rays, centred, the filter took (those the camera saw,
     /// [`crate::rays::RayFan::min_coverage`]); 0: none (the keyframe's motion
-    /// only). On a depth keyframe: every finite ray, wherever it is in the
-    /// fan (`used_range` is then not the rays used).
+    /// only). On a depth keyframe: the whole fan, its NaN rays (not
+    /// observed) left out by the filter.
     pub rays_used: usize,
     /// True when the multi-view model contributed to the depths.
     pub fused: bool,
