@@ -869,6 +869,7 @@ impl Camera {
             ray_coverage: vec![0.0; config.rays.count],
             rays_used: 0,
             fused: false,
+            depth_rays_m: Vec::with_capacity(config.rays.count),
         };
         Ok(Camera {
             observer,
@@ -1028,6 +1029,10 @@ struct Inner {
     /// The depth images' ray finder and its fan-sized output.
     depth: DepthScanner,
     depth_rays: Vec<f32>,
+    /// The last keyframe's rays, left to right, when a depth image gave
+    /// some of them (NaN where neither it nor the camera saw one); empty
+    /// otherwise.
+    fused_rays: Vec<f32>,
     /// The last depth keyframe's rays, for [`Localizer::last_observation`]
     /// (`None` before the first, and after a reset).
     depth_seen: Option<KeyframeColumns>,
@@ -1168,6 +1173,7 @@ impl Localizer {
             rays: vec![0.0; config.rays.count],
             depth: DepthScanner::new(),
             depth_rays: vec![0.0; config.rays.count],
+            fused_rays: Vec::with_capacity(config.rays.count),
             depth_seen: None,
             config,
             frames: 0,
@@ -1300,7 +1306,7 @@ impl Localizer {
     pub fn push_frame(&self, frame: &CameraFrame, vio_delta: &VioDelta) -> Result<Location> {
         let mut inner = lock(&self.inner);
         let motion = inner.delta_motion(vio_delta)?;
-        let loc = inner.frame(frame, motion)?;
+        let loc = inner.frame(frame, motion, None)?;
         let loc = self.refine(&inner, loc, &motion, None);
         self.publish(&loc);
         Ok(loc)
@@ -1336,7 +1342,7 @@ impl Localizer {
             gravity: gravity.unwrap_or_else(|| world_from_camera.gravity()),
         };
         let motion = inner.tracker_motion(world_from_camera)?;
-        let loc = inner.frame(&frame, motion)?;
+        let loc = inner.frame(&frame, motion, None)?;
         let loc = self.refine(&inner, loc, &motion, None);
         Ok(self.placed_in_tracker(&mut inner, loc, world_from_camera))
     }
@@ -1371,10 +1377,58 @@ impl Localizer {
         } else {
             Motion2::new(0.0, 0.0, 0.0)
         };
-        let loc = inner.frame(frame, m)?;
+        let loc = inner.frame(frame, m, None)?;
         let loc = self.refine(&inner, loc, &m, None);
         self.publish(&loc);
         Ok(loc)
+    }
+
+    /// Processes a photograph together with the depth image the same camera
+    /// took with it (ARKit's `capturedImage` and `sceneDepth` of one
+    /// `ARFrame`, ARCore's camera image and its Depth API image): each ray is
+    /// the depth sensor's where it sees a wall ([`crate::depth`], settings
+    /// `config.depth`), the network's where it does not (beyond the sensor's
+    /// reach, outside its view). The photograph goes through the networks as
+    /// in [`Localizer::push_frame`]; a photograph tilted beyond
+    /// `max_tilt_rad` leaves the depth image's rays alone, and a depth image
+    /// pitched beyond it the photograph's. `depth.timestamp_s` must be
+    /// within 0.1 s of `frame.timestamp_s`; `depth.gravity` is in the depth
+    /// image's camera frame (ARKit's and ARCore's are the photograph's).
+    /// `vio_delta` as for `push_frame`. [`Localizer::last_observation`]
+    /// gives the network's rays and the sensor's
+    /// ([`KeyframeColumns::depth_rays_m`]). Errors name the argument
+    /// (`image`, `depth`, `camera`, `imu_gravity`, `timestamp_s`,
+    /// `vio_delta`); a refused frame changes nothing.
+    pub fn push_frame_with_depth(
+        &self,
+        frame: &CameraFrame,
+        depth: &DepthFrame,
+        vio_delta: &VioDelta,
+    ) -> Result<Location> {
+        let mut inner = lock(&self.inner);
+        let motion = inner.delta_motion(vio_delta)?;
+        let loc = inner.frame(frame, motion, Some(depth))?;
+        let loc = self.refine(&inner, loc, &motion, inner.fused_used());
+        self.publish(&loc);
+        Ok(loc)
+    }
+
+    /// [`Localizer::push_frame_with_depth`] with the tracker's absolute pose
+    /// of the camera (`world_from_camera`, as [`Localizer::push_frame_at`]
+    /// takes it); the location carries [`Location::tracker_from_map`].
+    /// Mixes with `push_frame_at` and `push_depth_at` on one localizer.
+    pub fn push_frame_with_depth_at(
+        &self,
+        frame: &CameraFrame,
+        depth: &DepthFrame,
+        world_from_camera: &VioPose,
+    ) -> Result<Location> {
+        world_from_camera.check()?;
+        let mut inner = lock(&self.inner);
+        let motion = inner.tracker_motion(world_from_camera)?;
+        let loc = inner.frame(frame, motion, Some(depth))?;
+        let loc = self.refine(&inner, loc, &motion, inner.fused_used());
+        Ok(self.placed_in_tracker(&mut inner, loc, world_from_camera))
     }
 
     /// Processes a scan of measured floorplan distances instead of a camera
@@ -1657,6 +1711,20 @@ pub(crate) fn require_positive(fields: &[(&'static str, f64)]) -> Result<()> {
     }
 }
 
+/// Refuses a depth image taken more than 0.1 s from its photograph
+/// (`depth_t`, `photo_t`: seconds): the two are one view of one camera.
+fn check_same_instant(photo_t: f64, depth_t: f64) -> Result<()> {
+    if (photo_t - depth_t).abs() <= 0.1 {
+        return Ok(());
+    }
+    Err(Error::invalid(
+        "depth",
+        format!(
+            "the depth image is of {depth_t} s, its photograph of {photo_t} s: give the depth image taken with the photograph"
+        ),
+    ))
+}
+
 /// A ray clamped to `max` metres (the DESDF's range); NaN (not measured)
 /// stays NaN, as `f32::min` would not keep it.
 fn clamp_ray(r: f32, max: f32) -> f32 {
@@ -1695,8 +1763,17 @@ pub(crate) fn ms(t: Instant) -> f64 {
 }
 
 impl Inner {
-    fn frame(&mut self, frame: &CameraFrame, motion: Motion2) -> Result<Location> {
-        // Validate everything before changing anything.
+    /// A camera frame, with the depth image the same camera took with it
+    /// when there is one (see [`Localizer::push_frame_with_depth`]).
+    fn frame(
+        &mut self,
+        frame: &CameraFrame,
+        motion: Motion2,
+        depth: Option<&DepthFrame>,
+    ) -> Result<Location> {
+        // Validate everything before changing anything (this buffer is
+        // scratch: only this frame's keyframe fills it).
+        self.fused_rays.clear();
         if self.camera.is_none() {
             return Err(Error::invalid(
                 "frame",
@@ -1706,6 +1783,10 @@ impl Inner {
         let t = frame.timestamp_s;
         self.check_timestamp(t)?;
         let tilt = Tilt::from_gravity(frame.gravity)?;
+        if let Some(d) = depth {
+            check_same_instant(t, d.timestamp_s)?;
+            d.check()?;
+        }
         if frame.image.width() != frame.camera.width || frame.image.height() != frame.camera.height
         {
             return Err(Error::invalid(
@@ -1735,28 +1816,75 @@ impl Inner {
 
         let too_tilted = tilt.angle() > self.config.max_tilt_rad;
         let mut times = StageTimes::default();
-        let mut observed = false;
+        // The depth image's rays (NaN where it sees no wall); as for
+        // `push_depth`, its pitch alone is bounded.
+        let t0 = Instant::now();
+        let depth_found = match depth {
+            Some(d) if Tilt::from_gravity(d.gravity)?.pitch.abs() <= self.config.max_tilt_rad => {
+                self.depth.rays(
+                    d,
+                    &self.config.rays,
+                    &self.config.depth,
+                    &mut self.depth_rays,
+                )?
+            }
+            _ => {
+                self.depth_rays.fill(f32::NAN);
+                0
+            }
+        };
+        let depth_ms = if depth.is_some() { ms(t0) } else { 0.0 };
+        let mut seen = false;
         let mut fused = false;
         if let (false, Some(cam)) = (too_tilted, self.camera.as_mut()) {
             cam.observe(frame, &pending, &tilt, &self.config, &mut times)?;
             fused = cam.last.fused;
-            // The centred rays the camera saw (none: motion only).
-            self.rays.clear();
-            self.rays.extend_from_slice(cam.last.used_rays());
-            self.filter.geometry().rays_to_grid_order(&mut self.rays);
-            observed = !self.rays.is_empty();
+            seen = cam.last.rays_used > 0;
         }
+        times.align_ms += depth_ms;
+        // The rays the filter takes, left to right: the depth sensor's where
+        // it found a wall, else the network's centred rays the camera saw
+        // (none at all: motion only).
+        let max = self.config.desdf.max_range_m as f32;
+        self.rays.clear();
+        self.fused_rays.clear();
+        match self.camera.as_mut().filter(|_| seen) {
+            Some(cam) => {
+                cam.last.depth_rays_m.clear();
+                if depth.is_some() {
+                    cam.last
+                        .depth_rays_m
+                        .extend(self.depth_rays.iter().map(|&d| clamp_ray(d, max)));
+                }
+                cam.last.filter_rays(&mut self.rays);
+                if depth_found > 0 {
+                    self.fused_rays.extend_from_slice(&self.rays);
+                }
+            }
+            None if depth_found > 0 => {
+                self.fused_rays
+                    .extend(self.depth_rays.iter().map(|&d| clamp_ray(d, max)));
+                self.rays.extend_from_slice(&self.fused_rays);
+            }
+            None => {}
+        }
+        self.filter.geometry().rays_to_grid_order(&mut self.rays);
+        let observed = !self.rays.is_empty();
         // From here on the frame is accepted.
         let index = self.frames;
+        if depth_found > 0 && !seen {
+            // The photograph gave nothing (too tilted): a depth keyframe.
+            self.remember_depth();
+        }
         self.commit_frame(t, Some(frame.gravity), pending);
         if let Some(cam) = self.camera.as_mut() {
-            cam.observer.commit(t, &pending, observed);
-            if observed {
+            cam.observer.commit(t, &pending, seen);
+            if seen {
                 cam.last.frame = index;
                 cam.has_last = true;
             }
         }
-        self.keyframe(t, observed, fused, too_tilted, times)
+        self.keyframe(t, observed, fused, too_tilted && depth_found == 0, times)
     }
 
     /// Whether a frame at `t` with `pending` motion since the last keyframe
@@ -1963,8 +2091,16 @@ impl Inner {
                 .iter()
                 .map(|r| f32::from(u8::from(r.is_finite()))),
         );
+        seen.depth_rays_m.clear();
+        seen.depth_rays_m.extend_from_slice(&seen.rays_m);
         seen.rays_used = fan.count;
         seen.fused = false;
+    }
+
+    /// The last keyframe's rays when a depth image gave some of them (the
+    /// fan, left to right, NaN where not observed).
+    fn fused_used(&self) -> Option<&[f32]> {
+        (!self.fused_rays.is_empty()).then_some(&self.fused_rays[..])
     }
 
     /// The rays of the last depth frame (the fan, left to right, NaN where

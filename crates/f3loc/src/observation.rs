@@ -125,6 +125,12 @@ pub struct KeyframeColumns {
     pub rays_used: usize,
     /// True when the multi-view model contributed to the depths.
     pub fused: bool,
+    /// The depth sensor's rays of this keyframe, metres, left to right at
+    /// `ray_angles_rad`, NaN where it saw no wall; empty without a depth
+    /// image. With a photograph ([`crate::Localizer::push_frame_with_depth`])
+    /// the filter took these where finite and `rays_m`'s used rays
+    /// elsewhere; on a depth keyframe they are `rays_m`.
+    pub depth_rays_m: Vec<f32>,
 }
 
 impl KeyframeColumns {
@@ -140,6 +146,29 @@ impl KeyframeColumns {
     /// left to right.
     pub fn used_rays(&self) -> &[f32] {
         &self.rays_m[self.used_range()]
+    }
+
+    /// The rays the filter took into `out` (cleared first), metres, left to
+    /// right: without a depth image the used rays
+    /// ([`KeyframeColumns::used_rays`], centred); with one the whole fan,
+    /// each ray the depth sensor's where it saw a wall, else the used ray
+    /// of the network, else NaN (not observed).
+    pub fn filter_rays(&self, out: &mut Vec<f32>) {
+        out.clear();
+        if self.depth_rays_m.is_empty() {
+            out.extend_from_slice(self.used_rays());
+            return;
+        }
+        let used = self.used_range();
+        out.extend(self.depth_rays_m.iter().enumerate().map(|(k, &d)| {
+            if d.is_finite() {
+                d
+            } else if used.contains(&k) {
+                self.rays_m[k]
+            } else {
+                f32::NAN
+            }
+        }));
     }
 }
 

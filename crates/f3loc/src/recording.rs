@@ -233,6 +233,22 @@ pub struct Frame {
 }
 
 impl Frame {
+    /// The record of a frame an app pushed: its time (seconds), gravity (its
+    /// camera frame) and tracker pose; the image's (and a depth image's)
+    /// name is filled in when it is written.
+    fn pushed(t: f64, gravity: [f64; 3], vio: &VioPose) -> Frame {
+        Frame {
+            index: 0,
+            t,
+            image: String::new(),
+            gravity,
+            vio: *vio,
+            truth: None,
+            labels: None,
+            depth: None,
+        }
+    }
+
     /// The true rays of a simulated frame (its `rays` label, from `f3loc
     /// sim`): the 11 horizontal distances from the camera to the plan's first
     /// wall, metres, left to right, 10° apart about the heading — what
@@ -746,6 +762,89 @@ impl RecordingWriter {
         world_from_camera: &VioPose,
     ) -> Result<()> {
         world_from_camera.check()?;
+        self.check_image(image)?;
+        let frame = Frame::pushed(timestamp_s, gravity, world_from_camera);
+        self.write(frame, &image.to_rgb())
+    }
+
+    /// [`RecordingWriter::push`] with the depth image the same camera took
+    /// with the photograph (`depth`, of `depth_camera`'s size: ARKit's
+    /// `sceneDepth`, ARCore's Depth API), stored as 16-bit millimetres
+    /// (nearer than 1 mm, beyond 65.535 m or no measurement: 0). The first
+    /// frame's depth image starts the recording's depth stream; a recording
+    /// whose first frame had none, or a depth image of other intrinsics than
+    /// the first's, is refused (naming `depth`), as is everything
+    /// [`RecordingWriter::push`] refuses; refused input writes nothing.
+    pub fn push_with_depth(
+        &mut self,
+        timestamp_s: f64,
+        image: &crate::camera::ImageView,
+        depth: &crate::depth::DepthImage,
+        depth_camera: &Intrinsics,
+        gravity: [f64; 3],
+        world_from_camera: &VioPose,
+    ) -> Result<()> {
+        world_from_camera.check()?;
+        self.check_image(image)?;
+        let frame = Frame::pushed(timestamp_s, gravity, world_from_camera);
+        // As `write` will check it (its image name is given there).
+        Frame {
+            image: "frames/next".into(),
+            ..frame.clone()
+        }
+        .validate()
+        .map_err(|m| Error::invalid("frame", m))?;
+        depth_camera
+            .validate()
+            .map_err(|m| Error::invalid("depth_camera", m))?;
+        let (w, h) = (depth.width(), depth.height());
+        if (w, h) != (depth_camera.width, depth_camera.height) {
+            return Err(Error::invalid(
+                "depth",
+                format!(
+                    "{w} x {h}, its intrinsics are for {} x {}",
+                    depth_camera.width, depth_camera.height
+                ),
+            ));
+        }
+        match &self.header.depth {
+            Some(s) if s.camera != *depth_camera || s.scale_m != 1e-3 => {
+                return Err(Error::invalid(
+                    "depth",
+                    "the depth images' intrinsics changed during the recording",
+                ))
+            }
+            Some(_) => {}
+            None if self.next_index > 0 => {
+                return Err(Error::invalid(
+                    "depth",
+                    "the recording's first frame had no depth image: start a new recording",
+                ))
+            }
+            None => {
+                let mut header = self.header.clone();
+                header.depth = Some(DepthStream {
+                    camera: *depth_camera,
+                    scale_m: 1e-3,
+                });
+                let hp = self.dir.join("session.json");
+                let text = serde_json::to_string_pretty(&header).expect("header serialises");
+                std::fs::write(&hp, text + "\n").map_err(|e| Error::io(&hp, e))?;
+                self.header = header;
+            }
+        }
+        let mut mm = Vec::with_capacity((w * h) as usize);
+        for v in 0..h as usize {
+            mm.extend((0..w as usize).map(|u| match depth.at(u, v) {
+                Some(z) if z * 1e3 < 65_535.5 => (z * 1e3).round() as u16,
+                _ => 0,
+            }));
+        }
+        self.write_with_depth(frame, &image.to_rgb(), &mm)
+    }
+
+    /// Refuses an image that is not of the header camera's size.
+    fn check_image(&self, image: &crate::camera::ImageView) -> Result<()> {
         let cam = &self.header.camera;
         if (image.width(), image.height()) != (cam.width, cam.height) {
             return Err(Error::invalid(
@@ -759,17 +858,7 @@ impl RecordingWriter {
                 ),
             ));
         }
-        let frame = Frame {
-            index: 0,
-            t: timestamp_s,
-            image: String::new(),
-            gravity,
-            vio: *world_from_camera,
-            truth: None,
-            labels: None,
-            depth: None,
-        };
-        self.write(frame, &image.to_rgb())
+        Ok(())
     }
 
     /// Frames written so far.
@@ -859,6 +948,76 @@ mod tests {
                 "PNG is lossless"
             );
         }
+    }
+
+    /// `push_with_depth` (what an app's session recorder writes): the first
+    /// frame's depth image starts the depth stream, metres become
+    /// millimetres (no measurement and what 16 bits cannot hold: 0); a depth
+    /// image of other intrinsics, or after a first frame without one, is
+    /// refused by name and writes nothing.
+    #[test]
+    fn pushed_depth_images_start_the_depth_stream() {
+        let dir = tempfile::tempdir().unwrap();
+        let h = Header::new(cam());
+        let dk = Intrinsics {
+            width: 40,
+            height: 30,
+            ..cam().scaled(0.5)
+        };
+        let mut metres: Vec<f32> = (0..40 * 30).map(|i| 0.5 + (i % 97) as f32 * 0.05).collect();
+        (metres[0], metres[1], metres[2]) = (f32::NAN, -1.0, 70.0);
+        let depth = crate::depth::DepthImage::metres(&metres, 40, 30).unwrap();
+        let rgb = img(1);
+        let view =
+            crate::camera::ImageView::new(&rgb.data, 80, 60, 240, crate::camera::PixelFormat::Rgb8)
+                .unwrap();
+        let pose = VioPose {
+            p: [0.0, 1.5, 0.0],
+            q: yaw_q(0.0),
+        };
+        let g = [0.0, 9.81, 0.0];
+        let mut w = RecordingWriter::create(dir.path(), &h, ImageFormat::Png).unwrap();
+        let wrong = Intrinsics { width: 41, ..dk };
+        let e = w
+            .push_with_depth(0.0, &view, &depth, &wrong, g, &pose)
+            .unwrap_err();
+        assert!(e.to_string().contains("depth"), "{e}");
+        w.push_with_depth(0.0, &view, &depth, &dk, g, &pose)
+            .unwrap();
+        let other = Intrinsics { fx: 31.0, ..dk };
+        let e = w
+            .push_with_depth(0.1, &view, &depth, &other, g, &pose)
+            .unwrap_err();
+        assert!(e.to_string().contains("intrinsics changed"), "{e}");
+        w.push(0.2, &view, g, &pose).unwrap();
+        w.push_with_depth(0.3, &view, &depth, &dk, g, &pose)
+            .unwrap();
+        assert_eq!(w.len(), 3);
+        w.finish().unwrap();
+        let r = Recording::open(dir.path()).unwrap();
+        assert_eq!(r.header().depth.unwrap().camera, dk);
+        let frames: Vec<Frame> = r.frames().unwrap().collect::<Result<_>>().unwrap();
+        assert!(r.load_depth(&frames[1]).unwrap().is_none());
+        for f in [&frames[0], &frames[2]] {
+            let d = r.load_depth(f).unwrap().unwrap();
+            assert!(
+                d.metres[..3].iter().all(|m| m.is_nan()),
+                "{:?}",
+                &d.metres[..3]
+            );
+            for (a, b) in d.metres[3..].iter().zip(&metres[3..]) {
+                assert!((a - b).abs() <= 5e-4, "{a} for {b}");
+            }
+        }
+        // A recording whose first frame had no depth image takes none later.
+        let dir = tempfile::tempdir().unwrap();
+        let mut w = RecordingWriter::create(dir.path(), &h, ImageFormat::Png).unwrap();
+        w.push(0.0, &view, g, &pose).unwrap();
+        let e = w
+            .push_with_depth(0.1, &view, &depth, &dk, g, &pose)
+            .unwrap_err();
+        assert!(e.to_string().contains("first frame had no depth"), "{e}");
+        assert_eq!(w.len(), 1);
     }
 
     #[test]

@@ -37,6 +37,7 @@
 
 use std::sync::{Arc, Mutex};
 
+use crate::depth::DepthFrame;
 use crate::error::{Error, Result};
 use crate::geometry::{Motion2, Pose2};
 use crate::localizer::{
@@ -128,8 +129,10 @@ struct State {
     pending: Motion2,
     /// The previous camera frame's gravity (for the planar motion).
     last_gravity: Option<[f64; 3]>,
-    /// The active level's last observation (scratch).
+    /// The active level's last observation and the rays its filter took
+    /// (scratch).
     seen: KeyframeColumns,
+    rays: Vec<f32>,
 }
 
 /// A localizer over a venue's levels. Thread-safe as [`Localizer`] is: one
@@ -252,6 +255,7 @@ impl VenueLocalizer {
                 pending: STILL,
                 last_gravity: None,
                 seen: KeyframeColumns::default(),
+                rays: Vec::new(),
             }),
         })
     }
@@ -297,21 +301,57 @@ impl VenueLocalizer {
     /// previous frame (as [`Localizer::push_frame`]); its component along
     /// gravity is the climb.
     pub fn push_frame(&self, frame: &CameraFrame, vio_delta: &VioDelta) -> Result<VenueLocation> {
-        let (climb, planar) = {
-            let s = self.lock();
-            let g = s.last_gravity.unwrap_or(frame.gravity);
-            (
-                vio_delta.climb_m(g),
-                s.last_gravity
-                    .and_then(|g| vio_delta.planar(g))
-                    .unwrap_or(STILL),
-            )
-        };
+        let (climb, planar) = self.motion(frame.gravity, vio_delta);
         let l = self.step(climb, planar, frame.timestamp_s, None, |loc| {
             loc.push_frame(frame, vio_delta)
         })?;
         self.lock().last_gravity = Some(frame.gravity);
         Ok(l)
+    }
+
+    /// Processes a photograph with the depth image the same camera took
+    /// with it (as [`Localizer::push_frame_with_depth`]) and the tracker's
+    /// 6-DoF motion since the previous frame; its component along gravity is
+    /// the climb.
+    pub fn push_frame_with_depth(
+        &self,
+        frame: &CameraFrame,
+        depth: &DepthFrame,
+        vio_delta: &VioDelta,
+    ) -> Result<VenueLocation> {
+        let (climb, planar) = self.motion(frame.gravity, vio_delta);
+        let l = self.step(climb, planar, frame.timestamp_s, None, |loc| {
+            loc.push_frame_with_depth(frame, depth, vio_delta)
+        })?;
+        self.lock().last_gravity = Some(frame.gravity);
+        Ok(l)
+    }
+
+    /// Processes a depth image in place of a photograph (as
+    /// [`Localizer::push_depth`]; a venue of scans only takes it too) and
+    /// the tracker's 6-DoF motion since the previous frame; its component
+    /// along gravity is the climb.
+    pub fn push_depth(&self, frame: &DepthFrame, vio_delta: &VioDelta) -> Result<VenueLocation> {
+        let (climb, planar) = self.motion(frame.gravity, vio_delta);
+        let l = self.step(climb, planar, frame.timestamp_s, None, |loc| {
+            loc.push_depth(frame, vio_delta)
+        })?;
+        self.lock().last_gravity = Some(frame.gravity);
+        Ok(l)
+    }
+
+    /// The climb (metres along gravity, up positive) and the planar motion
+    /// of `vio_delta`, reduced with the previous frame's gravity (else
+    /// `gravity`'s).
+    fn motion(&self, gravity: [f64; 3], vio_delta: &VioDelta) -> (f64, Motion2) {
+        let s = self.lock();
+        let g = s.last_gravity.unwrap_or(gravity);
+        (
+            vio_delta.climb_m(g),
+            s.last_gravity
+                .and_then(|g| vio_delta.planar(g))
+                .unwrap_or(STILL),
+        )
     }
 
     /// Processes a scan (as [`Localizer::push_rays`]) with the vertical
@@ -504,7 +544,10 @@ impl VenueLocalizer {
                 {
                     return None;
                 }
-                s.seen.used_rays()
+                let mut rays = std::mem::take(&mut s.rays);
+                s.seen.filter_rays(&mut rays);
+                s.rays = rays;
+                &s.rays
             }
         };
         let motion = std::mem::replace(&mut s.pending, STILL);

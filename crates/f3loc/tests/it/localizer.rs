@@ -1752,3 +1752,168 @@ fn depth_frames_are_taken_refused_by_name_and_observed() {
         last.pose
     );
 }
+
+/// Photographs with their depth images (`push_frame_with_depth`, the real
+/// office excerpt): each keyframe's rays are the depth sensor's where it saw
+/// a wall, the network's centred rays elsewhere — the belief is bit for bit
+/// that of a scan of exactly those rays —; a depth image of another instant
+/// or size is refused by name and changes nothing; a photograph too tilted
+/// for the network leaves the depth image's rays alone.
+#[test]
+fn photographs_with_depth_take_the_sensors_rays_where_it_sees_a_wall() {
+    let rec = Recording::open(root().join("tests/data/hololens_office")).unwrap();
+    let stream = rec.header().depth.unwrap();
+    let plan = rec.floorplan_path().unwrap();
+    let fused = Localizer::from_map_file(&plan, LocalizerConfig::default()).unwrap();
+    let photo = Localizer::from_map_file(&plan, LocalizerConfig::default()).unwrap();
+    let scans = Localizer::from_map_file(
+        &plan,
+        LocalizerConfig {
+            scans_only: true,
+            ..Default::default()
+        },
+    )
+    .unwrap();
+    let mut seen = KeyframeColumns::default();
+    let (mut from_depth, mut from_network, mut differs) = (0, 0, 0);
+    for f in rec.frames().unwrap().step_by(5) {
+        let f = f.unwrap();
+        let img = rec.load_image(&f).unwrap();
+        let d = rec.load_depth(&f).unwrap().unwrap();
+        let frame = CameraFrame {
+            timestamp_s: f.t,
+            image: img.view().unwrap(),
+            camera: rec.header().camera,
+            gravity: f.gravity,
+        };
+        let depth = depth_frame(&f, &d, &stream);
+        // Each frame a first frame: no motion, the belief its rays alone.
+        for l in [&fused, &photo, &scans] {
+            l.reset();
+        }
+        let late = DepthFrame {
+            timestamp_s: f.t + 0.5,
+            ..depth
+        };
+        assert_invalid(
+            fused.push_frame_with_depth(&frame, &late, &VioDelta::IDENTITY),
+            "depth",
+        );
+        let small = DepthImage::metres(&d.metres[..100], 10, 10).unwrap();
+        let small = DepthFrame {
+            depth: small,
+            ..depth
+        };
+        assert_invalid(
+            fused.push_frame_with_depth(&frame, &small, &VioDelta::IDENTITY),
+            "depth",
+        );
+        assert_eq!(fused.keyframes(), 0);
+        assert!(fused.estimate().is_none());
+
+        let l = fused
+            .push_frame_with_depth(&frame, &depth, &VioDelta::IDENTITY)
+            .unwrap();
+        assert!(l.keyframe);
+        assert!(fused.last_observation(&mut seen));
+        assert_eq!(seen.frame, l.frame);
+        assert_eq!(seen.depth_rays_m.len(), seen.rays_m.len());
+        assert!(!seen.depths_m.is_empty(), "the network ran");
+        let used = seen.used_range();
+        let rays: Vec<f32> = (0..seen.rays_m.len())
+            .map(|k| {
+                if seen.depth_rays_m[k].is_finite() {
+                    from_depth += 1;
+                    seen.depth_rays_m[k]
+                } else if used.contains(&k) {
+                    from_network += 1;
+                    seen.rays_m[k]
+                } else {
+                    f32::NAN
+                }
+            })
+            .collect();
+        if rays.iter().all(|r| r.is_nan()) {
+            continue;
+        }
+        scans.push_rays(f.t, &rays, &Motion2::default()).unwrap();
+        assert!(
+            fused.posterior_xy().1 == scans.posterior_xy().1,
+            "frame {}: the belief is not that of the fused rays {rays:?}",
+            f.index
+        );
+        photo.push_frame(&frame, &VioDelta::IDENTITY).unwrap();
+        if photo.posterior_xy().1 != fused.posterior_xy().1 {
+            differs += 1;
+        }
+    }
+    assert!(from_depth >= 10, "{from_depth} rays from the depth images");
+    assert!(from_network >= 10, "{from_network} rays from the network");
+    assert!(differs >= 3, "the depth images changed {differs} beliefs");
+
+    // The depth map turned a quarter clockwise, as a phone held in portrait
+    // gives it with its gravity (camera x' = −y, y' = x): beyond
+    // `max_tilt_rad` for the network, and any roll is fine for a depth
+    // image, so its rays alone.
+    let f = rec.frames().unwrap().nth(20).unwrap().unwrap();
+    let img = rec.load_image(&f).unwrap();
+    let d = rec.load_depth(&f).unwrap().unwrap();
+    let (w, h) = (stream.camera.width as usize, stream.camera.height as usize);
+    let turned: Vec<f32> = (0..w * h)
+        .map(|i| {
+            let (v2, u2) = (i / h, i % h);
+            d.metres[(h - 1 - u2) * w + v2]
+        })
+        .collect();
+    let k = stream.camera;
+    let mut k2 = k;
+    (k2.width, k2.height) = (k.height, k.width);
+    (k2.fx, k2.fy) = (k.fy, k.fx);
+    (k2.cx, k2.cy) = (k.height as f64 - 1.0 - k.cy, k.cx);
+    let [gx, gy, gz] = f.gravity;
+    let portrait = [-gy, gx, gz];
+    let frame = CameraFrame {
+        timestamp_s: f.t,
+        image: img.view().unwrap(),
+        camera: rec.header().camera,
+        gravity: portrait,
+    };
+    let depth = DepthFrame {
+        timestamp_s: f.t,
+        depth: DepthImage::metres(&turned, h as u32, w as u32).unwrap(),
+        camera: k2,
+        gravity: portrait,
+        camera_height_m: None,
+    };
+    let mut upright = [0f32; 11];
+    let mut scanner = f3loc::depth::DepthScanner::new();
+    let cfg = LocalizerConfig::default();
+    scanner
+        .rays(
+            &depth_frame(&f, &d, &stream),
+            &cfg.rays,
+            &cfg.depth,
+            &mut upright,
+        )
+        .unwrap();
+    fused.reset();
+    let l = fused
+        .push_frame_with_depth(&frame, &depth, &VioDelta::IDENTITY)
+        .unwrap();
+    assert!(fused.last_observation(&mut seen));
+    assert_eq!(seen.frame, l.frame);
+    assert!(
+        seen.depths_m.is_empty(),
+        "no network on a photograph in portrait"
+    );
+    assert!(seen.rays_m.iter().any(|r| r.is_finite()));
+    for (a, b) in seen.rays_m.iter().zip(&upright) {
+        assert!(
+            a.is_nan() == b.is_nan() && (a.is_nan() || (a - b).abs() < 0.1),
+            "{:?} against {upright:?}",
+            seen.rays_m
+        );
+    }
+    assert_eq!(fused.keyframes(), 1);
+    assert_ne!(l.reason, StateReason::TooTilted);
+}
