@@ -319,6 +319,11 @@ struct ReplayArgs {
     /// sees, no network runs.
     #[arg(long = "sensor-depth", conflicts_with = "oracle_rays")]
     sensor_depth: bool,
+    /// Each frame's photograph with its depth sensor image (a recording
+    /// with a `depth` stream): the sensor's rays where it sees a wall, the
+    /// network's elsewhere (beyond its reach, outside its view).
+    #[arg(long = "with-depth", conflicts_with_all = ["oracle_rays", "sensor_depth"])]
+    with_depth: bool,
 }
 
 impl ReplayArgs {
@@ -329,6 +334,7 @@ impl ReplayArgs {
             oracle_doors: self.oracle_doors,
             oracle_rays: self.oracle_rays,
             sensor_depth: self.sensor_depth,
+            with_depth: self.with_depth,
             ..Default::default()
         }
     }
@@ -805,9 +811,6 @@ fn run(cli: Cli) -> Result<(), String> {
                 }),
                 ..Default::default()
             };
-            if venue.is_some() && cfg.depth.is_some() {
-                return Err("--depth-width: not for a walk through a venue".into());
-            }
             if let Some(venue) = venue {
                 let v = f3loc::Venue::load(&venue, &f3loc::LargeFloorPolicy::default().budget())
                     .map_err(|e| e.to_string())?;

@@ -39,9 +39,16 @@ pub struct ReplayOptions {
     pub oracle_rays: bool,
     /// Each frame's depth sensor image (its `depth`, [`f3loc::recording::Header::depth`])
     /// to [`Localizer::push_depth`] instead of its photograph to the
-    /// networks (no photograph is read, no network loaded). Needs a
-    /// recording with depth images; not for a walk through a venue.
+    /// networks (no photograph is read, no network loaded; a walk through a
+    /// venue through [`VenueLocalizer::push_depth`]). Needs a recording
+    /// with depth images.
     pub sensor_depth: bool,
+    /// Each frame's photograph together with its depth sensor image to
+    /// [`Localizer::push_frame_with_depth`]: the sensor's rays where it sees
+    /// a wall, the network's elsewhere (a walk through a venue through
+    /// [`VenueLocalizer::push_frame_with_depth`]). Needs a recording with
+    /// depth images.
+    pub with_depth: bool,
 }
 
 /// One frame's result.
@@ -200,14 +207,8 @@ impl Target {
                 "not for a walk through a venue (its doors stay open)",
             ));
         }
-        if options.sensor_depth {
-            return Err(Error::invalid(
-                "sensor_depth",
-                "not for a walk through a venue: its localizer takes camera frames and rays",
-            ));
-        }
         let mut config = options.config.clone();
-        config.scans_only |= options.oracle_rays;
+        config.scans_only |= options.oracle_rays || options.sensor_depth;
         let venue = f3loc::Venue::load(&venue, &config.floorplan_budget())?;
         VenueLocalizer::new(&venue, config, LevelPolicy::default(), None)
             .map(|v| Target::Venue(Box::new(v)))
@@ -340,32 +341,46 @@ fn push_recorded(
             .map(|(l, c)| (l, took, c))
             .map_err(|e| at_frame(e.to_string()));
     }
-    if options.sensor_depth {
-        let Target::One(loc) = target else {
-            return Err(at_frame("depth frames are not for a venue".into()));
+    let depth = if options.sensor_depth || options.with_depth {
+        let flag = if options.sensor_depth {
+            "--sensor-depth"
+        } else {
+            "--with-depth"
         };
         let depth = rec.load_depth(f)?.ok_or_else(|| {
-            at_frame(
-                "no depth image (`--sensor-depth` needs a recording with a depth sensor's images)"
-                    .into(),
-            )
+            at_frame(format!(
+                "no depth image (`{flag}` needs a recording with a depth sensor's images)"
+            ))
         })?;
         let stream = rec
             .header()
             .depth
             .ok_or_else(|| at_frame("no depth stream".into()))?;
-        let frame = f3loc::DepthFrame {
+        Some((depth, stream.camera))
+    } else {
+        None
+    };
+    let depth_frame = match &depth {
+        Some((image, camera)) => Some(f3loc::DepthFrame {
             timestamp_s: f.t,
-            depth: depth.view()?,
-            camera: stream.camera,
+            depth: image.view()?,
+            camera: *camera,
             gravity: f.gravity,
             camera_height_m: None,
-        };
+        }),
+        None => None,
+    };
+    if let (true, Some(d)) = (options.sensor_depth, &depth_frame) {
         let t0 = std::time::Instant::now();
-        let l = loc.push_depth(&frame, &delta);
+        let l = match target {
+            Target::One(loc) => loc.push_depth(d, &delta).map(|l| (l, None)),
+            Target::Venue(v) => v
+                .push_depth(d, &delta)
+                .map(|l| (l.location, Some(l.level_certainty))),
+        };
         let took = t0.elapsed().as_secs_f64() * 1e3;
         return l
-            .map(|l| (l, took, None))
+            .map(|(l, c)| (l, took, c))
             .map_err(|e| at_frame(e.to_string()));
     }
     let img = rec.load_image(f)?;
@@ -376,6 +391,20 @@ fn push_recorded(
         gravity: f.gravity,
     };
     let t0 = std::time::Instant::now();
+    if let Some(d) = &depth_frame {
+        let l = match target {
+            Target::One(loc) => loc
+                .push_frame_with_depth(&frame, d, &delta)
+                .map(|l| (l, None)),
+            Target::Venue(v) => v
+                .push_frame_with_depth(&frame, d, &delta)
+                .map(|l| (l.location, Some(l.level_certainty))),
+        };
+        let took = t0.elapsed().as_secs_f64() * 1e3;
+        return l
+            .map(|(l, c)| (l, took, c))
+            .map_err(|e| at_frame(e.to_string()));
+    }
     let l = match target {
         Target::One(loc) => loc.push_frame(&frame, &delta).map(|l| (l, None)),
         Target::Venue(v) => v

@@ -1247,6 +1247,34 @@ impl Default for SimDepth {
 }
 
 impl SimDepth {
+    /// The recording's depth stream for the colour camera `k`, checked:
+    /// `width` in 8 ..= the image's longer side, `max_range_m` > 0, `noise`
+    /// in [0, 0.5), `dropout` in [0, 1); errors name `depth`.
+    pub fn stream(&self, k: &Intrinsics) -> f3loc::Result<f3loc::recording::DepthStream> {
+        if !(self.width >= 8
+            && self.width <= k.width.max(k.height)
+            && self.max_range_m > 0.0
+            && (0.0..0.5).contains(&self.noise)
+            && (0.0..1.0).contains(&self.dropout))
+        {
+            return Err(f3loc::Error::invalid(
+                "depth",
+                "width in 8 ..= the image's longer side, max_range_m > 0, noise in [0, 0.5), dropout in [0, 1)",
+            ));
+        }
+        Ok(f3loc::recording::DepthStream {
+            camera: self.intrinsics(k),
+            scale_m: 1e-3,
+        })
+    }
+
+    /// Frame `index`'s depth image (millimetres) of `scene` from `pose`
+    /// through the colour camera `k`'s view.
+    pub fn image(&self, scene: &Scene, pose: &CameraPose, k: &Intrinsics, index: u64) -> Vec<u16> {
+        let kd = self.intrinsics(k);
+        scene.depth_image(pose, &kd, self.max_range_m, self.noise, self.dropout, index)
+    }
+
     /// The depth images' intrinsics for the colour camera `k` (the same
     /// field of view, pixel centres at integers).
     pub fn intrinsics(&self, k: &Intrinsics) -> Intrinsics {
@@ -1644,23 +1672,7 @@ pub fn record(
     header.floorplan = Some("map/map.yaml".into());
     header.source = Some(format!("f3loc sim, seed {}", cfg.seed));
     header.extra = Some(serde_json::to_value(cfg).expect("config serialises"));
-    if let Some(d) = &cfg.depth {
-        if !(d.width >= 8
-            && d.width <= k.width.max(k.height)
-            && d.max_range_m > 0.0
-            && (0.0..0.5).contains(&d.noise)
-            && (0.0..1.0).contains(&d.dropout))
-        {
-            return Err(f3loc::Error::invalid(
-                "depth",
-                "width in 8 ..= the image's longer side, max_range_m > 0, noise in [0, 0.5), dropout in [0, 1)",
-            ));
-        }
-        header.depth = Some(f3loc::recording::DepthStream {
-            camera: d.intrinsics(&k),
-            scale_m: 1e-3,
-        });
-    }
+    header.depth = cfg.depth.map(|d| d.stream(&k)).transpose()?;
     let mut w = RecordingWriter::create(out, &header, ImageFormat::Jpeg(90))?;
     let t0 = std::time::Instant::now();
     let mut path_m = 0.0;
@@ -1751,11 +1763,7 @@ pub fn record(
             depth: None,
         };
         match &cfg.depth {
-            Some(d) => {
-                let kd = d.intrinsics(&k);
-                let mm = scene.depth_image(&pose, &kd, d.max_range_m, d.noise, d.dropout, i as u64);
-                w.write_with_depth(frame, &img, &mm)?;
-            }
+            Some(d) => w.write_with_depth(frame, &img, &d.image(&scene, &pose, &k, i as u64))?,
             None => w.write(frame, &img)?,
         }
     }

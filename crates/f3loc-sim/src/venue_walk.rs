@@ -173,6 +173,7 @@ pub fn record_venue(
     header.floorplan = Some(format!("venue/{}.yaml", stems[level]));
     header.source = Some(format!("f3loc sim --venue, seed {}", sc.seed));
     header.extra = Some(serde_json::to_value(cfg).expect("config serialises"));
+    header.depth = sc.depth.map(|d| d.stream(&k)).transpose()?;
     let mut w = RecordingWriter::create(out, &header, ImageFormat::Jpeg(90))?;
 
     let offset = Pose2::new(
@@ -318,7 +319,12 @@ pub fn record_venue(
             })),
             depth: None,
         };
-        w.write(frame, &img)?;
+        match &sc.depth {
+            Some(d) => {
+                w.write_with_depth(frame, &img, &d.image(&scenes[level], &pose, &k, i as u64))?
+            }
+            None => w.write(frame, &img)?,
+        }
     }
     w.finish()?;
     Ok(VenueWalkSummary {

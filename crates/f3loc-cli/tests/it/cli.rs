@@ -520,7 +520,9 @@ fn import_imdf_writes_levels_a_simulated_walk_localizes_on() {
 /// A simulated walk through the test venue's two levels (`f3loc sim
 /// --venue`: up the stairs or the elevator and back) evaluates with the
 /// right-level fraction; with the plans' own rays the level is right on
-/// nearly every frame from the first fix on, starting without a level hint.
+/// nearly every frame from the first fix on, starting without a level hint,
+/// and so it is from the walk's simulated depth sensor (`--depth-width`),
+/// alone (`--sensor-depth`) and with the photographs (`--with-depth`).
 #[test]
 fn a_walk_through_a_venue_keeps_the_right_level() {
     let dir = tempfile::tempdir().unwrap();
@@ -547,11 +549,23 @@ fn a_walk_through_a_venue_keeps_the_right_level() {
         "160x120",
         "--wander-s",
         "10",
+        "--depth-width",
+        "128",
         "--out",
         rec.to_str().unwrap(),
     ]);
     assert!(ok, "{err}");
     assert!(err.contains(" -> "), "the walk changed no level: {err}");
+    for depth in ["--sensor-depth", "--with-depth"] {
+        let (ok, out, err) = f3loc(&["eval", rec.to_str().unwrap(), depth, "--json"]);
+        assert!(ok, "{depth}: {err}");
+        let per: serde_json::Value = serde_json::from_str(out.lines().next().unwrap()).unwrap();
+        assert_eq!(per["success_1m"], true, "{depth}: {per}");
+        assert!(
+            per["right_level_fraction"].as_f64().unwrap() >= 0.98,
+            "{depth}: {per}"
+        );
+    }
     let (ok, out, err) = f3loc(&["eval", rec.to_str().unwrap(), "--oracle-rays", "--json"]);
     assert!(ok, "{err}");
     let lines: Vec<&str> = out.lines().collect();
@@ -718,6 +732,30 @@ fn a_simulated_depth_sensor_localizes_through_eval_sensor_depth() {
     assert_eq!(obs["depths_m"].as_array().unwrap().len(), 0, "{obs}");
     let (ok, _, err) = f3loc(&["eval", without.to_str().unwrap(), "--sensor-depth"]);
     assert!(!ok && err.contains("depth"), "{err}");
+    // With the photographs: the network runs, the sensor's rays are taken
+    // where it sees a wall.
+    let (ok, out, err) = f3loc(&["eval", with.to_str().unwrap(), "--with-depth", "--json"]);
+    assert!(ok, "{err}");
+    let per: serde_json::Value = serde_json::from_str(out.lines().next().unwrap()).unwrap();
+    assert_eq!(per["success_05m"], true, "{per}");
+    assert!(per["rmse_last10_m"].as_f64().unwrap() < 0.15, "{per}");
+    assert!(
+        per["stages_ms"]["inference_ms"].as_f64().unwrap() > 0.0,
+        "{per}"
+    );
+    let (ok, out, err) = f3loc(&["replay", with.to_str().unwrap(), "--with-depth", "--json"]);
+    assert!(ok, "{err}");
+    let first: serde_json::Value = serde_json::from_str(out.lines().next().unwrap()).unwrap();
+    let obs = &first["observation"];
+    assert!(!obs["depths_m"].as_array().unwrap().is_empty(), "{obs}");
+    let sensor = obs["depth_rays_m"].as_array().unwrap();
+    assert_eq!(sensor.len(), 11, "{obs}");
+    assert!(
+        sensor.iter().filter(|r| r.is_number()).count() >= 5,
+        "{obs}"
+    );
+    let (ok, _, err) = f3loc(&["eval", without.to_str().unwrap(), "--with-depth"]);
+    assert!(!ok && err.contains("--with-depth"), "{err}");
 }
 
 /// The real office excerpt's HoloLens depth images (`tests/data/hololens_office/depth`,
