@@ -265,6 +265,44 @@ typedef struct F3locAdaptiveLambda {
   double smoothing;
 } F3locAdaptiveLambda;
 
+// How a depth sensor's image becomes rays (`f3loc::DepthRays`, used by
+// `push_depth` and `push_frame_with_depth`): per ray of the fan the
+// farthest vertical surface within reach that rises over `wall_span_m`,
+// reaches `wall_top_above_floor_m` above the floor and ends the view. Out
+// of range values are refused when the localizer is made, naming the
+// field. C: `F3locDepthSensor`.
+typedef struct F3locDepthSensor {
+  // Half-width of each ray's window of bearings, radians (default 2°;
+  // at most half the fan's spacing).
+  double window_rad;
+  // Points nearer than this, horizontally, are ignored, metres (default
+  // 0.2).
+  double min_range_m;
+  // Points farther than this are ignored, metres: at most the sensor's
+  // reliable reach (default 10; an iPhone's LiDAR about 5 m, ARCore's
+  // Depth API 8 m).
+  double max_range_m;
+  // The range bins, metres (default 0.05).
+  double bin_m;
+  // The height a surface must rise over to count as a wall, metres
+  // (default 0.3).
+  double wall_span_m;
+  // The height above the floor a wall must reach, metres (default 1.0:
+  // above desks and kitchen counters).
+  double wall_top_above_floor_m;
+  // The share (0–1] of the points read that marks the floor where the
+  // app gives no camera height (default 0.02).
+  double floor_share;
+  // Where no floor is known: the height relative to the camera a wall
+  // must reach, metres (default −0.3).
+  double wall_top_m;
+  // The points a wall needs in its range bin and the next nearer one
+  // (default 10).
+  uint32_t min_points;
+  // About this many pixels are read a frame at most (default 40 000).
+  uint32_t max_points;
+} F3locDepthSensor;
+
 // Settings of a localizer: `f3loc_config_default(&config, sizeof config)`
 // fills the defaults, then change fields. Later versions append fields, and
 // `struct_size` tells the library how many the caller knows.
@@ -340,6 +378,11 @@ typedef struct F3locConfig {
   // How λ follows the rays' fit (out-of-range values are refused with
   // `F3LOC_STATUS_INVALID_ARGUMENT`, naming the field).
   struct F3locAdaptiveLambda adaptive_lambda;
+  // How depth images become rays (`f3loc_localizer_push_depth`,
+  // `f3loc_localizer_push_frame_with_depth`): set `max_range_m` to the
+  // sensor's reach. Out-of-range values are refused with
+  // `F3LOC_STATUS_INVALID_ARGUMENT`, naming the field.
+  struct F3locDepthSensor depth;
 } F3locConfig;
 
 // A read-only byte buffer: `len` bytes at `data` (NULL with `len` 0: none).
@@ -673,6 +716,34 @@ enum F3locStatus f3loc_localizer_push_depth(const struct F3locLocalizer *localiz
                                             const struct F3locVioDelta *motion,
                                             struct F3locEstimate *out);
 
+// Processes a photograph together with the depth image the same camera
+// took with it (ARKit's `capturedImage` and `sceneDepth` of one `ARFrame`,
+// ARCore's camera image and its Depth API image): each ray is the depth
+// sensor's where it sees a wall, the network's where it does not (beyond
+// the sensor's reach, outside its view). `image`, `intrinsics`, `gravity`
+// and `motion` as for `f3loc_localizer_push_frame`; `depth` and
+// `depth_intrinsics` the depth image and its intrinsics (the colour
+// camera's scaled to it), in the same orientation as the photograph, so
+// `gravity` holds for both; `camera_height_m` as for
+// `f3loc_localizer_push_depth` (0: unknown). On success `*out` (if not
+// NULL) receives the estimate. On failure nothing changed.
+//
+// # Safety
+// `localizer` is NULL or a live handle; `image`, `intrinsics`, `depth`,
+// `depth_intrinsics` and `motion` are NULL or valid for reads, `image`'s
+// planes and `depth`'s data valid for their lengths; `gravity` is NULL or
+// valid for reads of 3 doubles; `out` is NULL or valid for writes.
+enum F3locStatus f3loc_localizer_push_frame_with_depth(const struct F3locLocalizer *localizer,
+                                                       double timestamp_s,
+                                                       const struct F3locImage *image,
+                                                       const struct F3locIntrinsics *intrinsics,
+                                                       const double *gravity,
+                                                       const struct F3locDepthImage *depth,
+                                                       const struct F3locIntrinsics *depth_intrinsics,
+                                                       double camera_height_m,
+                                                       const struct F3locVioDelta *motion,
+                                                       struct F3locEstimate *out);
+
 // Processes a frame with the tracker's absolute pose of its camera
 // (`world_from_camera`); the library keeps the previous frame's pose and
 // derives the motion between the two (none on the first frame, or the
@@ -698,6 +769,53 @@ enum F3locStatus f3loc_localizer_push_frame_at(const struct F3locLocalizer *loca
                                                const double *gravity,
                                                struct F3locEstimate *out,
                                                struct F3locTrackerFromMap *transform);
+
+// `f3loc_localizer_push_depth` with the tracker's absolute pose of the
+// depth image's camera (`world_from_camera`, as
+// `f3loc_localizer_push_frame_at` takes it; `gravity` NULL: from the pose).
+// On success `*out` and `*transform` (each if not NULL) receive the
+// estimate and where the floorplan lies in the tracker's world. On failure
+// nothing changed. Mixes with `f3loc_localizer_push_frame_at` and
+// `f3loc_localizer_push_frame_with_depth_at`.
+//
+// # Safety
+// `localizer` is NULL or a live handle; `depth`, `intrinsics` and
+// `world_from_camera` are NULL or valid for reads, `depth`'s data valid for
+// its length; `gravity` is NULL or valid for reads of 3 doubles; `out` and
+// `transform` are NULL or valid for writes.
+enum F3locStatus f3loc_localizer_push_depth_at(const struct F3locLocalizer *localizer,
+                                               double timestamp_s,
+                                               const struct F3locDepthImage *depth,
+                                               const struct F3locIntrinsics *intrinsics,
+                                               const struct F3locTrackerPose *world_from_camera,
+                                               const double *gravity,
+                                               double camera_height_m,
+                                               struct F3locEstimate *out,
+                                               struct F3locTrackerFromMap *transform);
+
+// `f3loc_localizer_push_frame_with_depth` with the tracker's absolute pose
+// of the camera (`world_from_camera`, as `f3loc_localizer_push_frame_at`
+// takes it; `gravity` NULL: from the pose). On success `*out` and
+// `*transform` (each if not NULL) receive the estimate and where the
+// floorplan lies in the tracker's world. On failure nothing changed.
+//
+// # Safety
+// `localizer` is NULL or a live handle; `image`, `intrinsics`, `depth`,
+// `depth_intrinsics` and `world_from_camera` are NULL or valid for reads,
+// `image`'s planes and `depth`'s data valid for their lengths; `gravity` is
+// NULL or valid for reads of 3 doubles; `out` and `transform` are NULL or
+// valid for writes.
+enum F3locStatus f3loc_localizer_push_frame_with_depth_at(const struct F3locLocalizer *localizer,
+                                                          double timestamp_s,
+                                                          const struct F3locImage *image,
+                                                          const struct F3locIntrinsics *intrinsics,
+                                                          const struct F3locDepthImage *depth,
+                                                          const struct F3locIntrinsics *depth_intrinsics,
+                                                          const struct F3locTrackerPose *world_from_camera,
+                                                          const double *gravity,
+                                                          double camera_height_m,
+                                                          struct F3locEstimate *out,
+                                                          struct F3locTrackerFromMap *transform);
 
 // The floorplan point (`x`, `y`, metres) in the tracker's world at the
 // height `world_y` (the tracker's y of what is drawn, e.g. a detected

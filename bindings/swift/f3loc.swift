@@ -989,6 +989,27 @@ public protocol FloorplanLocalizerProtocol: AnyObject, Sendable {
     func pushFrameAt(timestampS: Double, image: CameraImage, worldFromCamera: TrackerPose, gravity: [Double]?) throws  -> LocationEstimate
     
     /**
+     * Processes a photograph together with the depth image the same camera
+     * took with it (ARKit's `capturedImage` and `sceneDepth` of one
+     * `ARFrame`, ARCore's camera image and its Depth API image, in the
+     * photograph's orientation): each ray is the depth sensor's where it
+     * sees a wall, the network's where it does not (beyond its reach,
+     * outside its view). Gravity in the camera frame (x right, y down, z
+     * forward; any magnitude) holds for both; `camera_height_m` as for
+     * `push_depth`; the tracker's motion since the previous frame. Refused
+     * input (naming `image`, `depth`, `gravity`, …) changes nothing.
+     */
+    func pushFrameWithDepth(timestampS: Double, image: CameraImage, depth: DepthMap, gravityX: Double, gravityY: Double, gravityZ: Double, cameraHeightM: Double?, motion: TrackerMotion) throws  -> LocationEstimate
+    
+    /**
+     * `push_frame_with_depth` with the tracker's absolute pose of the
+     * camera (as `push_frame_at`; `gravity` `None` takes it from the pose);
+     * the estimate carries `tracker_from_map`. Mixes with `push_frame_at`
+     * and `push_depth_at`.
+     */
+    func pushFrameWithDepthAt(timestampS: Double, image: CameraImage, depth: DepthMap, worldFromCamera: TrackerPose, gravity: [Double]?, cameraHeightM: Double?) throws  -> LocationEstimate
+    
+    /**
      * Processes a scan of measured distances instead of a camera frame (a
      * depth sensor: LiDAR, a laser scanner): `rays`, the fan's horizontal
      * distances from the camera to the first wall in metres, left to right,
@@ -1267,6 +1288,55 @@ open func pushFrameAt(timestampS: Double, image: CameraImage, worldFromCamera: T
         FfiConverterTypeCameraImage_lower(image),
         FfiConverterTypeTrackerPose_lower(worldFromCamera),
         FfiConverterOptionSequenceDouble.lower(gravity),uniffiCallStatus
+    )
+})
+}
+    
+    /**
+     * Processes a photograph together with the depth image the same camera
+     * took with it (ARKit's `capturedImage` and `sceneDepth` of one
+     * `ARFrame`, ARCore's camera image and its Depth API image, in the
+     * photograph's orientation): each ray is the depth sensor's where it
+     * sees a wall, the network's where it does not (beyond its reach,
+     * outside its view). Gravity in the camera frame (x right, y down, z
+     * forward; any magnitude) holds for both; `camera_height_m` as for
+     * `push_depth`; the tracker's motion since the previous frame. Refused
+     * input (naming `image`, `depth`, `gravity`, …) changes nothing.
+     */
+open func pushFrameWithDepth(timestampS: Double, image: CameraImage, depth: DepthMap, gravityX: Double, gravityY: Double, gravityZ: Double, cameraHeightM: Double?, motion: TrackerMotion)throws  -> LocationEstimate  {
+    return try  FfiConverterTypeLocationEstimate_lift(try rustCallWithError(FfiConverterTypeLocalizerError_lift) {
+        uniffiCallStatus in
+    uniffi_f3loc_fn_method_floorplanlocalizer_push_frame_with_depth(
+            self.uniffiCloneHandle(),
+        FfiConverterDouble.lower(timestampS),
+        FfiConverterTypeCameraImage_lower(image),
+        FfiConverterTypeDepthMap_lower(depth),
+        FfiConverterDouble.lower(gravityX),
+        FfiConverterDouble.lower(gravityY),
+        FfiConverterDouble.lower(gravityZ),
+        FfiConverterOptionDouble.lower(cameraHeightM),
+        FfiConverterTypeTrackerMotion_lower(motion),uniffiCallStatus
+    )
+})
+}
+    
+    /**
+     * `push_frame_with_depth` with the tracker's absolute pose of the
+     * camera (as `push_frame_at`; `gravity` `None` takes it from the pose);
+     * the estimate carries `tracker_from_map`. Mixes with `push_frame_at`
+     * and `push_depth_at`.
+     */
+open func pushFrameWithDepthAt(timestampS: Double, image: CameraImage, depth: DepthMap, worldFromCamera: TrackerPose, gravity: [Double]?, cameraHeightM: Double?)throws  -> LocationEstimate  {
+    return try  FfiConverterTypeLocationEstimate_lift(try rustCallWithError(FfiConverterTypeLocalizerError_lift) {
+        uniffiCallStatus in
+    uniffi_f3loc_fn_method_floorplanlocalizer_push_frame_with_depth_at(
+            self.uniffiCloneHandle(),
+        FfiConverterDouble.lower(timestampS),
+        FfiConverterTypeCameraImage_lower(image),
+        FfiConverterTypeDepthMap_lower(depth),
+        FfiConverterTypeTrackerPose_lower(worldFromCamera),
+        FfiConverterOptionSequenceDouble.lower(gravity),
+        FfiConverterOptionDouble.lower(cameraHeightM),uniffiCallStatus
     )
 })
 }
@@ -1899,6 +1969,17 @@ public protocol SessionRecorderProtocol: AnyObject, Sendable {
      */
     func push(timestampS: Double, image: CameraImage, gravity: [Double], worldFromCamera: TrackerPose) throws 
     
+    /**
+     * `push` with the depth image the same camera took with the photograph
+     * (ARKit's `sceneDepth`, ARCore's Depth API; stored as 16-bit
+     * millimetres): the first frame's depth image starts the recording's
+     * depth stream, which `f3loc eval --with-depth` and `--sensor-depth`
+     * replay. A recording whose first frame had none, or a depth map of
+     * other intrinsics than the first's, is refused; refused input writes
+     * nothing.
+     */
+    func pushWithDepth(timestampS: Double, image: CameraImage, depth: DepthMap, gravity: [Double], worldFromCamera: TrackerPose) throws 
+    
 }
 /**
  * Records a session as the app pushes it (camera frames, IMU gravity, the
@@ -2008,6 +2089,28 @@ open func push(timestampS: Double, image: CameraImage, gravity: [Double], worldF
 }
 }
     
+    /**
+     * `push` with the depth image the same camera took with the photograph
+     * (ARKit's `sceneDepth`, ARCore's Depth API; stored as 16-bit
+     * millimetres): the first frame's depth image starts the recording's
+     * depth stream, which `f3loc eval --with-depth` and `--sensor-depth`
+     * replay. A recording whose first frame had none, or a depth map of
+     * other intrinsics than the first's, is refused; refused input writes
+     * nothing.
+     */
+open func pushWithDepth(timestampS: Double, image: CameraImage, depth: DepthMap, gravity: [Double], worldFromCamera: TrackerPose)throws   {try rustCallWithError(FfiConverterTypeLocalizerError_lift) {
+        uniffiCallStatus in
+    uniffi_f3loc_fn_method_sessionrecorder_push_with_depth(
+            self.uniffiCloneHandle(),
+        FfiConverterDouble.lower(timestampS),
+        FfiConverterTypeCameraImage_lower(image),
+        FfiConverterTypeDepthMap_lower(depth),
+        FfiConverterSequenceDouble.lower(gravity),
+        FfiConverterTypeTrackerPose_lower(worldFromCamera),uniffiCallStatus
+    )
+}
+}
+    
 
     
 }
@@ -2077,11 +2180,25 @@ public protocol VenueLocalizerProtocol: AnyObject, Sendable {
     func candidateLevels()  -> [String]
     
     /**
+     * Processes a depth map in place of a photograph on the active level,
+     * as [`FloorplanLocalizer::push_depth`]; the motion's component along
+     * gravity is the climb.
+     */
+    func pushDepth(timestampS: Double, depth: DepthMap, gravityX: Double, gravityY: Double, gravityZ: Double, cameraHeightM: Double?, motion: TrackerMotion) throws  -> VenueEstimate
+    
+    /**
      * Processes a frame on the active level, as
      * [`FloorplanLocalizer::push_frame`]; the motion's component along
      * gravity is the climb.
      */
     func pushFrame(timestampS: Double, image: CameraImage, gravityX: Double, gravityY: Double, gravityZ: Double, motion: TrackerMotion) throws  -> VenueEstimate
+    
+    /**
+     * Processes a photograph with its depth map on the active level, as
+     * [`FloorplanLocalizer::push_frame_with_depth`]; the motion's component
+     * along gravity is the climb.
+     */
+    func pushFrameWithDepth(timestampS: Double, image: CameraImage, depth: DepthMap, gravityX: Double, gravityY: Double, gravityZ: Double, cameraHeightM: Double?, motion: TrackerMotion) throws  -> VenueEstimate
     
     /**
      * Processes a scan on the active level, as
@@ -2198,6 +2315,27 @@ open func candidateLevels() -> [String]  {
 }
     
     /**
+     * Processes a depth map in place of a photograph on the active level,
+     * as [`FloorplanLocalizer::push_depth`]; the motion's component along
+     * gravity is the climb.
+     */
+open func pushDepth(timestampS: Double, depth: DepthMap, gravityX: Double, gravityY: Double, gravityZ: Double, cameraHeightM: Double?, motion: TrackerMotion)throws  -> VenueEstimate  {
+    return try  FfiConverterTypeVenueEstimate_lift(try rustCallWithError(FfiConverterTypeLocalizerError_lift) {
+        uniffiCallStatus in
+    uniffi_f3loc_fn_method_venuelocalizer_push_depth(
+            self.uniffiCloneHandle(),
+        FfiConverterDouble.lower(timestampS),
+        FfiConverterTypeDepthMap_lower(depth),
+        FfiConverterDouble.lower(gravityX),
+        FfiConverterDouble.lower(gravityY),
+        FfiConverterDouble.lower(gravityZ),
+        FfiConverterOptionDouble.lower(cameraHeightM),
+        FfiConverterTypeTrackerMotion_lower(motion),uniffiCallStatus
+    )
+})
+}
+    
+    /**
      * Processes a frame on the active level, as
      * [`FloorplanLocalizer::push_frame`]; the motion's component along
      * gravity is the climb.
@@ -2212,6 +2350,28 @@ open func pushFrame(timestampS: Double, image: CameraImage, gravityX: Double, gr
         FfiConverterDouble.lower(gravityX),
         FfiConverterDouble.lower(gravityY),
         FfiConverterDouble.lower(gravityZ),
+        FfiConverterTypeTrackerMotion_lower(motion),uniffiCallStatus
+    )
+})
+}
+    
+    /**
+     * Processes a photograph with its depth map on the active level, as
+     * [`FloorplanLocalizer::push_frame_with_depth`]; the motion's component
+     * along gravity is the climb.
+     */
+open func pushFrameWithDepth(timestampS: Double, image: CameraImage, depth: DepthMap, gravityX: Double, gravityY: Double, gravityZ: Double, cameraHeightM: Double?, motion: TrackerMotion)throws  -> VenueEstimate  {
+    return try  FfiConverterTypeVenueEstimate_lift(try rustCallWithError(FfiConverterTypeLocalizerError_lift) {
+        uniffiCallStatus in
+    uniffi_f3loc_fn_method_venuelocalizer_push_frame_with_depth(
+            self.uniffiCloneHandle(),
+        FfiConverterDouble.lower(timestampS),
+        FfiConverterTypeCameraImage_lower(image),
+        FfiConverterTypeDepthMap_lower(depth),
+        FfiConverterDouble.lower(gravityX),
+        FfiConverterDouble.lower(gravityY),
+        FfiConverterDouble.lower(gravityZ),
+        FfiConverterOptionDouble.lower(cameraHeightM),
         FfiConverterTypeTrackerMotion_lower(motion),uniffiCallStatus
     )
 })
@@ -2751,6 +2911,178 @@ public func FfiConverterTypeDepthMap_lift(_ buf: RustBuffer) throws -> DepthMap 
 
 
 /**
+ * How a depth sensor's image becomes rays (`f3loc::DepthRays`, used by
+ * `push_depth` and `push_frame_with_depth`): per ray of the fan the
+ * farthest vertical surface within reach that rises over `wall_span_m`,
+ * reaches `wall_top_above_floor_m` above the floor and ends the view. Out
+ * of range values are refused when the localizer is made, naming the
+ * field. C: `F3locDepthSensor`.
+ */
+public struct DepthSensorSettings: Equatable, Hashable {
+    /**
+     * Half-width of each ray's window of bearings, radians (default 2°;
+     * at most half the fan's spacing).
+     */
+    public var windowRad: Double
+    /**
+     * Points nearer than this, horizontally, are ignored, metres (default
+     * 0.2).
+     */
+    public var minRangeM: Double
+    /**
+     * Points farther than this are ignored, metres: at most the sensor's
+     * reliable reach (default 10; an iPhone's LiDAR about 5 m, ARCore's
+     * Depth API 8 m).
+     */
+    public var maxRangeM: Double
+    /**
+     * The range bins, metres (default 0.05).
+     */
+    public var binM: Double
+    /**
+     * The height a surface must rise over to count as a wall, metres
+     * (default 0.3).
+     */
+    public var wallSpanM: Double
+    /**
+     * The height above the floor a wall must reach, metres (default 1.0:
+     * above desks and kitchen counters).
+     */
+    public var wallTopAboveFloorM: Double
+    /**
+     * The share (0–1] of the points read that marks the floor where the
+     * app gives no camera height (default 0.02).
+     */
+    public var floorShare: Double
+    /**
+     * Where no floor is known: the height relative to the camera a wall
+     * must reach, metres (default −0.3).
+     */
+    public var wallTopM: Double
+    /**
+     * The points a wall needs in its range bin and the next nearer one
+     * (default 10).
+     */
+    public var minPoints: UInt32
+    /**
+     * About this many pixels are read a frame at most (default 40 000).
+     */
+    public var maxPoints: UInt32
+
+    // Default memberwise initializers are never public by default, so we
+    // declare one manually.
+    public init(
+        /**
+         * Half-width of each ray's window of bearings, radians (default 2°;
+         * at most half the fan's spacing).
+         */windowRad: Double, 
+        /**
+         * Points nearer than this, horizontally, are ignored, metres (default
+         * 0.2).
+         */minRangeM: Double, 
+        /**
+         * Points farther than this are ignored, metres: at most the sensor's
+         * reliable reach (default 10; an iPhone's LiDAR about 5 m, ARCore's
+         * Depth API 8 m).
+         */maxRangeM: Double, 
+        /**
+         * The range bins, metres (default 0.05).
+         */binM: Double, 
+        /**
+         * The height a surface must rise over to count as a wall, metres
+         * (default 0.3).
+         */wallSpanM: Double, 
+        /**
+         * The height above the floor a wall must reach, metres (default 1.0:
+         * above desks and kitchen counters).
+         */wallTopAboveFloorM: Double, 
+        /**
+         * The share (0–1] of the points read that marks the floor where the
+         * app gives no camera height (default 0.02).
+         */floorShare: Double, 
+        /**
+         * Where no floor is known: the height relative to the camera a wall
+         * must reach, metres (default −0.3).
+         */wallTopM: Double, 
+        /**
+         * The points a wall needs in its range bin and the next nearer one
+         * (default 10).
+         */minPoints: UInt32, 
+        /**
+         * About this many pixels are read a frame at most (default 40 000).
+         */maxPoints: UInt32) {
+        self.windowRad = windowRad
+        self.minRangeM = minRangeM
+        self.maxRangeM = maxRangeM
+        self.binM = binM
+        self.wallSpanM = wallSpanM
+        self.wallTopAboveFloorM = wallTopAboveFloorM
+        self.floorShare = floorShare
+        self.wallTopM = wallTopM
+        self.minPoints = minPoints
+        self.maxPoints = maxPoints
+    }
+
+    
+
+    
+}
+
+#if compiler(>=6)
+extension DepthSensorSettings: Sendable {}
+#endif
+
+#if swift(>=5.8)
+@_documentation(visibility: private)
+#endif
+public struct FfiConverterTypeDepthSensorSettings: FfiConverterRustBuffer {
+    public static func read(from buf: inout (data: Data, offset: Data.Index)) throws -> DepthSensorSettings {
+        return
+            try DepthSensorSettings(
+                windowRad: FfiConverterDouble.read(from: &buf), 
+                minRangeM: FfiConverterDouble.read(from: &buf), 
+                maxRangeM: FfiConverterDouble.read(from: &buf), 
+                binM: FfiConverterDouble.read(from: &buf), 
+                wallSpanM: FfiConverterDouble.read(from: &buf), 
+                wallTopAboveFloorM: FfiConverterDouble.read(from: &buf), 
+                floorShare: FfiConverterDouble.read(from: &buf), 
+                wallTopM: FfiConverterDouble.read(from: &buf), 
+                minPoints: FfiConverterUInt32.read(from: &buf), 
+                maxPoints: FfiConverterUInt32.read(from: &buf)
+        )
+    }
+
+    public static func write(_ value: DepthSensorSettings, into buf: inout [UInt8]) {
+        FfiConverterDouble.write(value.windowRad, into: &buf)
+        FfiConverterDouble.write(value.minRangeM, into: &buf)
+        FfiConverterDouble.write(value.maxRangeM, into: &buf)
+        FfiConverterDouble.write(value.binM, into: &buf)
+        FfiConverterDouble.write(value.wallSpanM, into: &buf)
+        FfiConverterDouble.write(value.wallTopAboveFloorM, into: &buf)
+        FfiConverterDouble.write(value.floorShare, into: &buf)
+        FfiConverterDouble.write(value.wallTopM, into: &buf)
+        FfiConverterUInt32.write(value.minPoints, into: &buf)
+        FfiConverterUInt32.write(value.maxPoints, into: &buf)
+    }
+}
+
+
+#if swift(>=5.8)
+@_documentation(visibility: private)
+#endif
+public func FfiConverterTypeDepthSensorSettings_lift(_ buf: RustBuffer) throws -> DepthSensorSettings {
+    return try FfiConverterTypeDepthSensorSettings.lift(buf)
+}
+
+#if swift(>=5.8)
+@_documentation(visibility: private)
+#endif
+@Sendable public func FfiConverterTypeDepthSensorSettings_lower(_ value: DepthSensorSettings) -> RustBuffer {
+    return FfiConverterTypeDepthSensorSettings.lower(value)
+}
+
+
+/**
  * A level an IMDF import wrote.
  */
 public struct ImportedLevel: Equatable, Hashable {
@@ -3274,6 +3606,11 @@ public struct LocalizerSettings {
      * may then refuse a large floor).
      */
     public var largeFloor: LargeFloorSettings?
+    /**
+     * How a depth sensor's images become rays (`push_depth`,
+     * `push_frame_with_depth`): set `max_range_m` to the sensor's reach.
+     */
+    public var depth: DepthSensorSettings
 
     // Default memberwise initializers are never public by default, so we
     // declare one manually.
@@ -3345,7 +3682,11 @@ public struct LocalizerSettings {
          * How a floor too large for one dense belief (an airport, a mall) is
          * localized, coarse to fine; `None`: always densely (the memory budget
          * may then refuse a large floor).
-         */largeFloor: LargeFloorSettings?) {
+         */largeFloor: LargeFloorSettings?, 
+        /**
+         * How a depth sensor's images become rays (`push_depth`,
+         * `push_frame_with_depth`): set `max_range_m` to the sensor's reach.
+         */depth: DepthSensorSettings) {
         self.modelPath = modelPath
         self.multiViewPath = multiViewPath
         self.onnxruntimePath = onnxruntimePath
@@ -3364,6 +3705,7 @@ public struct LocalizerSettings {
         self.multiView = multiView
         self.scansOnly = scansOnly
         self.largeFloor = largeFloor
+        self.depth = depth
     }
 
     
@@ -3399,7 +3741,8 @@ public struct FfiConverterTypeLocalizerSettings: FfiConverterRustBuffer {
                 motionNoise: FfiConverterTypeMotionNoiseSettings.read(from: &buf), 
                 multiView: FfiConverterTypeMultiViewSettings.read(from: &buf), 
                 scansOnly: FfiConverterBool.read(from: &buf), 
-                largeFloor: FfiConverterOptionTypeLargeFloorSettings.read(from: &buf)
+                largeFloor: FfiConverterOptionTypeLargeFloorSettings.read(from: &buf), 
+                depth: FfiConverterTypeDepthSensorSettings.read(from: &buf)
         )
     }
 
@@ -3422,6 +3765,7 @@ public struct FfiConverterTypeLocalizerSettings: FfiConverterRustBuffer {
         FfiConverterTypeMultiViewSettings.write(value.multiView, into: &buf)
         FfiConverterBool.write(value.scansOnly, into: &buf)
         FfiConverterOptionTypeLargeFloorSettings.write(value.largeFloor, into: &buf)
+        FfiConverterTypeDepthSensorSettings.write(value.depth, into: &buf)
     }
 }
 
@@ -5585,6 +5929,12 @@ private let initializationResult: InitializationResult = {
     if (uniffi_f3loc_checksum_method_floorplanlocalizer_push_frame_at() != 42440) {
         return InitializationResult.apiChecksumMismatch
     }
+    if (uniffi_f3loc_checksum_method_floorplanlocalizer_push_frame_with_depth() != 58687) {
+        return InitializationResult.apiChecksumMismatch
+    }
+    if (uniffi_f3loc_checksum_method_floorplanlocalizer_push_frame_with_depth_at() != 52951) {
+        return InitializationResult.apiChecksumMismatch
+    }
     if (uniffi_f3loc_checksum_method_floorplanlocalizer_push_rays() != 27417) {
         return InitializationResult.apiChecksumMismatch
     }
@@ -5612,13 +5962,22 @@ private let initializationResult: InitializationResult = {
     if (uniffi_f3loc_checksum_method_sessionrecorder_push() != 27762) {
         return InitializationResult.apiChecksumMismatch
     }
+    if (uniffi_f3loc_checksum_method_sessionrecorder_push_with_depth() != 45214) {
+        return InitializationResult.apiChecksumMismatch
+    }
     if (uniffi_f3loc_checksum_method_venuelocalizer_active_level() != 17185) {
         return InitializationResult.apiChecksumMismatch
     }
     if (uniffi_f3loc_checksum_method_venuelocalizer_candidate_levels() != 17846) {
         return InitializationResult.apiChecksumMismatch
     }
+    if (uniffi_f3loc_checksum_method_venuelocalizer_push_depth() != 52623) {
+        return InitializationResult.apiChecksumMismatch
+    }
     if (uniffi_f3loc_checksum_method_venuelocalizer_push_frame() != 6850) {
+        return InitializationResult.apiChecksumMismatch
+    }
+    if (uniffi_f3loc_checksum_method_venuelocalizer_push_frame_with_depth() != 33262) {
         return InitializationResult.apiChecksumMismatch
     }
     if (uniffi_f3loc_checksum_method_venuelocalizer_push_rays() != 55070) {

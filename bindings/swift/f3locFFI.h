@@ -384,6 +384,16 @@ RustBuffer uniffi_f3loc_fn_method_floorplanlocalizer_push_frame(uint64_t ptr, do
 RustBuffer uniffi_f3loc_fn_method_floorplanlocalizer_push_frame_at(uint64_t ptr, double timestamp_s, RustBuffer image, RustBuffer world_from_camera, RustBuffer gravity, RustCallStatus *_Nonnull out_status
 );
 #endif
+#ifndef UNIFFI_FFIDEF_UNIFFI_F3LOC_FN_METHOD_FLOORPLANLOCALIZER_PUSH_FRAME_WITH_DEPTH
+#define UNIFFI_FFIDEF_UNIFFI_F3LOC_FN_METHOD_FLOORPLANLOCALIZER_PUSH_FRAME_WITH_DEPTH
+RustBuffer uniffi_f3loc_fn_method_floorplanlocalizer_push_frame_with_depth(uint64_t ptr, double timestamp_s, RustBuffer image, RustBuffer depth, double gravity_x, double gravity_y, double gravity_z, RustBuffer camera_height_m, RustBuffer motion, RustCallStatus *_Nonnull out_status
+);
+#endif
+#ifndef UNIFFI_FFIDEF_UNIFFI_F3LOC_FN_METHOD_FLOORPLANLOCALIZER_PUSH_FRAME_WITH_DEPTH_AT
+#define UNIFFI_FFIDEF_UNIFFI_F3LOC_FN_METHOD_FLOORPLANLOCALIZER_PUSH_FRAME_WITH_DEPTH_AT
+RustBuffer uniffi_f3loc_fn_method_floorplanlocalizer_push_frame_with_depth_at(uint64_t ptr, double timestamp_s, RustBuffer image, RustBuffer depth, RustBuffer world_from_camera, RustBuffer gravity, RustBuffer camera_height_m, RustCallStatus *_Nonnull out_status
+);
+#endif
 #ifndef UNIFFI_FFIDEF_UNIFFI_F3LOC_FN_METHOD_FLOORPLANLOCALIZER_PUSH_RAYS
 #define UNIFFI_FFIDEF_UNIFFI_F3LOC_FN_METHOD_FLOORPLANLOCALIZER_PUSH_RAYS
 RustBuffer uniffi_f3loc_fn_method_floorplanlocalizer_push_rays(uint64_t ptr, double timestamp_s, RustBuffer rays, double forward_m, double left_m, double yaw_rad, RustCallStatus *_Nonnull out_status
@@ -474,6 +484,11 @@ void uniffi_f3loc_fn_method_sessionrecorder_finish(uint64_t ptr, RustCallStatus 
 void uniffi_f3loc_fn_method_sessionrecorder_push(uint64_t ptr, double timestamp_s, RustBuffer image, RustBuffer gravity, RustBuffer world_from_camera, RustCallStatus *_Nonnull out_status
 );
 #endif
+#ifndef UNIFFI_FFIDEF_UNIFFI_F3LOC_FN_METHOD_SESSIONRECORDER_PUSH_WITH_DEPTH
+#define UNIFFI_FFIDEF_UNIFFI_F3LOC_FN_METHOD_SESSIONRECORDER_PUSH_WITH_DEPTH
+void uniffi_f3loc_fn_method_sessionrecorder_push_with_depth(uint64_t ptr, double timestamp_s, RustBuffer image, RustBuffer depth, RustBuffer gravity, RustBuffer world_from_camera, RustCallStatus *_Nonnull out_status
+);
+#endif
 #ifndef UNIFFI_FFIDEF_UNIFFI_F3LOC_FN_CLONE_VENUELOCALIZER
 #define UNIFFI_FFIDEF_UNIFFI_F3LOC_FN_CLONE_VENUELOCALIZER
 uint64_t uniffi_f3loc_fn_clone_venuelocalizer(uint64_t handle, RustCallStatus *_Nonnull out_status
@@ -499,9 +514,19 @@ RustBuffer uniffi_f3loc_fn_method_venuelocalizer_active_level(uint64_t ptr, Rust
 RustBuffer uniffi_f3loc_fn_method_venuelocalizer_candidate_levels(uint64_t ptr, RustCallStatus *_Nonnull out_status
 );
 #endif
+#ifndef UNIFFI_FFIDEF_UNIFFI_F3LOC_FN_METHOD_VENUELOCALIZER_PUSH_DEPTH
+#define UNIFFI_FFIDEF_UNIFFI_F3LOC_FN_METHOD_VENUELOCALIZER_PUSH_DEPTH
+RustBuffer uniffi_f3loc_fn_method_venuelocalizer_push_depth(uint64_t ptr, double timestamp_s, RustBuffer depth, double gravity_x, double gravity_y, double gravity_z, RustBuffer camera_height_m, RustBuffer motion, RustCallStatus *_Nonnull out_status
+);
+#endif
 #ifndef UNIFFI_FFIDEF_UNIFFI_F3LOC_FN_METHOD_VENUELOCALIZER_PUSH_FRAME
 #define UNIFFI_FFIDEF_UNIFFI_F3LOC_FN_METHOD_VENUELOCALIZER_PUSH_FRAME
 RustBuffer uniffi_f3loc_fn_method_venuelocalizer_push_frame(uint64_t ptr, double timestamp_s, RustBuffer image, double gravity_x, double gravity_y, double gravity_z, RustBuffer motion, RustCallStatus *_Nonnull out_status
+);
+#endif
+#ifndef UNIFFI_FFIDEF_UNIFFI_F3LOC_FN_METHOD_VENUELOCALIZER_PUSH_FRAME_WITH_DEPTH
+#define UNIFFI_FFIDEF_UNIFFI_F3LOC_FN_METHOD_VENUELOCALIZER_PUSH_FRAME_WITH_DEPTH
+RustBuffer uniffi_f3loc_fn_method_venuelocalizer_push_frame_with_depth(uint64_t ptr, double timestamp_s, RustBuffer image, RustBuffer depth, double gravity_x, double gravity_y, double gravity_z, RustBuffer camera_height_m, RustBuffer motion, RustCallStatus *_Nonnull out_status
 );
 #endif
 #ifndef UNIFFI_FFIDEF_UNIFFI_F3LOC_FN_METHOD_VENUELOCALIZER_PUSH_RAYS
@@ -913,6 +938,18 @@ uint16_t uniffi_f3loc_checksum_method_floorplanlocalizer_push_frame_at(void
     
 );
 #endif
+#ifndef UNIFFI_FFIDEF_UNIFFI_F3LOC_CHECKSUM_METHOD_FLOORPLANLOCALIZER_PUSH_FRAME_WITH_DEPTH
+#define UNIFFI_FFIDEF_UNIFFI_F3LOC_CHECKSUM_METHOD_FLOORPLANLOCALIZER_PUSH_FRAME_WITH_DEPTH
+uint16_t uniffi_f3loc_checksum_method_floorplanlocalizer_push_frame_with_depth(void
+    
+);
+#endif
+#ifndef UNIFFI_FFIDEF_UNIFFI_F3LOC_CHECKSUM_METHOD_FLOORPLANLOCALIZER_PUSH_FRAME_WITH_DEPTH_AT
+#define UNIFFI_FFIDEF_UNIFFI_F3LOC_CHECKSUM_METHOD_FLOORPLANLOCALIZER_PUSH_FRAME_WITH_DEPTH_AT
+uint16_t uniffi_f3loc_checksum_method_floorplanlocalizer_push_frame_with_depth_at(void
+    
+);
+#endif
 #ifndef UNIFFI_FFIDEF_UNIFFI_F3LOC_CHECKSUM_METHOD_FLOORPLANLOCALIZER_PUSH_RAYS
 #define UNIFFI_FFIDEF_UNIFFI_F3LOC_CHECKSUM_METHOD_FLOORPLANLOCALIZER_PUSH_RAYS
 uint16_t uniffi_f3loc_checksum_method_floorplanlocalizer_push_rays(void
@@ -967,6 +1004,12 @@ uint16_t uniffi_f3loc_checksum_method_sessionrecorder_push(void
     
 );
 #endif
+#ifndef UNIFFI_FFIDEF_UNIFFI_F3LOC_CHECKSUM_METHOD_SESSIONRECORDER_PUSH_WITH_DEPTH
+#define UNIFFI_FFIDEF_UNIFFI_F3LOC_CHECKSUM_METHOD_SESSIONRECORDER_PUSH_WITH_DEPTH
+uint16_t uniffi_f3loc_checksum_method_sessionrecorder_push_with_depth(void
+    
+);
+#endif
 #ifndef UNIFFI_FFIDEF_UNIFFI_F3LOC_CHECKSUM_METHOD_VENUELOCALIZER_ACTIVE_LEVEL
 #define UNIFFI_FFIDEF_UNIFFI_F3LOC_CHECKSUM_METHOD_VENUELOCALIZER_ACTIVE_LEVEL
 uint16_t uniffi_f3loc_checksum_method_venuelocalizer_active_level(void
@@ -979,9 +1022,21 @@ uint16_t uniffi_f3loc_checksum_method_venuelocalizer_candidate_levels(void
     
 );
 #endif
+#ifndef UNIFFI_FFIDEF_UNIFFI_F3LOC_CHECKSUM_METHOD_VENUELOCALIZER_PUSH_DEPTH
+#define UNIFFI_FFIDEF_UNIFFI_F3LOC_CHECKSUM_METHOD_VENUELOCALIZER_PUSH_DEPTH
+uint16_t uniffi_f3loc_checksum_method_venuelocalizer_push_depth(void
+    
+);
+#endif
 #ifndef UNIFFI_FFIDEF_UNIFFI_F3LOC_CHECKSUM_METHOD_VENUELOCALIZER_PUSH_FRAME
 #define UNIFFI_FFIDEF_UNIFFI_F3LOC_CHECKSUM_METHOD_VENUELOCALIZER_PUSH_FRAME
 uint16_t uniffi_f3loc_checksum_method_venuelocalizer_push_frame(void
+    
+);
+#endif
+#ifndef UNIFFI_FFIDEF_UNIFFI_F3LOC_CHECKSUM_METHOD_VENUELOCALIZER_PUSH_FRAME_WITH_DEPTH
+#define UNIFFI_FFIDEF_UNIFFI_F3LOC_CHECKSUM_METHOD_VENUELOCALIZER_PUSH_FRAME_WITH_DEPTH
+uint16_t uniffi_f3loc_checksum_method_venuelocalizer_push_frame_with_depth(void
     
 );
 #endif

@@ -19,6 +19,8 @@ final class FloorplanSession: NSObject, ARSessionDelegate, LocalizerListener {
         settings.desdfCacheDir = FileManager.default.urls(for: .cachesDirectory, in: .userDomainMask)
             .first?.appendingPathComponent("f3loc").path
         settings.desdfProgress = progress
+        // An iPhone's LiDAR reaches about 5 m.
+        settings.depth.maxRangeM = 5.0
         localizer = try FloorplanLocalizer(mapYaml: mapYaml, settings: settings)
         super.init()
         localizer.setListener(listener: ListenerOnQueue(self, queue: .main))
@@ -56,17 +58,25 @@ final class FloorplanSession: NSObject, ARSessionDelegate, LocalizerListener {
                                 cx: Double(k[2][0]), cy: Double(k[2][1]))
         // The absolute pose; gravity comes from it (ARKit's world is gravity-aligned).
         guard let pose = try? TrackerPose(transform: frame.camera.transform) else { return }
+        // With a LiDAR (`configuration.frameSemantics.insert(.sceneDepth)`)
+        // its depth map goes with the photograph: the sensor's rays where it
+        // sees a wall (within its 5 m), the network's elsewhere
+        // (`pushDepthAt` would take the depth map alone, with no network).
+        let depth = frame.sceneDepth.flatMap { DepthMap(depth: $0, camera: frame.camera) }
         if let rec = recorder {
             let g = simd_mul(frame.camera.transform.inverse, simd_float4(0, -9.81, 0, 0))
-            try? rec.push(timestampS: frame.timestamp, image: image,
-                          gravity: [Double(g.x), Double(-g.y), Double(-g.z)], worldFromCamera: pose)
+            let gravity = [Double(g.x), Double(-g.y), Double(-g.z)]
+            if let depth = depth {
+                try? rec.pushWithDepth(timestampS: frame.timestamp, image: image, depth: depth,
+                                       gravity: gravity, worldFromCamera: pose)
+            } else {
+                try? rec.push(timestampS: frame.timestamp, image: image, gravity: gravity, worldFromCamera: pose)
+            }
         }
-        // With a LiDAR (`configuration.frameSemantics.insert(.sceneDepth)`)
-        // its depth map replaces the photograph: no network runs.
         let pushed: LocationEstimate?
-        if let d = frame.sceneDepth, let depth = DepthMap(depth: d, camera: frame.camera) {
-            pushed = try? localizer.pushDepthAt(timestampS: frame.timestamp, depth: depth,
-                                                worldFromCamera: pose, gravity: nil, cameraHeightM: nil)
+        if let depth = depth {
+            pushed = try? localizer.pushFrameWithDepthAt(timestampS: frame.timestamp, image: image, depth: depth,
+                                                         worldFromCamera: pose, gravity: nil, cameraHeightM: nil)
         } else {
             pushed = try? localizer.pushFrameAt(timestampS: frame.timestamp, image: image,
                                                 worldFromCamera: pose, gravity: nil)

@@ -146,6 +146,8 @@ fun main(args: Array<String>) {
     var within = 0
     var refused = false
     var fused = 0
+    var firstImg: CameraImage? = null
+    var firstG = DoubleArray(3)
     for (i in 0 until count) {
         val t = input.d()
         val g = DoubleArray(3) { input.d() }
@@ -155,6 +157,7 @@ fun main(args: Array<String>) {
         input.readFully(rgb)
         val img = CameraImage(rgb, w.toUInt(), h.toUInt(), (w * 3).toUInt(), ImageFormat.RGB8, fx, fy, cx, cy)
         val motion = TrackerMotion(m[0], m[1], m[2], m[3], m[4], m[5], m[6])
+        if (i == 0) { firstImg = img; firstG = g }
         if (i == 4) {
             try {
                 loc.pushFrame(t, img, Double.NaN, 9.8, 0.0, motion)
@@ -197,6 +200,38 @@ fun main(args: Array<String>) {
     Thread.sleep(200)
     println("Kotlin: $within of the last 10 frames within 1 m; listener: ${rec.estimates.get()} estimates, ${rec.changes.get()} state changes, off the caller's thread: ${rec.offCallerThread}")
     loc.setListener(null)
+    // A photograph with its depth map (a wall 2 m ahead fills the view of a
+    // 64 x 48 depth camera): the network runs, the sensor's rays are taken;
+    // a depth map of the wrong size is refused by name; the depth settings
+    // reach the localizer (a reach outside the range is refused).
+    check(settings.depth.maxRangeM == 10.0 && settings.depth.wallTopAboveFloorM == 1.0) { "${settings.depth}" }
+    val flat = DepthMap(DepthSamples.Metres(List(64 * 48) { 2.0f }), 64u, 48u, 40.0, 40.0, 31.5, 23.5)
+    val still = TrackerMotion(0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0)
+    FloorplanLocalizer(args[0], settings.copy(depth = settings.depth.copy(maxRangeM = 5.0))).use {
+        val e = it.pushFrameWithDepth(0.0, firstImg!!, flat, firstG[0], firstG[1], firstG[2], null, still)
+        check(e.keyframe) { "a photograph with depth: $e" }
+        try {
+            it.pushFrameWithDepth(1.0, firstImg!!, flat.copy(width = 65u), firstG[0], firstG[1], firstG[2], null, still)
+            error("a depth map of the wrong size was accepted")
+        } catch (e: LocalizerException.InvalidArgument) {
+            check(e.message!!.contains("depth")) { e.message!! }
+        }
+    }
+    try {
+        FloorplanLocalizer(args[0], settings.copy(depth = settings.depth.copy(maxRangeM = -1.0)))
+        error("a negative reach was accepted")
+    } catch (e: LocalizerException.InvalidArgument) {
+        check(e.message!!.contains("depth.")) { e.message!! }
+    }
+    // ... and a recorder keeps it beside the photograph.
+    val depthDir = java.nio.file.Files.createTempDirectory("f3loc-depth").toFile()
+    val origin = trackerPoseFromMatrix(List(16) { k -> if (k % 5 == 0) 1.0 else 0.0 })
+    SessionRecorder(depthDir.path, w.toUInt(), h.toUInt(), fx, fy, cx, cy, 90u).use { r ->
+        r.pushWithDepth(0.0, firstImg!!, flat, firstG.toList(), origin)
+        r.finish()
+    }
+    check(java.io.File(depthDir, "depth/000000.png").exists()) { "no depth image recorded" }
+    check(java.io.File(depthDir, "session.json").readText().contains("\"depth\"")) { "no depth stream recorded" }
     // A depth sensor's scan instead of a frame: 11 rays, left to right.
     val scan = listOf(2.0f, 2.1f, 2.3f, 2.6f, 3.0f, 3.2f, 3.0f, 2.6f, 2.3f, 2.1f, 2.0f)
     var scanRefused = false
@@ -298,6 +333,11 @@ fun main(args: Array<String>) {
             refusedRays = true
         }
         check(refusedRays) { "4 rays were accepted" }
+    }
+    // A venue of scans only takes depth maps (the 2 m wall above).
+    VenueLocalizer(venue.venueYaml, settings.copy(modelPath = "/nonexistent/models", scansOnly = true), null).use { vl ->
+        val e = vl.pushDepth(0.0, flat, 0.0, 9.81, 0.0, null, still)
+        check(e.location.keyframe && e.levelCandidates == 2u) { "a depth map on a venue: $e" }
     }
     var levelRefused = false
     try {

@@ -43,9 +43,9 @@ use sdk::geometry::{Motion2, Pose2};
 use sdk::localizer::{CameraFrame, Localizer, LocalizerConfig, Location, VioDelta};
 
 use crate::convert::{
-    state_of, AdaptiveLambdaSettings, DoorHandling, ErrorClass, LargeFloorSettings,
-    LargeFloorState, LocalizationReason, LocalizationState, MotionNoiseSettings, Settings,
-    TrackerFromMapSettings,
+    state_of, AdaptiveLambdaSettings, DepthSensorSettings, DoorHandling, ErrorClass,
+    LargeFloorSettings, LargeFloorState, LocalizationReason, LocalizationState,
+    MotionNoiseSettings, Settings, TrackerFromMapSettings,
 };
 
 /// What a call did.
@@ -372,6 +372,13 @@ pub struct F3locConfig {
     /// How λ follows the rays' fit (out-of-range values are refused with
     /// `F3LOC_STATUS_INVALID_ARGUMENT`, naming the field).
     pub adaptive_lambda: AdaptiveLambdaSettings,
+    // Version 5: the fields below. A caller compiled against an earlier
+    // version gets their defaults.
+    /// How depth images become rays (`f3loc_localizer_push_depth`,
+    /// `f3loc_localizer_push_frame_with_depth`): set `max_range_m` to the
+    /// sensor's reach. Out-of-range values are refused with
+    /// `F3LOC_STATUS_INVALID_ARGUMENT`, naming the field.
+    pub depth: DepthSensorSettings,
 }
 
 /// A DESDF build's progress: `(done, total, user)`, rows of the grid's
@@ -909,6 +916,7 @@ fn config_of(d: &Settings, struct_size: usize) -> F3locConfig {
         adaptive_lambda: d
             .adaptive_lambda
             .unwrap_or_else(|| sdk::AdaptiveLambda::default().into()),
+        depth: d.depth,
     }
 }
 
@@ -1001,6 +1009,7 @@ unsafe fn settings_of(config: *const F3locConfig) -> Result<Settings, Failure> {
         large_floor: (c.large_floor_enabled != 0).then_some(c.large_floor),
         lambda_m: c.lambda_m,
         adaptive_lambda: (c.adaptive_lambda_enabled != 0).then_some(c.adaptive_lambda),
+        depth: c.depth,
     })
 }
 
@@ -1386,6 +1395,62 @@ pub unsafe extern "C" fn f3loc_localizer_push_depth(
     }
 }
 
+/// Processes a photograph together with the depth image the same camera
+/// took with it (ARKit's `capturedImage` and `sceneDepth` of one `ARFrame`,
+/// ARCore's camera image and its Depth API image): each ray is the depth
+/// sensor's where it sees a wall, the network's where it does not (beyond
+/// the sensor's reach, outside its view). `image`, `intrinsics`, `gravity`
+/// and `motion` as for `f3loc_localizer_push_frame`; `depth` and
+/// `depth_intrinsics` the depth image and its intrinsics (the colour
+/// camera's scaled to it), in the same orientation as the photograph, so
+/// `gravity` holds for both; `camera_height_m` as for
+/// `f3loc_localizer_push_depth` (0: unknown). On success `*out` (if not
+/// NULL) receives the estimate. On failure nothing changed.
+///
+/// # Safety
+/// `localizer` is NULL or a live handle; `image`, `intrinsics`, `depth`,
+/// `depth_intrinsics` and `motion` are NULL or valid for reads, `image`'s
+/// planes and `depth`'s data valid for their lengths; `gravity` is NULL or
+/// valid for reads of 3 doubles; `out` is NULL or valid for writes.
+#[no_mangle]
+#[allow(clippy::too_many_arguments)]
+pub unsafe extern "C" fn f3loc_localizer_push_frame_with_depth(
+    localizer: *const F3locLocalizer,
+    timestamp_s: f64,
+    image: *const F3locImage,
+    intrinsics: *const F3locIntrinsics,
+    gravity: *const f64,
+    depth: *const F3locDepthImage,
+    depth_intrinsics: *const F3locIntrinsics,
+    camera_height_m: f64,
+    motion: *const F3locVioDelta,
+    out: *mut F3locEstimate,
+) -> F3locStatus {
+    // SAFETY: the contract above: each pointer is checked for NULL before it
+    // is read, and is valid for what is read when it is not.
+    unsafe {
+        with_handle(localizer, |loc| {
+            let (frame, delta) = frame_args(timestamp_s, image, intrinsics, gravity, motion)?;
+            let d = depth.as_ref().ok_or_else(|| null("depth"))?;
+            let k = depth_intrinsics
+                .as_ref()
+                .ok_or_else(|| null("depth_intrinsics"))?;
+            let depth = sdk::DepthFrame {
+                timestamp_s,
+                depth: depth_view(d)?,
+                camera: k.camera(d.width, d.height),
+                gravity: frame.gravity,
+                camera_height_m: (camera_height_m != 0.0).then_some(camera_height_m),
+            };
+            let l = loc
+                .push_frame_with_depth(&frame, &depth, &delta)
+                .map_err(err)?;
+            put(out, to_c(&l));
+            Ok(())
+        })
+    }
+}
+
 /// Processes a frame with the tracker's absolute pose of its camera
 /// (`world_from_camera`); the library keeps the previous frame's pose and
 /// derives the motion between the two (none on the first frame, or the
@@ -1433,16 +1498,155 @@ pub unsafe extern "C" fn f3loc_localizer_push_frame_at(
                 .push_frame_at(timestamp_s, &image_view(img)?, &camera, &vio, g)
                 .map_err(err)?;
             put(out, to_c(&l));
-            let nan = TrackerFromMapSettings {
-                x: f64::NAN,
-                y: f64::NAN,
-                yaw: f64::NAN,
-                accuracy_m: f64::NAN,
-                heading_accuracy_rad: f64::NAN,
-                camera_x: f64::NAN,
-                camera_y: f64::NAN,
+            put(transform, transform_of(&l));
+            Ok(())
+        })
+    }
+}
+
+/// Where the floorplan lies in the tracker's world for `l`: all NaN when
+/// the camera looked straight up or down.
+fn transform_of(l: &sdk::Location) -> TrackerFromMapSettings {
+    let nan = TrackerFromMapSettings {
+        x: f64::NAN,
+        y: f64::NAN,
+        yaw: f64::NAN,
+        accuracy_m: f64::NAN,
+        heading_accuracy_rad: f64::NAN,
+        camera_x: f64::NAN,
+        camera_y: f64::NAN,
+    };
+    l.tracker_from_map.map_or(nan, Into::into)
+}
+
+/// The tracker pose, and the gravity (3 doubles, or NULL: from the pose), of
+/// an `…_at` call.
+///
+/// # Safety
+/// `world_from_camera` is NULL or valid for reads; `gravity` is NULL or
+/// valid for reads of 3 doubles.
+unsafe fn pose_args(
+    world_from_camera: *const F3locTrackerPose,
+    gravity: *const f64,
+) -> Result<(sdk::VioPose, [f64; 3]), Failure> {
+    // SAFETY: the contract above; each pointer is checked for NULL first.
+    unsafe {
+        let pose = world_from_camera
+            .as_ref()
+            .ok_or_else(|| null("world_from_camera"))?;
+        let vio = sdk::VioPose {
+            p: pose.position,
+            q: pose.rotation,
+        };
+        let g = gravity.cast::<[f64; 3]>().as_ref().copied();
+        Ok((vio, g.unwrap_or_else(|| vio.gravity())))
+    }
+}
+
+/// `f3loc_localizer_push_depth` with the tracker's absolute pose of the
+/// depth image's camera (`world_from_camera`, as
+/// `f3loc_localizer_push_frame_at` takes it; `gravity` NULL: from the pose).
+/// On success `*out` and `*transform` (each if not NULL) receive the
+/// estimate and where the floorplan lies in the tracker's world. On failure
+/// nothing changed. Mixes with `f3loc_localizer_push_frame_at` and
+/// `f3loc_localizer_push_frame_with_depth_at`.
+///
+/// # Safety
+/// `localizer` is NULL or a live handle; `depth`, `intrinsics` and
+/// `world_from_camera` are NULL or valid for reads, `depth`'s data valid for
+/// its length; `gravity` is NULL or valid for reads of 3 doubles; `out` and
+/// `transform` are NULL or valid for writes.
+#[no_mangle]
+#[allow(clippy::too_many_arguments)]
+pub unsafe extern "C" fn f3loc_localizer_push_depth_at(
+    localizer: *const F3locLocalizer,
+    timestamp_s: f64,
+    depth: *const F3locDepthImage,
+    intrinsics: *const F3locIntrinsics,
+    world_from_camera: *const F3locTrackerPose,
+    gravity: *const f64,
+    camera_height_m: f64,
+    out: *mut F3locEstimate,
+    transform: *mut TrackerFromMapSettings,
+) -> F3locStatus {
+    // SAFETY: the contract above: each pointer is checked for NULL before it
+    // is read, and is valid for what is read when it is not.
+    unsafe {
+        with_handle(localizer, |loc| {
+            let d = depth.as_ref().ok_or_else(|| null("depth"))?;
+            let k = intrinsics.as_ref().ok_or_else(|| null("intrinsics"))?;
+            let (vio, g) = pose_args(world_from_camera, gravity)?;
+            let frame = sdk::DepthFrame {
+                timestamp_s,
+                depth: depth_view(d)?,
+                camera: k.camera(d.width, d.height),
+                gravity: g,
+                camera_height_m: (camera_height_m != 0.0).then_some(camera_height_m),
             };
-            put(transform, l.tracker_from_map.map_or(nan, Into::into));
+            let l = loc.push_depth_at(&frame, &vio).map_err(err)?;
+            put(out, to_c(&l));
+            put(transform, transform_of(&l));
+            Ok(())
+        })
+    }
+}
+
+/// `f3loc_localizer_push_frame_with_depth` with the tracker's absolute pose
+/// of the camera (`world_from_camera`, as `f3loc_localizer_push_frame_at`
+/// takes it; `gravity` NULL: from the pose). On success `*out` and
+/// `*transform` (each if not NULL) receive the estimate and where the
+/// floorplan lies in the tracker's world. On failure nothing changed.
+///
+/// # Safety
+/// `localizer` is NULL or a live handle; `image`, `intrinsics`, `depth`,
+/// `depth_intrinsics` and `world_from_camera` are NULL or valid for reads,
+/// `image`'s planes and `depth`'s data valid for their lengths; `gravity` is
+/// NULL or valid for reads of 3 doubles; `out` and `transform` are NULL or
+/// valid for writes.
+#[no_mangle]
+#[allow(clippy::too_many_arguments)]
+pub unsafe extern "C" fn f3loc_localizer_push_frame_with_depth_at(
+    localizer: *const F3locLocalizer,
+    timestamp_s: f64,
+    image: *const F3locImage,
+    intrinsics: *const F3locIntrinsics,
+    depth: *const F3locDepthImage,
+    depth_intrinsics: *const F3locIntrinsics,
+    world_from_camera: *const F3locTrackerPose,
+    gravity: *const f64,
+    camera_height_m: f64,
+    out: *mut F3locEstimate,
+    transform: *mut TrackerFromMapSettings,
+) -> F3locStatus {
+    // SAFETY: the contract above: each pointer is checked for NULL before it
+    // is read, and is valid for what is read when it is not.
+    unsafe {
+        with_handle(localizer, |loc| {
+            let img = image.as_ref().ok_or_else(|| null("image"))?;
+            let k = intrinsics.as_ref().ok_or_else(|| null("intrinsics"))?;
+            let d = depth.as_ref().ok_or_else(|| null("depth"))?;
+            let dk = depth_intrinsics
+                .as_ref()
+                .ok_or_else(|| null("depth_intrinsics"))?;
+            let (vio, g) = pose_args(world_from_camera, gravity)?;
+            let frame = CameraFrame {
+                timestamp_s,
+                image: image_view(img)?,
+                camera: k.camera(img.width, img.height),
+                gravity: g,
+            };
+            let depth = sdk::DepthFrame {
+                timestamp_s,
+                depth: depth_view(d)?,
+                camera: dk.camera(d.width, d.height),
+                gravity: g,
+                camera_height_m: (camera_height_m != 0.0).then_some(camera_height_m),
+            };
+            let l = loc
+                .push_frame_with_depth_at(&frame, &depth, &vio)
+                .map_err(err)?;
+            put(out, to_c(&l));
+            put(transform, transform_of(&l));
             Ok(())
         })
     }

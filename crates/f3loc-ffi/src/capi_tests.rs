@@ -552,3 +552,254 @@ fn depth_images_through_the_c_abi() {
     );
     destroy(h);
 }
+
+/// A photograph with its depth image goes through
+/// `f3loc_localizer_push_frame_with_depth` as through the Rust API (the same
+/// estimate, the depth image's rays taken); a NULL depth image or depth
+/// intrinsics is refused by name and changes nothing.
+#[test]
+fn photographs_with_depth_through_the_c_abi() {
+    let rec = Recording::open(demo()).unwrap();
+    let fr = frames(&rec);
+    let (f, img, _) = &fr[0];
+    let c = rec.header().camera;
+    let h = create(std::ptr::null()).unwrap();
+    let rust = sdk::Localizer::from_map_file(
+        rec.floorplan_path().unwrap(),
+        sdk::LocalizerConfig::default(),
+    )
+    .unwrap();
+    let image = F3locImage {
+        data: img.data.as_ptr(),
+        data_len: img.data.len(),
+        width: img.width,
+        height: img.height,
+        stride: img.width as usize * 3,
+        format: 1,
+        chroma: std::ptr::null(),
+        chroma_len: 0,
+        chroma_stride: 0,
+    };
+    let k = F3locIntrinsics {
+        fx: c.fx,
+        fy: c.fy,
+        cx: c.cx,
+        cy: c.cy,
+    };
+    // The depth map at a quarter of the photograph's size: a wall 2 m
+    // ahead, along the optical axis, fills it.
+    let (w, hgt) = (img.width / 4, img.height / 4);
+    let metres = vec![2.0f32; (w * hgt) as usize];
+    let dk = F3locIntrinsics {
+        fx: c.fx / 4.0,
+        fy: c.fy / 4.0,
+        cx: (c.cx + 0.5) / 4.0 - 0.5,
+        cy: (c.cy + 0.5) / 4.0 - 0.5,
+    };
+    let depth = F3locDepthImage {
+        data: metres.as_ptr().cast(),
+        data_len: metres.len() * 4,
+        width: w,
+        height: hgt,
+        stride: w as usize * 4,
+        format: 0,
+    };
+    let still = F3locVioDelta {
+        translation: [0.0; 3],
+        rotation: [0.0, 0.0, 0.0, 1.0],
+    };
+    let push = |t: f64, d: *const F3locDepthImage, dk: *const F3locIntrinsics| {
+        let mut est = std::mem::MaybeUninit::<F3locEstimate>::zeroed();
+        // SAFETY: `h` is live; `image`, `k`, the gravity and `still` valid;
+        // `d` and `dk` NULL or valid with the depth data; `est` writable.
+        let s = unsafe {
+            f3loc_localizer_push_frame_with_depth(
+                h,
+                t,
+                &image,
+                &k,
+                f.gravity.as_ptr(),
+                d,
+                dk,
+                0.0,
+                &still,
+                est.as_mut_ptr(),
+            )
+        };
+        // SAFETY: zeroed is a valid F3locEstimate.
+        (s, unsafe { est.assume_init() })
+    };
+    assert_eq!(push(f.t, std::ptr::null(), &dk).0, F3locStatus::NullPointer);
+    assert!(last_error().contains("depth"), "{}", last_error());
+    assert_eq!(
+        push(f.t, &depth, std::ptr::null()).0,
+        F3locStatus::NullPointer
+    );
+    assert!(
+        last_error().contains("depth_intrinsics"),
+        "{}",
+        last_error()
+    );
+    let (s, est) = push(f.t, &depth, &dk);
+    assert_eq!(s, F3locStatus::Ok, "{}", last_error());
+    assert_eq!(est.frame, 0, "the refused calls changed nothing");
+
+    let frame = sdk::CameraFrame {
+        timestamp_s: f.t,
+        image: img.view().unwrap(),
+        camera: c,
+        gravity: f.gravity,
+    };
+    let d = sdk::DepthFrame {
+        timestamp_s: f.t,
+        depth: sdk::DepthImage::metres(&metres, w, hgt).unwrap(),
+        camera: dk.camera(w, hgt),
+        gravity: f.gravity,
+        camera_height_m: None,
+    };
+    let r = rust
+        .push_frame_with_depth(&frame, &d, &sdk::VioDelta::IDENTITY)
+        .unwrap();
+    assert_eq!((est.x, est.y, est.yaw), (r.pose.x, r.pose.y, r.pose.yaw));
+    let mut seen = sdk::KeyframeColumns::default();
+    assert!(rust.last_observation(&mut seen));
+    assert!(!seen.depths_m.is_empty());
+    let found = seen.depth_rays_m.iter().filter(|r| r.is_finite()).count();
+    assert!(found >= 5, "{seen:?}");
+    destroy(h);
+
+    // With the tracker's absolute pose (level, gravity from it): the
+    // photograph with its depth image, then the depth image alone, as the
+    // Rust API takes them, each placed in the tracker's world.
+    let h = create(std::ptr::null()).unwrap();
+    let rust = sdk::Localizer::from_map_file(
+        rec.floorplan_path().unwrap(),
+        sdk::LocalizerConfig::default(),
+    )
+    .unwrap();
+    let pose = F3locTrackerPose {
+        position: [0.0, 1.5, 0.0],
+        rotation: [0.0, 0.0, 0.0, 1.0],
+    };
+    let vio = sdk::VioPose {
+        p: pose.position,
+        q: pose.rotation,
+    };
+    let mut est = std::mem::MaybeUninit::<F3locEstimate>::zeroed();
+    let mut tfm = std::mem::MaybeUninit::<TrackerFromMapSettings>::zeroed();
+    // SAFETY: `h` is live; every pointer valid for what is read or written;
+    // gravity NULL (from the pose).
+    let s = unsafe {
+        f3loc_localizer_push_frame_with_depth_at(
+            h,
+            f.t,
+            &image,
+            &k,
+            &depth,
+            &dk,
+            &pose,
+            std::ptr::null(),
+            0.0,
+            est.as_mut_ptr(),
+            tfm.as_mut_ptr(),
+        )
+    };
+    assert_eq!(s, F3locStatus::Ok, "{}", last_error());
+    let level = sdk::CameraFrame {
+        gravity: vio.gravity(),
+        ..frame
+    };
+    let level_depth = sdk::DepthFrame {
+        gravity: vio.gravity(),
+        ..d
+    };
+    let r = rust
+        .push_frame_with_depth_at(&level, &level_depth, &vio)
+        .unwrap();
+    // SAFETY: the push filled both.
+    let (e, t) = unsafe { (est.assume_init(), tfm.assume_init()) };
+    assert_eq!((e.x, e.y, e.yaw), (r.pose.x, r.pose.y, r.pose.yaw));
+    assert_eq!(t, r.tracker_from_map.unwrap().into());
+    let later = sdk::DepthFrame {
+        timestamp_s: f.t + 1.0,
+        ..level_depth
+    };
+    // SAFETY: as above.
+    let s = unsafe {
+        f3loc_localizer_push_depth_at(
+            h,
+            f.t + 1.0,
+            &depth,
+            &dk,
+            &pose,
+            std::ptr::null(),
+            0.0,
+            est.as_mut_ptr(),
+            tfm.as_mut_ptr(),
+        )
+    };
+    assert_eq!(s, F3locStatus::Ok, "{}", last_error());
+    let r = rust.push_depth_at(&later, &vio).unwrap();
+    // SAFETY: the push filled both.
+    let (e, t) = unsafe { (est.assume_init(), tfm.assume_init()) };
+    assert_eq!((e.x, e.y, e.yaw), (r.pose.x, r.pose.y, r.pose.yaw));
+    assert_eq!(t, r.tracker_from_map.unwrap().into());
+    // A NULL pose is refused by name.
+    // SAFETY: as above, the pose NULL.
+    let s = unsafe {
+        f3loc_localizer_push_depth_at(
+            h,
+            f.t + 2.0,
+            &depth,
+            &dk,
+            std::ptr::null(),
+            std::ptr::null(),
+            0.0,
+            std::ptr::null_mut(),
+            std::ptr::null_mut(),
+        )
+    };
+    assert_eq!(s, F3locStatus::NullPointer);
+    assert!(
+        last_error().contains("world_from_camera"),
+        "{}",
+        last_error()
+    );
+    destroy(h);
+}
+
+/// The depth sensor's settings (`F3locConfig::depth`, version 5) reach the
+/// configuration; a caller built against version 4 gets the defaults
+/// whatever follows in its memory; an out-of-range value is refused when the
+/// localizer is made, naming the field.
+#[test]
+fn the_depth_sensor_settings_reach_the_config_and_bad_ones_are_refused_by_name() {
+    let size = std::mem::size_of::<F3locConfig>();
+    let v4 = std::mem::offset_of!(F3locConfig, depth);
+    let mut old = vec![0xffu64; size.div_ceil(8)];
+    let p = old.as_mut_ptr().cast::<F3locConfig>();
+    // SAFETY: `old` is 8-aligned and writable for `size` bytes, more than asked.
+    assert_eq!(unsafe { f3loc_config_default(p, v4) }, F3locStatus::Ok);
+    // SAFETY: as above; only the first `v4` bytes are the caller's.
+    let s = unsafe { settings_of(p) }.unwrap();
+    assert_eq!(s.config().depth, sdk::DepthRays::default());
+    let mut c = default_config();
+    assert_eq!(c.depth, sdk::DepthRays::default().into());
+    c.depth.max_range_m = 5.0;
+    c.depth.wall_top_above_floor_m = 1.2;
+    // SAFETY: `c` is a whole F3locConfig with NULL paths.
+    let cfg = unsafe { settings_of(&c) }.unwrap().config();
+    assert_eq!(
+        (cfg.depth.max_range_m, cfg.depth.wall_top_above_floor_m),
+        (5.0, 1.2)
+    );
+    assert_eq!(cfg.depth.bin_m, sdk::DepthRays::default().bin_m);
+    let mut bad = default_config();
+    bad.scans_only = 1;
+    bad.depth.max_range_m = -1.0;
+    let (s, msg) = create(&bad).unwrap_err();
+    assert_eq!(s, F3locStatus::InvalidArgument);
+    assert!(msg.contains("depth."), "{msg}");
+    bad.depth = c.depth;
+    assert!(create(&bad).map(destroy).is_ok());
+}

@@ -289,6 +289,60 @@ mirror_from!(sdk::AdaptiveLambda, AdaptiveLambdaSettings, {
     smoothing,
 });
 
+/// How a depth sensor's image becomes rays (`f3loc::DepthRays`, used by
+/// `push_depth` and `push_frame_with_depth`): per ray of the fan the
+/// farthest vertical surface within reach that rises over `wall_span_m`,
+/// reaches `wall_top_above_floor_m` above the floor and ends the view. Out
+/// of range values are refused when the localizer is made, naming the
+/// field. C: `F3locDepthSensor`.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, PartialEq)]
+#[cfg_attr(feature = "uniffi", derive(uniffi::Record))]
+pub struct DepthSensorSettings {
+    /// Half-width of each ray's window of bearings, radians (default 2°;
+    /// at most half the fan's spacing).
+    pub window_rad: f64,
+    /// Points nearer than this, horizontally, are ignored, metres (default
+    /// 0.2).
+    pub min_range_m: f64,
+    /// Points farther than this are ignored, metres: at most the sensor's
+    /// reliable reach (default 10; an iPhone's LiDAR about 5 m, ARCore's
+    /// Depth API 8 m).
+    pub max_range_m: f64,
+    /// The range bins, metres (default 0.05).
+    pub bin_m: f64,
+    /// The height a surface must rise over to count as a wall, metres
+    /// (default 0.3).
+    pub wall_span_m: f64,
+    /// The height above the floor a wall must reach, metres (default 1.0:
+    /// above desks and kitchen counters).
+    pub wall_top_above_floor_m: f64,
+    /// The share (0–1] of the points read that marks the floor where the
+    /// app gives no camera height (default 0.02).
+    pub floor_share: f64,
+    /// Where no floor is known: the height relative to the camera a wall
+    /// must reach, metres (default −0.3).
+    pub wall_top_m: f64,
+    /// The points a wall needs in its range bin and the next nearer one
+    /// (default 10).
+    pub min_points: u32,
+    /// About this many pixels are read a frame at most (default 40 000).
+    pub max_points: u32,
+}
+
+mirror_from!(sdk::DepthRays, DepthSensorSettings, {
+    window_rad,
+    min_range_m,
+    max_range_m,
+    bin_m,
+    wall_span_m,
+    wall_top_above_floor_m,
+    floor_share,
+    wall_top_m,
+    min_points,
+    max_points,
+});
+
 /// Where a localizer on a large floor stands (`f3loc::LargeFloorStatus`):
 /// which stage gave the last estimate and the fine windows so far. C:
 /// `F3locLargeFloorState`.
@@ -389,6 +443,8 @@ pub struct Settings {
     /// How floors too large for one dense belief are localized; `None`:
     /// always densely (the memory budget may then refuse a large floor).
     pub large_floor: Option<LargeFloorSettings>,
+    /// How depth images become rays.
+    pub depth: DepthSensorSettings,
 }
 
 impl Default for Settings {
@@ -417,6 +473,7 @@ impl Default for Settings {
             multi_view: d.multi_view_policy,
             scans_only: d.scans_only,
             large_floor: d.large_floor.map(Into::into),
+            depth: d.depth.into(),
         }
     }
 }
@@ -447,6 +504,7 @@ impl Settings {
         cfg.multi_view_policy = self.multi_view;
         cfg.scans_only = self.scans_only;
         cfg.large_floor = self.large_floor.map(Into::into);
+        cfg.depth = self.depth.into();
         cfg
     }
 }

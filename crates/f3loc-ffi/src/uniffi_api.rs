@@ -21,8 +21,8 @@ use sdk::localizer::{CameraFrame, Location};
 
 use crate::convert::{state_of, ErrorClass, Settings, TrackerFromMapSettings};
 pub use crate::convert::{
-    AdaptiveLambdaSettings, DoorHandling, LargeFloorSettings, LargeFloorState, LocalizationReason,
-    LocalizationState, MotionNoiseSettings,
+    AdaptiveLambdaSettings, DepthSensorSettings, DoorHandling, LargeFloorSettings, LargeFloorState,
+    LocalizationReason, LocalizationState, MotionNoiseSettings,
 };
 
 /// What went wrong. Every variant carries the message as `detail` (Kotlin's
@@ -135,6 +135,9 @@ pub struct LocalizerSettings {
     /// localized, coarse to fine; `None`: always densely (the memory budget
     /// may then refuse a large floor).
     pub large_floor: Option<LargeFloorSettings>,
+    /// How a depth sensor's images become rays (`push_depth`,
+    /// `push_frame_with_depth`): set `max_range_m` to the sensor's reach.
+    pub depth: DepthSensorSettings,
 }
 
 impl std::fmt::Debug for LocalizerSettings {
@@ -281,6 +284,7 @@ pub fn default_settings() -> LocalizerSettings {
         multi_view: d.multi_view.into(),
         scans_only: d.scans_only,
         large_floor: d.large_floor,
+        depth: d.depth,
     }
 }
 
@@ -308,6 +312,7 @@ impl From<LocalizerSettings> for Settings {
             multi_view: s.multi_view.into(),
             scans_only: s.scans_only,
             large_floor: s.large_floor,
+            depth: s.depth,
         }
     }
 }
@@ -378,6 +383,34 @@ impl SessionRecorder {
                 .as_mut()
                 .ok_or_else(|| sdk::Error::invalid("recorder", "finished"))?;
             Ok(w.push(timestamp_s, &view, g, &pose)?)
+        })
+    }
+
+    /// `push` with the depth image the same camera took with the photograph
+    /// (ARKit's `sceneDepth`, ARCore's Depth API; stored as 16-bit
+    /// millimetres): the first frame's depth image starts the recording's
+    /// depth stream, which `f3loc eval --with-depth` and `--sensor-depth`
+    /// replay. A recording whose first frame had none, or a depth map of
+    /// other intrinsics than the first's, is refused; refused input writes
+    /// nothing.
+    pub fn push_with_depth(
+        &self,
+        timestamp_s: f64,
+        image: CameraImage,
+        depth: DepthMap,
+        gravity: Vec<f64>,
+        world_from_camera: TrackerPose,
+    ) -> Result<(), LocalizerError> {
+        guarded(|| {
+            let g = gravity_of(&gravity)?;
+            let (view, _) = image_parts(&image)?;
+            let d = depth.frame(timestamp_s, g, None)?;
+            let pose = world_from_camera.vio();
+            let mut w = self.inner.lock().unwrap_or_else(|e| e.into_inner());
+            let w = w
+                .as_mut()
+                .ok_or_else(|| sdk::Error::invalid("recorder", "finished"))?;
+            Ok(w.push_with_depth(timestamp_s, &view, &d.depth, &d.camera, g, &pose)?)
         })
     }
 
@@ -984,6 +1017,57 @@ impl VenueLocalizer {
         })
     }
 
+    /// Processes a photograph with its depth map on the active level, as
+    /// [`FloorplanLocalizer::push_frame_with_depth`]; the motion's component
+    /// along gravity is the climb.
+    #[allow(clippy::too_many_arguments)]
+    pub fn push_frame_with_depth(
+        &self,
+        timestamp_s: f64,
+        image: CameraImage,
+        depth: DepthMap,
+        gravity_x: f64,
+        gravity_y: f64,
+        gravity_z: f64,
+        camera_height_m: Option<f64>,
+        motion: TrackerMotion,
+    ) -> Result<VenueEstimate, LocalizerError> {
+        guarded(|| {
+            let g = [gravity_x, gravity_y, gravity_z];
+            let (frame, delta) = frame_of(timestamp_s, &image, g, &motion)?;
+            let d = depth.frame(timestamp_s, g, camera_height_m)?;
+            Ok(VenueEstimate::from(
+                &self.inner.push_frame_with_depth(&frame, &d, &delta)?,
+            ))
+        })
+    }
+
+    /// Processes a depth map in place of a photograph on the active level,
+    /// as [`FloorplanLocalizer::push_depth`]; the motion's component along
+    /// gravity is the climb.
+    #[allow(clippy::too_many_arguments)]
+    pub fn push_depth(
+        &self,
+        timestamp_s: f64,
+        depth: DepthMap,
+        gravity_x: f64,
+        gravity_y: f64,
+        gravity_z: f64,
+        camera_height_m: Option<f64>,
+        motion: TrackerMotion,
+    ) -> Result<VenueEstimate, LocalizerError> {
+        guarded(|| {
+            let d = depth.frame(
+                timestamp_s,
+                [gravity_x, gravity_y, gravity_z],
+                camera_height_m,
+            )?;
+            Ok(VenueEstimate::from(
+                &self.inner.push_depth(&d, &motion.delta())?,
+            ))
+        })
+    }
+
     /// Processes a scan on the active level, as
     /// [`FloorplanLocalizer::push_rays`], with the vertical motion since the
     /// previous one (`climb_m`, metres, up positive).
@@ -1156,6 +1240,72 @@ impl FloorplanLocalizer {
             let l = self
                 .inner
                 .push_frame_at(timestamp_s, &view, &camera, &pose, g)?;
+            let e = LocationEstimate::from(&l);
+            self.notify(&e);
+            Ok(e)
+        })
+    }
+
+    /// Processes a photograph together with the depth image the same camera
+    /// took with it (ARKit's `capturedImage` and `sceneDepth` of one
+    /// `ARFrame`, ARCore's camera image and its Depth API image, in the
+    /// photograph's orientation): each ray is the depth sensor's where it
+    /// sees a wall, the network's where it does not (beyond its reach,
+    /// outside its view). Gravity in the camera frame (x right, y down, z
+    /// forward; any magnitude) holds for both; `camera_height_m` as for
+    /// `push_depth`; the tracker's motion since the previous frame. Refused
+    /// input (naming `image`, `depth`, `gravity`, …) changes nothing.
+    #[allow(clippy::too_many_arguments)]
+    pub fn push_frame_with_depth(
+        &self,
+        timestamp_s: f64,
+        image: CameraImage,
+        depth: DepthMap,
+        gravity_x: f64,
+        gravity_y: f64,
+        gravity_z: f64,
+        camera_height_m: Option<f64>,
+        motion: TrackerMotion,
+    ) -> Result<LocationEstimate, LocalizerError> {
+        guarded(|| {
+            let g = [gravity_x, gravity_y, gravity_z];
+            let (frame, delta) = frame_of(timestamp_s, &image, g, &motion)?;
+            let d = depth.frame(timestamp_s, g, camera_height_m)?;
+            let l = self.inner.push_frame_with_depth(&frame, &d, &delta)?;
+            let e = LocationEstimate::from(&l);
+            self.notify(&e);
+            Ok(e)
+        })
+    }
+
+    /// `push_frame_with_depth` with the tracker's absolute pose of the
+    /// camera (as `push_frame_at`; `gravity` `None` takes it from the pose);
+    /// the estimate carries `tracker_from_map`. Mixes with `push_frame_at`
+    /// and `push_depth_at`.
+    pub fn push_frame_with_depth_at(
+        &self,
+        timestamp_s: f64,
+        image: CameraImage,
+        depth: DepthMap,
+        world_from_camera: TrackerPose,
+        gravity: Option<Vec<f64>>,
+        camera_height_m: Option<f64>,
+    ) -> Result<LocationEstimate, LocalizerError> {
+        guarded(|| {
+            let pose = world_from_camera.vio();
+            let g = match gravity {
+                None => pose.gravity(),
+                Some(g) => gravity_of(&g)?,
+            };
+            let (view, camera) = image_parts(&image)?;
+            let frame = sdk::CameraFrame {
+                timestamp_s,
+                image: view,
+                camera,
+                gravity: g,
+            };
+            let d = depth.frame(timestamp_s, g, camera_height_m)?;
+            let l = self.inner.push_frame_with_depth_at(&frame, &d, &pose)?;
             let e = LocationEstimate::from(&l);
             self.notify(&e);
             Ok(e)

@@ -17,7 +17,8 @@ extension TrackerPose {
 extension DepthMap {
     /// ARKit's scene depth (`frame.sceneDepth` on a LiDAR device: Float32
     /// metres, 256 × 192) with `camera`'s intrinsics scaled to it, as
-    /// `FloorplanLocalizer.pushDepthAt` takes it (with `frame.camera.transform`).
+    /// `FloorplanLocalizer.pushFrameWithDepthAt` and `pushDepthAt` take it (with
+    /// `frame.camera.transform`).
     /// `nil` for another pixel format.
     public init?(depth: ARDepthData, camera: ARCamera) {
         let map = depth.depthMap

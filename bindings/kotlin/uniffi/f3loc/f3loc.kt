@@ -839,6 +839,10 @@ internal object IntegrityCheckingUniffiLib {
     ): Int
     external fun uniffi_f3loc_checksum_method_floorplanlocalizer_push_frame_at(
     ): Int
+    external fun uniffi_f3loc_checksum_method_floorplanlocalizer_push_frame_with_depth(
+    ): Int
+    external fun uniffi_f3loc_checksum_method_floorplanlocalizer_push_frame_with_depth_at(
+    ): Int
     external fun uniffi_f3loc_checksum_method_floorplanlocalizer_push_rays(
     ): Int
     external fun uniffi_f3loc_checksum_method_floorplanlocalizer_reset(
@@ -857,11 +861,17 @@ internal object IntegrityCheckingUniffiLib {
     ): Int
     external fun uniffi_f3loc_checksum_method_sessionrecorder_push(
     ): Int
+    external fun uniffi_f3loc_checksum_method_sessionrecorder_push_with_depth(
+    ): Int
     external fun uniffi_f3loc_checksum_method_venuelocalizer_active_level(
     ): Int
     external fun uniffi_f3loc_checksum_method_venuelocalizer_candidate_levels(
     ): Int
+    external fun uniffi_f3loc_checksum_method_venuelocalizer_push_depth(
+    ): Int
     external fun uniffi_f3loc_checksum_method_venuelocalizer_push_frame(
+    ): Int
+    external fun uniffi_f3loc_checksum_method_venuelocalizer_push_frame_with_depth(
     ): Int
     external fun uniffi_f3loc_checksum_method_venuelocalizer_push_rays(
     ): Int
@@ -933,6 +943,10 @@ internal object UniffiLib {
     ): RustBuffer.ByValue
     external fun uniffi_f3loc_fn_method_floorplanlocalizer_push_frame_at(`ptr`: Long,`timestampS`: Double,`image`: RustBuffer.ByValue,`worldFromCamera`: RustBuffer.ByValue,`gravity`: RustBuffer.ByValue,uniffi_out_err: Pointer, 
     ): RustBuffer.ByValue
+    external fun uniffi_f3loc_fn_method_floorplanlocalizer_push_frame_with_depth(`ptr`: Long,`timestampS`: Double,`image`: RustBuffer.ByValue,`depth`: RustBuffer.ByValue,`gravityX`: Double,`gravityY`: Double,`gravityZ`: Double,`cameraHeightM`: RustBuffer.ByValue,`motion`: RustBuffer.ByValue,uniffi_out_err: Pointer, 
+    ): RustBuffer.ByValue
+    external fun uniffi_f3loc_fn_method_floorplanlocalizer_push_frame_with_depth_at(`ptr`: Long,`timestampS`: Double,`image`: RustBuffer.ByValue,`depth`: RustBuffer.ByValue,`worldFromCamera`: RustBuffer.ByValue,`gravity`: RustBuffer.ByValue,`cameraHeightM`: RustBuffer.ByValue,uniffi_out_err: Pointer, 
+    ): RustBuffer.ByValue
     external fun uniffi_f3loc_fn_method_floorplanlocalizer_push_rays(`ptr`: Long,`timestampS`: Double,`rays`: RustBuffer.ByValue,`forwardM`: Double,`leftM`: Double,`yawRad`: Double,uniffi_out_err: Pointer, 
     ): RustBuffer.ByValue
     external fun uniffi_f3loc_fn_method_floorplanlocalizer_reset(`ptr`: Long,uniffi_out_err: Pointer, 
@@ -969,6 +983,8 @@ internal object UniffiLib {
     ): Unit
     external fun uniffi_f3loc_fn_method_sessionrecorder_push(`ptr`: Long,`timestampS`: Double,`image`: RustBuffer.ByValue,`gravity`: RustBuffer.ByValue,`worldFromCamera`: RustBuffer.ByValue,uniffi_out_err: Pointer, 
     ): Unit
+    external fun uniffi_f3loc_fn_method_sessionrecorder_push_with_depth(`ptr`: Long,`timestampS`: Double,`image`: RustBuffer.ByValue,`depth`: RustBuffer.ByValue,`gravity`: RustBuffer.ByValue,`worldFromCamera`: RustBuffer.ByValue,uniffi_out_err: Pointer, 
+    ): Unit
     external fun uniffi_f3loc_fn_clone_venuelocalizer(`handle`: Long,uniffi_out_err: Pointer, 
     ): Long
     external fun uniffi_f3loc_fn_free_venuelocalizer(`handle`: Long,uniffi_out_err: Pointer, 
@@ -979,7 +995,11 @@ internal object UniffiLib {
     ): RustBuffer.ByValue
     external fun uniffi_f3loc_fn_method_venuelocalizer_candidate_levels(`ptr`: Long,uniffi_out_err: Pointer, 
     ): RustBuffer.ByValue
+    external fun uniffi_f3loc_fn_method_venuelocalizer_push_depth(`ptr`: Long,`timestampS`: Double,`depth`: RustBuffer.ByValue,`gravityX`: Double,`gravityY`: Double,`gravityZ`: Double,`cameraHeightM`: RustBuffer.ByValue,`motion`: RustBuffer.ByValue,uniffi_out_err: Pointer, 
+    ): RustBuffer.ByValue
     external fun uniffi_f3loc_fn_method_venuelocalizer_push_frame(`ptr`: Long,`timestampS`: Double,`image`: RustBuffer.ByValue,`gravityX`: Double,`gravityY`: Double,`gravityZ`: Double,`motion`: RustBuffer.ByValue,uniffi_out_err: Pointer, 
+    ): RustBuffer.ByValue
+    external fun uniffi_f3loc_fn_method_venuelocalizer_push_frame_with_depth(`ptr`: Long,`timestampS`: Double,`image`: RustBuffer.ByValue,`depth`: RustBuffer.ByValue,`gravityX`: Double,`gravityY`: Double,`gravityZ`: Double,`cameraHeightM`: RustBuffer.ByValue,`motion`: RustBuffer.ByValue,uniffi_out_err: Pointer, 
     ): RustBuffer.ByValue
     external fun uniffi_f3loc_fn_method_venuelocalizer_push_rays(`ptr`: Long,`timestampS`: Double,`rays`: RustBuffer.ByValue,`forwardM`: Double,`leftM`: Double,`yawRad`: Double,`climbM`: Double,uniffi_out_err: Pointer, 
     ): RustBuffer.ByValue
@@ -1169,6 +1189,12 @@ private fun uniffiCheckApiChecksums(lib: IntegrityCheckingUniffiLib) {
     if ((lib.uniffi_f3loc_checksum_method_floorplanlocalizer_push_frame_at() and 0xFFFF) != 42440) {
         throw RuntimeException("UniFFI API checksum mismatch: try cleaning and rebuilding your project")
     }
+    if ((lib.uniffi_f3loc_checksum_method_floorplanlocalizer_push_frame_with_depth() and 0xFFFF) != 58687) {
+        throw RuntimeException("UniFFI API checksum mismatch: try cleaning and rebuilding your project")
+    }
+    if ((lib.uniffi_f3loc_checksum_method_floorplanlocalizer_push_frame_with_depth_at() and 0xFFFF) != 52951) {
+        throw RuntimeException("UniFFI API checksum mismatch: try cleaning and rebuilding your project")
+    }
     if ((lib.uniffi_f3loc_checksum_method_floorplanlocalizer_push_rays() and 0xFFFF) != 27417) {
         throw RuntimeException("UniFFI API checksum mismatch: try cleaning and rebuilding your project")
     }
@@ -1196,13 +1222,22 @@ private fun uniffiCheckApiChecksums(lib: IntegrityCheckingUniffiLib) {
     if ((lib.uniffi_f3loc_checksum_method_sessionrecorder_push() and 0xFFFF) != 27762) {
         throw RuntimeException("UniFFI API checksum mismatch: try cleaning and rebuilding your project")
     }
+    if ((lib.uniffi_f3loc_checksum_method_sessionrecorder_push_with_depth() and 0xFFFF) != 45214) {
+        throw RuntimeException("UniFFI API checksum mismatch: try cleaning and rebuilding your project")
+    }
     if ((lib.uniffi_f3loc_checksum_method_venuelocalizer_active_level() and 0xFFFF) != 17185) {
         throw RuntimeException("UniFFI API checksum mismatch: try cleaning and rebuilding your project")
     }
     if ((lib.uniffi_f3loc_checksum_method_venuelocalizer_candidate_levels() and 0xFFFF) != 17846) {
         throw RuntimeException("UniFFI API checksum mismatch: try cleaning and rebuilding your project")
     }
+    if ((lib.uniffi_f3loc_checksum_method_venuelocalizer_push_depth() and 0xFFFF) != 52623) {
+        throw RuntimeException("UniFFI API checksum mismatch: try cleaning and rebuilding your project")
+    }
     if ((lib.uniffi_f3loc_checksum_method_venuelocalizer_push_frame() and 0xFFFF) != 6850) {
+        throw RuntimeException("UniFFI API checksum mismatch: try cleaning and rebuilding your project")
+    }
+    if ((lib.uniffi_f3loc_checksum_method_venuelocalizer_push_frame_with_depth() and 0xFFFF) != 33262) {
         throw RuntimeException("UniFFI API checksum mismatch: try cleaning and rebuilding your project")
     }
     if ((lib.uniffi_f3loc_checksum_method_venuelocalizer_push_rays() and 0xFFFF) != 55070) {
@@ -2187,6 +2222,27 @@ public interface FloorplanLocalizerInterface {
     fun `pushFrameAt`(`timestampS`: kotlin.Double, `image`: CameraImage, `worldFromCamera`: TrackerPose, `gravity`: List<kotlin.Double>?): LocationEstimate
     
     /**
+     * Processes a photograph together with the depth image the same camera
+     * took with it (ARKit's `capturedImage` and `sceneDepth` of one
+     * `ARFrame`, ARCore's camera image and its Depth API image, in the
+     * photograph's orientation): each ray is the depth sensor's where it
+     * sees a wall, the network's where it does not (beyond its reach,
+     * outside its view). Gravity in the camera frame (x right, y down, z
+     * forward; any magnitude) holds for both; `camera_height_m` as for
+     * `push_depth`; the tracker's motion since the previous frame. Refused
+     * input (naming `image`, `depth`, `gravity`, …) changes nothing.
+     */
+    fun `pushFrameWithDepth`(`timestampS`: kotlin.Double, `image`: CameraImage, `depth`: DepthMap, `gravityX`: kotlin.Double, `gravityY`: kotlin.Double, `gravityZ`: kotlin.Double, `cameraHeightM`: kotlin.Double?, `motion`: TrackerMotion): LocationEstimate
+    
+    /**
+     * `push_frame_with_depth` with the tracker's absolute pose of the
+     * camera (as `push_frame_at`; `gravity` `None` takes it from the pose);
+     * the estimate carries `tracker_from_map`. Mixes with `push_frame_at`
+     * and `push_depth_at`.
+     */
+    fun `pushFrameWithDepthAt`(`timestampS`: kotlin.Double, `image`: CameraImage, `depth`: DepthMap, `worldFromCamera`: TrackerPose, `gravity`: List<kotlin.Double>?, `cameraHeightM`: kotlin.Double?): LocationEstimate
+    
+    /**
      * Processes a scan of measured distances instead of a camera frame (a
      * depth sensor: LiDAR, a laser scanner): `rays`, the fan's horizontal
      * distances from the camera to the first wall in metres, left to right,
@@ -2538,6 +2594,65 @@ open class FloorplanLocalizer: Disposable, AutoCloseable, FloorplanLocalizerInte
         FfiConverterTypeCameraImage.lower(`image`),
         FfiConverterTypeTrackerPose.lower(`worldFromCamera`),
         FfiConverterOptionalSequenceDouble.lower(`gravity`),_status)
+}
+    }
+    )
+    }
+    
+
+    
+    /**
+     * Processes a photograph together with the depth image the same camera
+     * took with it (ARKit's `capturedImage` and `sceneDepth` of one
+     * `ARFrame`, ARCore's camera image and its Depth API image, in the
+     * photograph's orientation): each ray is the depth sensor's where it
+     * sees a wall, the network's where it does not (beyond its reach,
+     * outside its view). Gravity in the camera frame (x right, y down, z
+     * forward; any magnitude) holds for both; `camera_height_m` as for
+     * `push_depth`; the tracker's motion since the previous frame. Refused
+     * input (naming `image`, `depth`, `gravity`, …) changes nothing.
+     */
+    @Throws(LocalizerException::class)override fun `pushFrameWithDepth`(`timestampS`: kotlin.Double, `image`: CameraImage, `depth`: DepthMap, `gravityX`: kotlin.Double, `gravityY`: kotlin.Double, `gravityZ`: kotlin.Double, `cameraHeightM`: kotlin.Double?, `motion`: TrackerMotion): LocationEstimate {
+            return FfiConverterTypeLocationEstimate.lift(
+    callWithHandle {
+    uniffiRustCallWithError(LocalizerException) { _status ->
+    UniffiLib.uniffi_f3loc_fn_method_floorplanlocalizer_push_frame_with_depth(
+        it,
+        
+        FfiConverterDouble.lower(`timestampS`),
+        FfiConverterTypeCameraImage.lower(`image`),
+        FfiConverterTypeDepthMap.lower(`depth`),
+        FfiConverterDouble.lower(`gravityX`),
+        FfiConverterDouble.lower(`gravityY`),
+        FfiConverterDouble.lower(`gravityZ`),
+        FfiConverterOptionalDouble.lower(`cameraHeightM`),
+        FfiConverterTypeTrackerMotion.lower(`motion`),_status)
+}
+    }
+    )
+    }
+    
+
+    
+    /**
+     * `push_frame_with_depth` with the tracker's absolute pose of the
+     * camera (as `push_frame_at`; `gravity` `None` takes it from the pose);
+     * the estimate carries `tracker_from_map`. Mixes with `push_frame_at`
+     * and `push_depth_at`.
+     */
+    @Throws(LocalizerException::class)override fun `pushFrameWithDepthAt`(`timestampS`: kotlin.Double, `image`: CameraImage, `depth`: DepthMap, `worldFromCamera`: TrackerPose, `gravity`: List<kotlin.Double>?, `cameraHeightM`: kotlin.Double?): LocationEstimate {
+            return FfiConverterTypeLocationEstimate.lift(
+    callWithHandle {
+    uniffiRustCallWithError(LocalizerException) { _status ->
+    UniffiLib.uniffi_f3loc_fn_method_floorplanlocalizer_push_frame_with_depth_at(
+        it,
+        
+        FfiConverterDouble.lower(`timestampS`),
+        FfiConverterTypeCameraImage.lower(`image`),
+        FfiConverterTypeDepthMap.lower(`depth`),
+        FfiConverterTypeTrackerPose.lower(`worldFromCamera`),
+        FfiConverterOptionalSequenceDouble.lower(`gravity`),
+        FfiConverterOptionalDouble.lower(`cameraHeightM`),_status)
 }
     }
     )
@@ -3514,6 +3629,17 @@ public interface SessionRecorderInterface {
      */
     fun `push`(`timestampS`: kotlin.Double, `image`: CameraImage, `gravity`: List<kotlin.Double>, `worldFromCamera`: TrackerPose)
     
+    /**
+     * `push` with the depth image the same camera took with the photograph
+     * (ARKit's `sceneDepth`, ARCore's Depth API; stored as 16-bit
+     * millimetres): the first frame's depth image starts the recording's
+     * depth stream, which `f3loc eval --with-depth` and `--sensor-depth`
+     * replay. A recording whose first frame had none, or a depth map of
+     * other intrinsics than the first's, is refused; refused input writes
+     * nothing.
+     */
+    fun `pushWithDepth`(`timestampS`: kotlin.Double, `image`: CameraImage, `depth`: DepthMap, `gravity`: List<kotlin.Double>, `worldFromCamera`: TrackerPose)
+    
     companion object
 }
 
@@ -3689,6 +3815,33 @@ open class SessionRecorder: Disposable, AutoCloseable, SessionRecorderInterface
     
 
     
+    /**
+     * `push` with the depth image the same camera took with the photograph
+     * (ARKit's `sceneDepth`, ARCore's Depth API; stored as 16-bit
+     * millimetres): the first frame's depth image starts the recording's
+     * depth stream, which `f3loc eval --with-depth` and `--sensor-depth`
+     * replay. A recording whose first frame had none, or a depth map of
+     * other intrinsics than the first's, is refused; refused input writes
+     * nothing.
+     */
+    @Throws(LocalizerException::class)override fun `pushWithDepth`(`timestampS`: kotlin.Double, `image`: CameraImage, `depth`: DepthMap, `gravity`: List<kotlin.Double>, `worldFromCamera`: TrackerPose)
+        = 
+    callWithHandle {
+    uniffiRustCallWithError(LocalizerException) { _status ->
+    UniffiLib.uniffi_f3loc_fn_method_sessionrecorder_push_with_depth(
+        it,
+        
+        FfiConverterDouble.lower(`timestampS`),
+        FfiConverterTypeCameraImage.lower(`image`),
+        FfiConverterTypeDepthMap.lower(`depth`),
+        FfiConverterSequenceDouble.lower(`gravity`),
+        FfiConverterTypeTrackerPose.lower(`worldFromCamera`),_status)
+}
+    }
+    
+    
+
+    
 
     
 
@@ -3841,11 +3994,25 @@ public interface VenueLocalizerInterface {
     fun `candidateLevels`(): List<kotlin.String>
     
     /**
+     * Processes a depth map in place of a photograph on the active level,
+     * as [`FloorplanLocalizer::push_depth`]; the motion's component along
+     * gravity is the climb.
+     */
+    fun `pushDepth`(`timestampS`: kotlin.Double, `depth`: DepthMap, `gravityX`: kotlin.Double, `gravityY`: kotlin.Double, `gravityZ`: kotlin.Double, `cameraHeightM`: kotlin.Double?, `motion`: TrackerMotion): VenueEstimate
+    
+    /**
      * Processes a frame on the active level, as
      * [`FloorplanLocalizer::push_frame`]; the motion's component along
      * gravity is the climb.
      */
     fun `pushFrame`(`timestampS`: kotlin.Double, `image`: CameraImage, `gravityX`: kotlin.Double, `gravityY`: kotlin.Double, `gravityZ`: kotlin.Double, `motion`: TrackerMotion): VenueEstimate
+    
+    /**
+     * Processes a photograph with its depth map on the active level, as
+     * [`FloorplanLocalizer::push_frame_with_depth`]; the motion's component
+     * along gravity is the climb.
+     */
+    fun `pushFrameWithDepth`(`timestampS`: kotlin.Double, `image`: CameraImage, `depth`: DepthMap, `gravityX`: kotlin.Double, `gravityY`: kotlin.Double, `gravityZ`: kotlin.Double, `cameraHeightM`: kotlin.Double?, `motion`: TrackerMotion): VenueEstimate
     
     /**
      * Processes a scan on the active level, as
@@ -4026,6 +4193,32 @@ open class VenueLocalizer: Disposable, AutoCloseable, VenueLocalizerInterface
 
     
     /**
+     * Processes a depth map in place of a photograph on the active level,
+     * as [`FloorplanLocalizer::push_depth`]; the motion's component along
+     * gravity is the climb.
+     */
+    @Throws(LocalizerException::class)override fun `pushDepth`(`timestampS`: kotlin.Double, `depth`: DepthMap, `gravityX`: kotlin.Double, `gravityY`: kotlin.Double, `gravityZ`: kotlin.Double, `cameraHeightM`: kotlin.Double?, `motion`: TrackerMotion): VenueEstimate {
+            return FfiConverterTypeVenueEstimate.lift(
+    callWithHandle {
+    uniffiRustCallWithError(LocalizerException) { _status ->
+    UniffiLib.uniffi_f3loc_fn_method_venuelocalizer_push_depth(
+        it,
+        
+        FfiConverterDouble.lower(`timestampS`),
+        FfiConverterTypeDepthMap.lower(`depth`),
+        FfiConverterDouble.lower(`gravityX`),
+        FfiConverterDouble.lower(`gravityY`),
+        FfiConverterDouble.lower(`gravityZ`),
+        FfiConverterOptionalDouble.lower(`cameraHeightM`),
+        FfiConverterTypeTrackerMotion.lower(`motion`),_status)
+}
+    }
+    )
+    }
+    
+
+    
+    /**
      * Processes a frame on the active level, as
      * [`FloorplanLocalizer::push_frame`]; the motion's component along
      * gravity is the climb.
@@ -4042,6 +4235,33 @@ open class VenueLocalizer: Disposable, AutoCloseable, VenueLocalizerInterface
         FfiConverterDouble.lower(`gravityX`),
         FfiConverterDouble.lower(`gravityY`),
         FfiConverterDouble.lower(`gravityZ`),
+        FfiConverterTypeTrackerMotion.lower(`motion`),_status)
+}
+    }
+    )
+    }
+    
+
+    
+    /**
+     * Processes a photograph with its depth map on the active level, as
+     * [`FloorplanLocalizer::push_frame_with_depth`]; the motion's component
+     * along gravity is the climb.
+     */
+    @Throws(LocalizerException::class)override fun `pushFrameWithDepth`(`timestampS`: kotlin.Double, `image`: CameraImage, `depth`: DepthMap, `gravityX`: kotlin.Double, `gravityY`: kotlin.Double, `gravityZ`: kotlin.Double, `cameraHeightM`: kotlin.Double?, `motion`: TrackerMotion): VenueEstimate {
+            return FfiConverterTypeVenueEstimate.lift(
+    callWithHandle {
+    uniffiRustCallWithError(LocalizerException) { _status ->
+    UniffiLib.uniffi_f3loc_fn_method_venuelocalizer_push_frame_with_depth(
+        it,
+        
+        FfiConverterDouble.lower(`timestampS`),
+        FfiConverterTypeCameraImage.lower(`image`),
+        FfiConverterTypeDepthMap.lower(`depth`),
+        FfiConverterDouble.lower(`gravityX`),
+        FfiConverterDouble.lower(`gravityY`),
+        FfiConverterDouble.lower(`gravityZ`),
+        FfiConverterOptionalDouble.lower(`cameraHeightM`),
         FfiConverterTypeTrackerMotion.lower(`motion`),_status)
 }
     }
@@ -4458,6 +4678,131 @@ public object FfiConverterTypeDepthMap: FfiConverterRustBuffer<DepthMap> {
             FfiConverterDouble.write(value.`fy`, buf)
             FfiConverterDouble.write(value.`cx`, buf)
             FfiConverterDouble.write(value.`cy`, buf)
+    }
+}
+
+
+
+/**
+ * How a depth sensor's image becomes rays (`f3loc::DepthRays`, used by
+ * `push_depth` and `push_frame_with_depth`): per ray of the fan the
+ * farthest vertical surface within reach that rises over `wall_span_m`,
+ * reaches `wall_top_above_floor_m` above the floor and ends the view. Out
+ * of range values are refused when the localizer is made, naming the
+ * field. C: `F3locDepthSensor`.
+ */
+data class DepthSensorSettings (
+    /**
+     * Half-width of each ray's window of bearings, radians (default 2°;
+     * at most half the fan's spacing).
+     */
+    var `windowRad`: kotlin.Double
+    , 
+    /**
+     * Points nearer than this, horizontally, are ignored, metres (default
+     * 0.2).
+     */
+    var `minRangeM`: kotlin.Double
+    , 
+    /**
+     * Points farther than this are ignored, metres: at most the sensor's
+     * reliable reach (default 10; an iPhone's LiDAR about 5 m, ARCore's
+     * Depth API 8 m).
+     */
+    var `maxRangeM`: kotlin.Double
+    , 
+    /**
+     * The range bins, metres (default 0.05).
+     */
+    var `binM`: kotlin.Double
+    , 
+    /**
+     * The height a surface must rise over to count as a wall, metres
+     * (default 0.3).
+     */
+    var `wallSpanM`: kotlin.Double
+    , 
+    /**
+     * The height above the floor a wall must reach, metres (default 1.0:
+     * above desks and kitchen counters).
+     */
+    var `wallTopAboveFloorM`: kotlin.Double
+    , 
+    /**
+     * The share (0–1] of the points read that marks the floor where the
+     * app gives no camera height (default 0.02).
+     */
+    var `floorShare`: kotlin.Double
+    , 
+    /**
+     * Where no floor is known: the height relative to the camera a wall
+     * must reach, metres (default −0.3).
+     */
+    var `wallTopM`: kotlin.Double
+    , 
+    /**
+     * The points a wall needs in its range bin and the next nearer one
+     * (default 10).
+     */
+    var `minPoints`: kotlin.UInt
+    , 
+    /**
+     * About this many pixels are read a frame at most (default 40 000).
+     */
+    var `maxPoints`: kotlin.UInt
+    
+){
+    
+
+    
+
+    
+    companion object
+}
+
+/**
+ * @suppress
+ */
+public object FfiConverterTypeDepthSensorSettings: FfiConverterRustBuffer<DepthSensorSettings> {
+    override fun read(buf: ByteBuffer): DepthSensorSettings {
+        return DepthSensorSettings(
+            FfiConverterDouble.read(buf),
+            FfiConverterDouble.read(buf),
+            FfiConverterDouble.read(buf),
+            FfiConverterDouble.read(buf),
+            FfiConverterDouble.read(buf),
+            FfiConverterDouble.read(buf),
+            FfiConverterDouble.read(buf),
+            FfiConverterDouble.read(buf),
+            FfiConverterUInt.read(buf),
+            FfiConverterUInt.read(buf),
+        )
+    }
+
+    override fun allocationSize(value: DepthSensorSettings) = (
+            FfiConverterDouble.allocationSize(value.`windowRad`) +
+            FfiConverterDouble.allocationSize(value.`minRangeM`) +
+            FfiConverterDouble.allocationSize(value.`maxRangeM`) +
+            FfiConverterDouble.allocationSize(value.`binM`) +
+            FfiConverterDouble.allocationSize(value.`wallSpanM`) +
+            FfiConverterDouble.allocationSize(value.`wallTopAboveFloorM`) +
+            FfiConverterDouble.allocationSize(value.`floorShare`) +
+            FfiConverterDouble.allocationSize(value.`wallTopM`) +
+            FfiConverterUInt.allocationSize(value.`minPoints`) +
+            FfiConverterUInt.allocationSize(value.`maxPoints`)
+    )
+
+    override fun write(value: DepthSensorSettings, buf: ByteBuffer) {
+            FfiConverterDouble.write(value.`windowRad`, buf)
+            FfiConverterDouble.write(value.`minRangeM`, buf)
+            FfiConverterDouble.write(value.`maxRangeM`, buf)
+            FfiConverterDouble.write(value.`binM`, buf)
+            FfiConverterDouble.write(value.`wallSpanM`, buf)
+            FfiConverterDouble.write(value.`wallTopAboveFloorM`, buf)
+            FfiConverterDouble.write(value.`floorShare`, buf)
+            FfiConverterDouble.write(value.`wallTopM`, buf)
+            FfiConverterUInt.write(value.`minPoints`, buf)
+            FfiConverterUInt.write(value.`maxPoints`, buf)
     }
 }
 
@@ -4881,6 +5226,12 @@ data class LocalizerSettings (
      * may then refuse a large floor).
      */
     var `largeFloor`: LargeFloorSettings?
+    , 
+    /**
+     * How a depth sensor's images become rays (`push_depth`,
+     * `push_frame_with_depth`): set `max_range_m` to the sensor's reach.
+     */
+    var `depth`: DepthSensorSettings
     
 ): Disposable{
     
@@ -4909,7 +5260,8 @@ data class LocalizerSettings (
         this.`motionNoise`,
         this.`multiView`,
         this.`scansOnly`,
-        this.`largeFloor`
+        this.`largeFloor`,
+        this.`depth`
     )
     }
     
@@ -4940,6 +5292,7 @@ public object FfiConverterTypeLocalizerSettings: FfiConverterRustBuffer<Localize
             FfiConverterTypeMultiViewSettings.read(buf),
             FfiConverterBoolean.read(buf),
             FfiConverterOptionalTypeLargeFloorSettings.read(buf),
+            FfiConverterTypeDepthSensorSettings.read(buf),
         )
     }
 
@@ -4961,7 +5314,8 @@ public object FfiConverterTypeLocalizerSettings: FfiConverterRustBuffer<Localize
             FfiConverterTypeMotionNoiseSettings.allocationSize(value.`motionNoise`) +
             FfiConverterTypeMultiViewSettings.allocationSize(value.`multiView`) +
             FfiConverterBoolean.allocationSize(value.`scansOnly`) +
-            FfiConverterOptionalTypeLargeFloorSettings.allocationSize(value.`largeFloor`)
+            FfiConverterOptionalTypeLargeFloorSettings.allocationSize(value.`largeFloor`) +
+            FfiConverterTypeDepthSensorSettings.allocationSize(value.`depth`)
     )
 
     override fun write(value: LocalizerSettings, buf: ByteBuffer) {
@@ -4983,6 +5337,7 @@ public object FfiConverterTypeLocalizerSettings: FfiConverterRustBuffer<Localize
             FfiConverterTypeMultiViewSettings.write(value.`multiView`, buf)
             FfiConverterBoolean.write(value.`scansOnly`, buf)
             FfiConverterOptionalTypeLargeFloorSettings.write(value.`largeFloor`, buf)
+            FfiConverterTypeDepthSensorSettings.write(value.`depth`, buf)
     }
 }
 

@@ -51,14 +51,16 @@ class MainActivity : Activity() {
             val imageName = yaml.lines().first { it.startsWith("image:") }.substringAfter(":").trim()
             val loc = FloorplanLocalizer.fromBytes(
                 yaml, assets.open(imageName).use { it.readBytes() }, null,
-                defaultSettings().copy(
+                defaultSettings().let { d -> d.copy(
+                    // ARCore's Depth API is good to about 8 m.
+                    depth = d.depth.copy(maxRangeM = 8.0),
                     desdfCacheDir = File(cacheDir, "f3loc").path,
                     desdfProgress = object : DesdfProgressListener {
                         override fun onProgress(done: ULong, total: ULong) {
                             if (done == total) Log.i("f3loc", "floorplan prepared")
                         }
                     },
-                ),
+                ) },
                 assets.open("mono.json").use { it.readBytes().decodeToString() },
                 assets.open("mono.onnx").use { it.readBytes() },
             )
@@ -92,30 +94,73 @@ class MainActivity : Activity() {
      * With ARCore's Depth API on (`Config.DepthMode.AUTOMATIC`): the frame's
      * depth image (16-bit millimetres, aligned with the camera texture) in
      * place of its photograph, no network run. False when there is none yet.
-     * Use it instead of [onFrame] on a localizer (it pushes the tracker's
-     * absolute pose, `onFrame` its motion: mixing them needs a reset).
+     * Use it (or [pushFrameWithDepth]) instead of [onFrame] on a localizer (it
+     * pushes the tracker's absolute pose, `onFrame` its motion: mixing them
+     * needs a reset).
      */
     fun pushDepth(frame: Frame): Boolean {
         val loc = localizer ?: return false
-        val image = try { frame.acquireDepthImage16Bits() } catch (e: Exception) { return false }
+        val depth = depthMapOf(frame) ?: return false
+        loc.pushDepthAt(frame.timestamp * 1e-9, depth, trackerPoseOf(frame.camera.pose), null, null)
+        return true
+    }
+
+    /**
+     * The photograph with its depth image: the sensor's rays where it sees a
+     * wall (within its reach), the network's elsewhere — the best of both on
+     * a phone with the Depth API. The image is copied (the zero-copy JNI path
+     * takes photographs only). False when there is no depth image yet.
+     */
+    fun pushFrameWithDepth(frame: Frame): Boolean {
+        val loc = localizer ?: return false
+        val depth = depthMapOf(frame) ?: return false
+        val image = try { frame.acquireCameraImage() } catch (e: Exception) { return false }
+        image.use { img ->
+            val intr = frame.camera.imageIntrinsics
+            val f = intr.focalLength
+            val c = intr.principalPoint
+            val photo = CameraImage(nv21Of(img), img.width.toUInt(), img.height.toUInt(), img.width.toUInt(),
+                ImageFormat.NV21, f[0].toDouble(), f[1].toDouble(), c[0].toDouble(), c[1].toDouble())
+            loc.pushFrameWithDepthAt(frame.timestamp * 1e-9, photo, depth, trackerPoseOf(frame.camera.pose), null, null)
+        }
+        return true
+    }
+
+    /** The frame's Depth API image with the texture's intrinsics scaled to it; null when there is none yet. */
+    private fun depthMapOf(frame: Frame): DepthMap? {
+        val image = try { frame.acquireDepthImage16Bits() } catch (e: Exception) { return null }
         image.use { d ->
             val plane = d.planes[0]
             val shorts = plane.buffer.order(java.nio.ByteOrder.nativeOrder()).asShortBuffer()
             val perRow = plane.rowStride / 2
             val mm = List(d.width * d.height) { i -> shorts.get((i / d.width) * perRow + i % d.width).toUShort() }
-            // The texture's intrinsics scaled to the depth image (pixel centres on the same rays).
+            // Pixel centres on the same rays: (c + 0.5) · s − 0.5.
             val intr = frame.camera.textureIntrinsics
             val sx = d.width.toDouble() / intr.imageDimensions[0]
             val sy = d.height.toDouble() / intr.imageDimensions[1]
-            val depth = DepthMap(DepthSamples.Millimetres(mm), d.width.toUInt(), d.height.toUInt(),
+            return DepthMap(DepthSamples.Millimetres(mm), d.width.toUInt(), d.height.toUInt(),
                 intr.focalLength[0] * sx, intr.focalLength[1] * sy,
                 (intr.principalPoint[0] + 0.5) * sx - 0.5, (intr.principalPoint[1] + 0.5) * sy - 0.5)
-            val p = frame.camera.pose
-            loc.pushDepthAt(frame.timestamp * 1e-9, depth,
-                TrackerPose(p.tx().toDouble(), p.ty().toDouble(), p.tz().toDouble(),
-                    p.qx().toDouble(), p.qy().toDouble(), p.qz().toDouble(), p.qw().toDouble()), null, null)
         }
-        return true
+    }
+
+    private fun trackerPoseOf(p: com.google.ar.core.Pose) = TrackerPose(p.tx().toDouble(), p.ty().toDouble(),
+        p.tz().toDouble(), p.qx().toDouble(), p.qy().toDouble(), p.qz().toDouble(), p.qw().toDouble())
+
+    /** A YUV_420_888 image's planes packed as NV21 (Y, then V U interleaved). */
+    private fun nv21Of(img: android.media.Image): ByteArray {
+        val planes = img.planes
+        val nv21 = ByteArray(img.width * img.height * 3 / 2)
+        for (row in 0 until img.height) planes[0].buffer.position(row * planes[0].rowStride).let {
+            planes[0].buffer.get(nv21, row * img.width, img.width)
+        }
+        var k = img.width * img.height
+        for (row in 0 until img.height / 2) for (col in 0 until img.width / 2) {
+            val i = row * planes[1].rowStride + col * planes[1].pixelStride
+            nv21[k++] = planes[2].buffer.get(i); nv21[k++] = planes[1].buffer.get(i)
+        }
+        planes[0].buffer.rewind()
+        return nv21
     }
 
     /** Call once per ARCore frame (from the GL thread's onDrawFrame). */
@@ -141,22 +186,10 @@ class MainActivity : Activity() {
             val planes = img.planes
             if (handle == 0L) return // still loading
             recorder?.let { rec ->
-                // The planes packed as NV21 (Y, then V U interleaved) for the recording.
-                val nv21 = ByteArray(img.width * img.height * 3 / 2)
-                for (row in 0 until img.height) planes[0].buffer.position(row * planes[0].rowStride).let {
-                    planes[0].buffer.get(nv21, row * img.width, img.width)
-                }
-                var k = img.width * img.height
-                for (row in 0 until img.height / 2) for (col in 0 until img.width / 2) {
-                    val i = row * planes[1].rowStride + col * planes[1].pixelStride
-                    nv21[k++] = planes[2].buffer.get(i); nv21[k++] = planes[1].buffer.get(i)
-                }
-                planes[0].buffer.rewind()
                 rec.push(frame.timestamp * 1e-9,
-                    CameraImage(nv21, img.width.toUInt(), img.height.toUInt(), img.width.toUInt(), ImageFormat.NV21,
+                    CameraImage(nv21Of(img), img.width.toUInt(), img.height.toUInt(), img.width.toUInt(), ImageFormat.NV21,
                         f[0].toDouble(), f[1].toDouble(), c[0].toDouble(), c[1].toDouble()),
-                    gravity.toList(), TrackerPose(pose.tx().toDouble(), pose.ty().toDouble(), pose.tz().toDouble(),
-                        pose.qx().toDouble(), pose.qy().toDouble(), pose.qz().toDouble(), pose.qw().toDouble()))
+                    gravity.toList(), trackerPoseOf(pose))
             }
             try {
                 CameraPath.pushYuv420(handle, frame.timestamp * 1e-9,
