@@ -66,10 +66,14 @@ final class FloorplanSession: NSObject, ARSessionDelegate, LocalizerListener {
         if let rec = recorder {
             let g = simd_mul(frame.camera.transform.inverse, simd_float4(0, -9.81, 0, 0))
             let gravity = [Double(g.x), Double(-g.y), Double(-g.z)]
-            if let depth = depth {
-                try? rec.pushWithDepth(timestampS: frame.timestamp, image: image, depth: depth,
-                                       gravity: gravity, worldFromCamera: pose)
-            } else {
+            // A recording whose first frame had no depth map takes none
+            // later (`sceneDepth` can be nil on the first frames): then the
+            // photograph alone.
+            let withDepth = depth.map { d in
+                (try? rec.pushWithDepth(timestampS: frame.timestamp, image: image, depth: d,
+                                        gravity: gravity, worldFromCamera: pose)) != nil
+            } ?? false
+            if !withDepth {
                 try? rec.push(timestampS: frame.timestamp, image: image, gravity: gravity, worldFromCamera: pose)
             }
         }

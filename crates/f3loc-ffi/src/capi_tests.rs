@@ -642,7 +642,8 @@ fn photographs_with_depth_through_the_c_abi() {
     );
     let (s, est) = push(f.t, &depth, &dk);
     assert_eq!(s, F3locStatus::Ok, "{}", last_error());
-    assert_eq!(est.frame, 0, "the refused calls changed nothing");
+    // (The NULLs were refused before the localizer saw the call.)
+    assert_eq!(est.frame, 0);
 
     let frame = sdk::CameraFrame {
         timestamp_s: f.t,

@@ -139,8 +139,8 @@ fn marker(img: &mut Picture, map: &Floorplan, p: &Pose2, scale: u32, c: image::R
 /// `camera_height_m` above the floor (red: where the floor would meet each
 /// column's wall, `v = cy + fy · h / depth`; marked at the bottom edge where
 /// it falls below the image) and each ray's column (ticks at the top: blue
-/// where the filter took the ray, grey where the camera did not see its
-/// column).
+/// where the filter took the ray, grey where it did not: the camera did not
+/// see its column and no depth image gave it).
 pub fn floor_line(
     aligned: &f3loc::recording::RgbImage,
     model: &f3loc::Intrinsics,
@@ -173,11 +173,10 @@ pub fn floor_line(
         line(&mut img, (x0, y), (x1, y), 1, red);
         prev = Some((x1, y));
     }
-    // The rays the filter took blue, those the camera did not see grey.
-    let used = seen.used_range();
+    // The rays the filter took blue, the others grey.
     for (k, &a) in seen.ray_angles_rad.iter().enumerate() {
         let x = col_of(a);
-        let colour = if used.contains(&k) {
+        let colour = if seen.filter_ray(k).is_finite() {
             [40, 120, 255]
         } else {
             [150, 150, 150]

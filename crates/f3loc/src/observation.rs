@@ -118,10 +118,12 @@ pub struct KeyframeColumns {
     /// Each ray's coverage: the observed fraction (0–1) of the pixels of the
     /// column its direction falls in ([`crate::rays::RayFan::observed_count`]).
     pub ray_coverage: Vec<f32>,
-    /// How many rays, centred, the filter took (those the camera saw,
-    /// [`crate::rays::RayFan::min_coverage`]); 0: none (the keyframe's motion
-    /// only). On a depth keyframe: the whole fan, its NaN rays (not
-    /// observed) left out by the filter.
+    /// How many of the network's rays, centred, the camera saw
+    /// ([`crate::rays::RayFan::min_coverage`]): those the filter took on a
+    /// photograph; 0: none (the keyframe's motion only). On a depth
+    /// keyframe: the whole fan, its NaN rays (not observed) left out by the
+    /// filter. With a depth image as well the filter took
+    /// [`KeyframeColumns::filter_rays`].
     pub rays_used: usize,
     /// True when the multi-view model contributed to the depths.
     pub fused: bool,
@@ -134,16 +136,16 @@ pub struct KeyframeColumns {
 }
 
 impl KeyframeColumns {
-    /// The indices (into `rays_m` and `ray_angles_rad`) of the rays the
-    /// filter took: the centred `rays_used`.
+    /// The indices (into `rays_m` and `ray_angles_rad`) of the centred
+    /// `rays_used`: the rays the filter took, but for a keyframe with a depth
+    /// image ([`KeyframeColumns::filter_rays`]).
     pub fn used_range(&self) -> std::ops::Range<usize> {
         let used = self.rays_used.min(self.rays_m.len());
         let skip = (self.rays_m.len() - used) / 2;
         skip..skip + used
     }
 
-    /// The rays the filter took ([`KeyframeColumns::used_range`]), metres,
-    /// left to right.
+    /// The rays of [`KeyframeColumns::used_range`], metres, left to right.
     pub fn used_rays(&self) -> &[f32] {
         &self.rays_m[self.used_range()]
     }
@@ -157,18 +159,20 @@ impl KeyframeColumns {
         out.clear();
         if self.depth_rays_m.is_empty() {
             out.extend_from_slice(self.used_rays());
-            return;
+        } else {
+            out.extend((0..self.rays_m.len()).map(|k| self.filter_ray(k)));
         }
-        let used = self.used_range();
-        out.extend(self.depth_rays_m.iter().enumerate().map(|(k, &d)| {
-            if d.is_finite() {
-                d
-            } else if used.contains(&k) {
-                self.rays_m[k]
-            } else {
-                f32::NAN
-            }
-        }));
+    }
+
+    /// Ray `k` (left to right) as the filter took it, metres: the depth
+    /// sensor's where it saw a wall, else the network's if `k` is in
+    /// [`KeyframeColumns::used_range`], else NaN (not taken).
+    pub fn filter_ray(&self, k: usize) -> f32 {
+        match self.depth_rays_m.get(k) {
+            Some(d) if d.is_finite() => *d,
+            _ if self.used_range().contains(&k) => self.rays_m[k],
+            _ => f32::NAN,
+        }
     }
 }
 

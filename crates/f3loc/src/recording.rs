@@ -667,6 +667,9 @@ impl RecordingWriter {
             ));
         }
         let name = format!("depth/{:06}.png", self.next_index);
+        // The frame is checked before its depth image is written.
+        frame.depth = Some(name.clone());
+        self.check(&mut frame, rgb)?;
         let path = self.dir.join(&name);
         std::fs::create_dir_all(self.dir.join("depth")).map_err(|e| Error::io(&self.dir, e))?;
         let file = std::fs::File::create(&path).map_err(|e| Error::io(&path, e))?;
@@ -688,30 +691,7 @@ impl RecordingWriter {
     /// `frames/NNNNNN.jpg|png` and writes its record. `frame.index` and
     /// `frame.image` are filled in here.
     pub fn write(&mut self, mut frame: Frame, rgb: &RgbImage) -> Result<()> {
-        let cam = &self.header.camera;
-        if (rgb.width, rgb.height) != (cam.width, cam.height)
-            || rgb.data.len() != (rgb.width * rgb.height * 3) as usize
-        {
-            return Err(Error::invalid(
-                "rgb",
-                format!("expected a {} x {} RGB8 image", cam.width, cam.height),
-            ));
-        }
-        frame.index = self.next_index;
-        let ext = match self.format {
-            ImageFormat::Jpeg(_) => "jpg",
-            ImageFormat::Png => "png",
-        };
-        frame.image = format!("frames/{:06}.{ext}", frame.index);
-        frame.validate().map_err(|m| Error::invalid("frame", m))?;
-        if let Some(t0) = self.last_t {
-            if frame.t <= t0 {
-                return Err(Error::invalid(
-                    "frame",
-                    format!("timestamp {} is not after {t0}", frame.t),
-                ));
-            }
-        }
+        self.check(&mut frame, rgb)?;
         let path = self.dir.join(&frame.image);
         let file = std::fs::File::create(&path).map_err(|e| Error::io(&path, e))?;
         let mut w = BufWriter::new(file);
@@ -787,13 +767,15 @@ impl RecordingWriter {
         world_from_camera.check()?;
         self.check_image(image)?;
         let frame = Frame::pushed(timestamp_s, gravity, world_from_camera);
-        // As `write` will check it (its image name is given there).
-        Frame {
-            image: "frames/next".into(),
-            ..frame.clone()
-        }
-        .validate()
-        .map_err(|m| Error::invalid("frame", m))?;
+        let rgb = image.to_rgb();
+        // As `write_with_depth` will check it, before the header changes.
+        self.check(
+            &mut Frame {
+                depth: Some("depth/next.png".into()),
+                ..frame.clone()
+            },
+            &rgb,
+        )?;
         depth_camera
             .validate()
             .map_err(|m| Error::invalid("depth_camera", m))?;
@@ -808,7 +790,16 @@ impl RecordingWriter {
             ));
         }
         match &self.header.depth {
-            Some(s) if s.camera != *depth_camera || s.scale_m != 1e-3 => {
+            Some(s) if s.scale_m != 1e-3 => {
+                return Err(Error::invalid(
+                    "depth",
+                    format!(
+                        "the recording's depth stream is in units of {} m, not millimetres",
+                        s.scale_m
+                    ),
+                ))
+            }
+            Some(s) if s.camera != *depth_camera => {
                 return Err(Error::invalid(
                     "depth",
                     "the depth images' intrinsics changed during the recording",
@@ -840,7 +831,38 @@ impl RecordingWriter {
                 _ => 0,
             }));
         }
-        self.write_with_depth(frame, &image.to_rgb(), &mm)
+        self.write_with_depth(frame, &rgb, &mm)
+    }
+
+    /// Checks `frame` and `rgb` as the next frame before anything is
+    /// written (the image's size, the record, the timestamp after the last
+    /// one), filling in its index and image name.
+    fn check(&self, frame: &mut Frame, rgb: &RgbImage) -> Result<()> {
+        let cam = &self.header.camera;
+        if (rgb.width, rgb.height) != (cam.width, cam.height)
+            || rgb.data.len() != (rgb.width * rgb.height * 3) as usize
+        {
+            return Err(Error::invalid(
+                "rgb",
+                format!("expected a {} x {} RGB8 image", cam.width, cam.height),
+            ));
+        }
+        frame.index = self.next_index;
+        let ext = match self.format {
+            ImageFormat::Jpeg(_) => "jpg",
+            ImageFormat::Png => "png",
+        };
+        frame.image = format!("frames/{:06}.{ext}", frame.index);
+        frame.validate().map_err(|m| Error::invalid("frame", m))?;
+        if let Some(t0) = self.last_t {
+            if frame.t <= t0 {
+                return Err(Error::invalid(
+                    "frame",
+                    format!("timestamp {} is not after {t0}", frame.t),
+                ));
+            }
+        }
+        Ok(())
     }
 
     /// Refuses an image that is not of the header camera's size.
@@ -990,9 +1012,17 @@ mod tests {
             .unwrap_err();
         assert!(e.to_string().contains("intrinsics changed"), "{e}");
         w.push(0.2, &view, g, &pose).unwrap();
+        // A timestamp that does not come after the last: nothing written.
+        let e = w
+            .push_with_depth(0.2, &view, &depth, &dk, g, &pose)
+            .unwrap_err();
+        assert!(e.to_string().contains("timestamp"), "{e}");
+        let depth_files = |d: &Path| std::fs::read_dir(d.join("depth")).map_or(0, |r| r.count());
+        assert_eq!(depth_files(dir.path()), 1);
         w.push_with_depth(0.3, &view, &depth, &dk, g, &pose)
             .unwrap();
         assert_eq!(w.len(), 3);
+        assert_eq!(depth_files(dir.path()), 2);
         w.finish().unwrap();
         let r = Recording::open(dir.path()).unwrap();
         assert_eq!(r.header().depth.unwrap().camera, dk);
@@ -1018,6 +1048,21 @@ mod tests {
             .unwrap_err();
         assert!(e.to_string().contains("first frame had no depth"), "{e}");
         assert_eq!(w.len(), 1);
+        assert_eq!(depth_files(dir.path()), 0);
+        // A first frame refused (NaN gravity) leaves the header as it was.
+        let dir = tempfile::tempdir().unwrap();
+        let mut w = RecordingWriter::create(dir.path(), &h, ImageFormat::Png).unwrap();
+        let bad = [f64::NAN, 9.81, 0.0];
+        assert!(w
+            .push_with_depth(0.0, &view, &depth, &dk, bad, &pose)
+            .is_err());
+        w.finish().unwrap();
+        assert!(Recording::open(dir.path())
+            .unwrap()
+            .header()
+            .depth
+            .is_none());
+        assert_eq!(depth_files(dir.path()), 0);
     }
 
     #[test]

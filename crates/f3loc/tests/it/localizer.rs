@@ -1776,6 +1776,10 @@ fn photographs_with_depth_take_the_sensors_rays_where_it_sees_a_wall() {
     .unwrap();
     let mut seen = KeyframeColumns::default();
     let (mut from_depth, mut from_network, mut differs) = (0, 0, 0);
+    let cfg = LocalizerConfig::default();
+    let mut scanner = f3loc::depth::DepthScanner::new();
+    let mut want = [0f32; 11];
+    let max = fused.desdf().max_range_m() as f32;
     for f in rec.frames().unwrap().step_by(5) {
         let f = f.unwrap();
         let img = rec.load_image(&f).unwrap();
@@ -1819,6 +1823,19 @@ fn photographs_with_depth_take_the_sensors_rays_where_it_sees_a_wall() {
         assert_eq!(seen.frame, l.frame);
         assert_eq!(seen.depth_rays_m.len(), seen.rays_m.len());
         assert!(!seen.depths_m.is_empty(), "the network ran");
+        // The sensor's rays are the depth image's, left to right, clamped.
+        scanner
+            .rays(&depth, &cfg.rays, &cfg.depth, &mut want)
+            .unwrap();
+        for (a, b) in seen.depth_rays_m.iter().zip(&want) {
+            let b = if *b > max { max } else { *b };
+            assert!(
+                a.to_bits() == b.to_bits() || (a.is_nan() && b.is_nan()),
+                "frame {}: {:?} against {want:?}",
+                f.index,
+                seen.depth_rays_m
+            );
+        }
         let used = seen.used_range();
         let rays: Vec<f32> = (0..seen.rays_m.len())
             .map(|k| {
