@@ -997,6 +997,44 @@ enum F3locStatus f3loc_venue_localizer_push_frame(const struct F3locVenueLocaliz
                                                   struct F3locEstimate *out,
                                                   struct F3locVenueLevel *level_out);
 
+// Processes a photograph with its depth image on the active level, as
+// `f3loc_localizer_push_frame_with_depth`; the motion's component along
+// gravity is the climb. `*out` and `*level_out` (each if not NULL)
+// receive the estimate and its level.
+//
+// # Safety
+// As `f3loc_localizer_push_frame_with_depth`, with `venue_localizer` NULL
+// or a live venue handle and `level_out` NULL or valid for writes.
+enum F3locStatus f3loc_venue_localizer_push_frame_with_depth(const struct F3locVenueLocalizer *venue_localizer,
+                                                             double timestamp_s,
+                                                             const struct F3locImage *image,
+                                                             const struct F3locIntrinsics *intrinsics,
+                                                             const double *gravity,
+                                                             const struct F3locDepthImage *depth,
+                                                             const struct F3locIntrinsics *depth_intrinsics,
+                                                             double camera_height_m,
+                                                             const struct F3locVioDelta *motion,
+                                                             struct F3locEstimate *out,
+                                                             struct F3locVenueLevel *level_out);
+
+// Processes a depth image in place of a photograph on the active level,
+// as `f3loc_localizer_push_depth` (a venue of scans only takes it too);
+// the motion's component along gravity is the climb. `*out` and
+// `*level_out` (each if not NULL) receive the estimate and its level.
+//
+// # Safety
+// As `f3loc_localizer_push_depth`, with `venue_localizer` NULL or a live
+// venue handle and `level_out` NULL or valid for writes.
+enum F3locStatus f3loc_venue_localizer_push_depth(const struct F3locVenueLocalizer *venue_localizer,
+                                                  double timestamp_s,
+                                                  const struct F3locDepthImage *depth,
+                                                  const struct F3locIntrinsics *intrinsics,
+                                                  const double *gravity,
+                                                  double camera_height_m,
+                                                  const struct F3locVioDelta *motion,
+                                                  struct F3locEstimate *out,
+                                                  struct F3locVenueLevel *level_out);
+
 // Processes a scan on the active level, as `f3loc_localizer_push_rays`,
 // with the vertical motion since the previous one (`climb_m`, metres, up
 // positive). `*out` and `*level_out` (each if not NULL) receive the

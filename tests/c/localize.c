@@ -448,6 +448,28 @@ int main(int argc, char **argv) {
                 lv.level_index == 1 && fabs(lv.climb_m + 1.5) < 1e-9,
             "after the climb: %d, ordinal %d, index %u, %u candidates, climb %f", (int)s, lv.ordinal,
             lv.level_index, lv.candidates, lv.climb_m);
+      /* A depth image on the venue of scans only: a wall 2 m ahead fills
+       * a 64 x 48 depth camera's view. */
+      {
+        static float metres[64 * 48];
+        F3locDepthImage dimg;
+        F3locIntrinsics dk = {40.0, 40.0, 31.5, 23.5};
+        F3locVioDelta still = {{0.0, 0.0, 0.0}, {0.0, 0.0, 0.0, 1.0}};
+        const double level_g[3] = {0.0, 9.81, 0.0};
+        int i;
+        for (i = 0; i < 64 * 48; i++) metres[i] = 2.0f;
+        dimg.data = metres;
+        dimg.data_len = sizeof metres;
+        dimg.width = 64;
+        dimg.height = 48;
+        dimg.stride = 64 * sizeof(float);
+        dimg.format = F3LOC_DEPTH_FORMAT_METRES_F32;
+        s = f3loc_venue_localizer_push_depth(vl, 2.0, &dimg, &dk, level_g, 0.0, &still, &ve, &lv);
+        CHECK(s == F3LOC_STATUS_OK && lv.ordinal == 1, "venue depth: %d %s", (int)s, f3loc_last_error());
+        s = f3loc_venue_localizer_push_depth(vl, 3.0, NULL, &dk, level_g, 0.0, &still, &ve, &lv);
+        CHECK(s == F3LOC_STATUS_NULL_POINTER && strstr(f3loc_last_error(), "depth"),
+              "venue depth NULL gave %d", (int)s);
+      }
       s = f3loc_venue_localizer_to_wgs84(vl, 0.0, 0.0, &lat, &lon);
       CHECK(s == F3LOC_STATUS_OK && fabs(lat - 47.377) < 0.01, "venue to_wgs84: %f", lat);
       f3loc_venue_localizer_destroy(vl);

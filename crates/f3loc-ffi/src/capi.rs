@@ -1431,17 +1431,14 @@ pub unsafe extern "C" fn f3loc_localizer_push_frame_with_depth(
     unsafe {
         with_handle(localizer, |loc| {
             let (frame, delta) = frame_args(timestamp_s, image, intrinsics, gravity, motion)?;
-            let d = depth.as_ref().ok_or_else(|| null("depth"))?;
-            let k = depth_intrinsics
-                .as_ref()
-                .ok_or_else(|| null("depth_intrinsics"))?;
-            let depth = sdk::DepthFrame {
+            let depth = depth_args(
                 timestamp_s,
-                depth: depth_view(d)?,
-                camera: k.camera(d.width, d.height),
-                gravity: frame.gravity,
-                camera_height_m: (camera_height_m != 0.0).then_some(camera_height_m),
-            };
+                depth,
+                depth_intrinsics,
+                "depth_intrinsics",
+                frame.gravity,
+                camera_height_m,
+            )?;
             let l = loc
                 .push_frame_with_depth(&frame, &depth, &delta)
                 .map_err(err)?;
@@ -2158,6 +2155,131 @@ pub unsafe extern "C" fn f3loc_venue_localizer_push_frame(
             let h = venue_handle(venue_localizer)?;
             let (frame, delta) = frame_args(timestamp_s, image, intrinsics, gravity, motion)?;
             let l = h.inner.push_frame(&frame, &delta).map_err(err)?;
+            put_venue(h, &l, out, level_out);
+            Ok(())
+        }
+    })
+}
+
+/// The depth frame of a C call: `depth` of `intrinsics` (NULL checked),
+/// `gravity` in its camera frame, `camera_height_m` (0: unknown).
+///
+/// # Safety
+/// `depth` and `intrinsics` are NULL or valid for reads, `depth`'s data
+/// valid for its length for `'a`.
+unsafe fn depth_args<'a>(
+    timestamp_s: f64,
+    depth: *const F3locDepthImage,
+    intrinsics: *const F3locIntrinsics,
+    intrinsics_name: &'static str,
+    gravity: [f64; 3],
+    camera_height_m: f64,
+) -> Result<sdk::DepthFrame<'a>, Failure> {
+    // SAFETY: the contract above; each pointer is checked for NULL first.
+    unsafe {
+        let d = depth.as_ref().ok_or_else(|| null("depth"))?;
+        let k = intrinsics.as_ref().ok_or_else(|| null(intrinsics_name))?;
+        Ok(sdk::DepthFrame {
+            timestamp_s,
+            depth: depth_view(d)?,
+            camera: k.camera(d.width, d.height),
+            gravity,
+            camera_height_m: (camera_height_m != 0.0).then_some(camera_height_m),
+        })
+    }
+}
+
+/// Processes a photograph with its depth image on the active level, as
+/// `f3loc_localizer_push_frame_with_depth`; the motion's component along
+/// gravity is the climb. `*out` and `*level_out` (each if not NULL)
+/// receive the estimate and its level.
+///
+/// # Safety
+/// As `f3loc_localizer_push_frame_with_depth`, with `venue_localizer` NULL
+/// or a live venue handle and `level_out` NULL or valid for writes.
+#[no_mangle]
+#[allow(clippy::too_many_arguments)]
+pub unsafe extern "C" fn f3loc_venue_localizer_push_frame_with_depth(
+    venue_localizer: *const F3locVenueLocalizer,
+    timestamp_s: f64,
+    image: *const F3locImage,
+    intrinsics: *const F3locIntrinsics,
+    gravity: *const f64,
+    depth: *const F3locDepthImage,
+    depth_intrinsics: *const F3locIntrinsics,
+    camera_height_m: f64,
+    motion: *const F3locVioDelta,
+    out: *mut F3locEstimate,
+    level_out: *mut F3locVenueLevel,
+) -> F3locStatus {
+    guard(|| {
+        // SAFETY: the contract above: each pointer is checked for NULL before
+        // it is read, and is valid for what is read when it is not.
+        unsafe {
+            let h = venue_handle(venue_localizer)?;
+            let (frame, delta) = frame_args(timestamp_s, image, intrinsics, gravity, motion)?;
+            let d = depth_args(
+                timestamp_s,
+                depth,
+                depth_intrinsics,
+                "depth_intrinsics",
+                frame.gravity,
+                camera_height_m,
+            )?;
+            let l = h
+                .inner
+                .push_frame_with_depth(&frame, &d, &delta)
+                .map_err(err)?;
+            put_venue(h, &l, out, level_out);
+            Ok(())
+        }
+    })
+}
+
+/// Processes a depth image in place of a photograph on the active level,
+/// as `f3loc_localizer_push_depth` (a venue of scans only takes it too);
+/// the motion's component along gravity is the climb. `*out` and
+/// `*level_out` (each if not NULL) receive the estimate and its level.
+///
+/// # Safety
+/// As `f3loc_localizer_push_depth`, with `venue_localizer` NULL or a live
+/// venue handle and `level_out` NULL or valid for writes.
+#[no_mangle]
+#[allow(clippy::too_many_arguments)]
+pub unsafe extern "C" fn f3loc_venue_localizer_push_depth(
+    venue_localizer: *const F3locVenueLocalizer,
+    timestamp_s: f64,
+    depth: *const F3locDepthImage,
+    intrinsics: *const F3locIntrinsics,
+    gravity: *const f64,
+    camera_height_m: f64,
+    motion: *const F3locVioDelta,
+    out: *mut F3locEstimate,
+    level_out: *mut F3locVenueLevel,
+) -> F3locStatus {
+    guard(|| {
+        // SAFETY: the contract above: each pointer is checked for NULL before
+        // it is read, and is valid for what is read when it is not.
+        unsafe {
+            let h = venue_handle(venue_localizer)?;
+            let g = gravity
+                .cast::<[f64; 3]>()
+                .as_ref()
+                .ok_or_else(|| null("gravity"))?;
+            let m = motion.as_ref().ok_or_else(|| null("motion"))?;
+            let d = depth_args(
+                timestamp_s,
+                depth,
+                intrinsics,
+                "intrinsics",
+                *g,
+                camera_height_m,
+            )?;
+            let delta = VioDelta {
+                translation: m.translation,
+                rotation: m.rotation,
+            };
+            let l = h.inner.push_depth(&d, &delta).map_err(err)?;
             put_venue(h, &l, out, level_out);
             Ok(())
         }
