@@ -1847,7 +1847,6 @@ impl Inner {
         // (none at all: motion only).
         let max = self.config.desdf.max_range_m as f32;
         self.rays.clear();
-        self.fused_rays.clear();
         match self.camera.as_mut().filter(|_| seen) {
             Some(cam) => {
                 cam.last.depth_rays_m.clear();

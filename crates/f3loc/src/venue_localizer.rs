@@ -544,9 +544,7 @@ impl VenueLocalizer {
                 {
                     return None;
                 }
-                let mut rays = std::mem::take(&mut s.rays);
-                s.seen.filter_rays(&mut rays);
-                s.rays = rays;
+                s.seen.filter_rays(&mut s.rays);
                 &s.rays
             }
         };
