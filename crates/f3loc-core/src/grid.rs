@@ -191,8 +191,10 @@ impl GridGeometry {
 
     /// Puts a camera's rays (left to right, as [`crate::filter::Rays`] expects
     /// them for a right-handed grid) into this grid's order: reversed for a
-    /// left-handed grid, whose θ runs clockwise.
-    pub fn rays_to_grid_order(&self, rays: &mut [f32]) {
+    /// left-handed grid, whose θ runs clockwise. Anything kept per ray (its
+    /// length in metres, its weight) goes through the same rule, so rays and
+    /// their weights stay paired.
+    pub fn rays_to_grid_order<T>(&self, rays: &mut [T]) {
         if !self.is_right_handed() {
             rays.reverse();
         }

@@ -171,6 +171,19 @@ fn push(
     )
 }
 
+/// A camera's intrinsics from Java's `double[4]` (fx, fy, cx, cy, pixels)
+/// and its image's size, pixels.
+fn intrinsics_of(k: [f64; 4], width: u32, height: u32) -> Intrinsics {
+    Intrinsics {
+        fx: k[0],
+        fy: k[1],
+        cx: k[2],
+        cy: k[3],
+        width,
+        height,
+    }
+}
+
 /// `push` with an optional depth image of the same camera (its image,
 /// intrinsics, timestamp and the camera's height; in the photograph's
 /// gravity).
@@ -189,14 +202,7 @@ fn push_with(
     let frame = CameraFrame {
         timestamp_s,
         image,
-        camera: Intrinsics {
-            fx: intrinsics[0],
-            fy: intrinsics[1],
-            cx: intrinsics[2],
-            cy: intrinsics[3],
-            width: image.width(),
-            height: image.height(),
-        },
+        camera: intrinsics_of(intrinsics, image.width(), image.height()),
         gravity,
     };
     let delta = sdk::VioDelta {
@@ -449,14 +455,7 @@ pub extern "system" fn Java_org_f3loc_CameraPath_pushYuv420WithDepth<'l>(
             &mut copy,
         )?;
         let dk = doubles::<4>(env, &depth_intrinsics, "depthIntrinsics")?;
-        let camera = Intrinsics {
-            fx: dk[0],
-            fy: dk[1],
-            cx: dk[2],
-            cy: dk[3],
-            width: d.width(),
-            height: d.height(),
-        };
+        let camera = intrinsics_of(dk, d.width(), d.height());
         let height_m = (!camera_height_m.is_nan()).then_some(camera_height_m);
         let l = push_with(
             env,

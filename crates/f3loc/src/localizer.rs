@@ -1913,9 +1913,7 @@ impl Inner {
         }
         let g = *self.filter.geometry();
         g.rays_to_grid_order(&mut self.rays);
-        if !g.is_right_handed() {
-            self.ray_weights.reverse();
-        }
+        g.rays_to_grid_order(&mut self.ray_weights);
         let observed = !self.rays.is_empty();
         // From here on the frame is accepted.
         let index = self.frames;
@@ -2012,9 +2010,9 @@ impl Inner {
         self.filter.geometry().rays_to_grid_order(&mut self.rays);
         self.ray_weights.clear();
         self.ray_weights.extend_from_slice(weights);
-        if !self.filter.geometry().is_right_handed() {
-            self.ray_weights.reverse();
-        }
+        self.filter
+            .geometry()
+            .rays_to_grid_order(&mut self.ray_weights);
         self.commit_frame(t, gravity, pending);
         // No image: nothing for the multi-view history.
         if let Some(cam) = self.camera.as_mut() {
