@@ -463,6 +463,19 @@ typedef struct F3locDepthImage {
   // The pixel format: an `F3locDepthFormat` value (an integer, so that a
   // value outside the enum is refused with `F3LOC_STATUS_INVALID_ARGUMENT`).
   uint32_t format;
+  // The sensor's confidence of each pixel, one byte a pixel of the same
+  // `width × height`, `confidence_stride` bytes per row; NULL: none, every
+  // measured pixel is taken. ARKit's `ARDepthData.confidenceMap`
+  // (`ARConfidenceLevel`: 0 low, 1 medium, 2 high), ARCore's
+  // `acquireRawDepthConfidenceImage` (0–255).
+  const uint8_t *confidence;
+  // Bytes readable at `confidence`.
+  size_t confidence_len;
+  // Bytes per row of `confidence` (≥ `width`).
+  size_t confidence_stride;
+  // A pixel whose confidence is below this holds no measurement (ARKit:
+  // 1 drops the low-confidence pixels; 0 keeps every pixel).
+  uint8_t min_confidence;
 } F3locDepthImage;
 
 // Where the floorplan lies in the tracker's world (see
@@ -712,9 +725,9 @@ enum F3locStatus f3loc_localizer_push_frame(const struct F3locLocalizer *localiz
 //
 // # Safety
 // `localizer` is NULL or a live handle; `depth`, `intrinsics` and `motion`
-// are NULL or valid for reads, and `depth`'s data valid for its length;
-// `gravity` is NULL or valid for reads of 3 doubles; `out` is NULL or valid
-// for writes.
+// are NULL or valid for reads, and `depth`'s data (and confidence, when
+// not NULL) valid for their lengths; `gravity` is NULL or valid for reads
+// of 3 doubles; `out` is NULL or valid for writes.
 enum F3locStatus f3loc_localizer_push_depth(const struct F3locLocalizer *localizer,
                                             double timestamp_s,
                                             const struct F3locDepthImage *depth,
@@ -739,8 +752,9 @@ enum F3locStatus f3loc_localizer_push_depth(const struct F3locLocalizer *localiz
 // # Safety
 // `localizer` is NULL or a live handle; `image`, `intrinsics`, `depth`,
 // `depth_intrinsics` and `motion` are NULL or valid for reads, `image`'s
-// planes and `depth`'s data valid for their lengths; `gravity` is NULL or
-// valid for reads of 3 doubles; `out` is NULL or valid for writes.
+// planes and `depth`'s data (and confidence, when not NULL) valid for
+// their lengths; `gravity` is NULL or valid for reads of 3 doubles; `out`
+// is NULL or valid for writes.
 enum F3locStatus f3loc_localizer_push_frame_with_depth(const struct F3locLocalizer *localizer,
                                                        double timestamp_s,
                                                        const struct F3locImage *image,
@@ -788,8 +802,8 @@ enum F3locStatus f3loc_localizer_push_frame_at(const struct F3locLocalizer *loca
 //
 // # Safety
 // `localizer` is NULL or a live handle; `depth`, `intrinsics` and
-// `world_from_camera` are NULL or valid for reads, `depth`'s data valid for
-// its length; `gravity` is NULL or valid for reads of 3 doubles; `out` and
+// `world_from_camera` are NULL or valid for reads, `depth`'s data (and
+// confidence, when not NULL) valid for their lengths; `gravity` is NULL or valid for reads of 3 doubles; `out` and
 // `transform` are NULL or valid for writes.
 enum F3locStatus f3loc_localizer_push_depth_at(const struct F3locLocalizer *localizer,
                                                double timestamp_s,
@@ -810,8 +824,8 @@ enum F3locStatus f3loc_localizer_push_depth_at(const struct F3locLocalizer *loca
 // # Safety
 // `localizer` is NULL or a live handle; `image`, `intrinsics`, `depth`,
 // `depth_intrinsics` and `world_from_camera` are NULL or valid for reads,
-// `image`'s planes and `depth`'s data valid for their lengths; `gravity` is
-// NULL or valid for reads of 3 doubles; `out` and `transform` are NULL or
+// `image`'s planes and `depth`'s data (and confidence, when not NULL)
+// valid for their lengths; `gravity` is NULL or valid for reads of 3 doubles; `out` and `transform` are NULL or
 // valid for writes.
 enum F3locStatus f3loc_localizer_push_frame_with_depth_at(const struct F3locLocalizer *localizer,
                                                           double timestamp_s,

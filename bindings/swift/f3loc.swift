@@ -2791,6 +2791,79 @@ public func FfiConverterTypeCandidate_lift(_ buf: RustBuffer) throws -> Candidat
 
 
 /**
+ * A depth sensor's confidence of each pixel of its depth map: ARKit's
+ * `ARDepthData.confidenceMap` (`ARConfidenceLevel` raw values: 0 low, 1
+ * medium, 2 high), ARCore's `acquireRawDepthConfidenceImage` (0–255).
+ */
+public struct DepthConfidence: Equatable, Hashable {
+    /**
+     * One value a pixel, `width × height` of the depth map, rows packed.
+     */
+    public var values: Data
+    /**
+     * A pixel whose confidence is below this holds no measurement (ARKit:
+     * 1 drops the low-confidence pixels; 0 keeps every pixel).
+     */
+    public var min: UInt8
+
+    // Default memberwise initializers are never public by default, so we
+    // declare one manually.
+    public init(
+        /**
+         * One value a pixel, `width × height` of the depth map, rows packed.
+         */values: Data, 
+        /**
+         * A pixel whose confidence is below this holds no measurement (ARKit:
+         * 1 drops the low-confidence pixels; 0 keeps every pixel).
+         */min: UInt8) {
+        self.values = values
+        self.min = min
+    }
+
+    
+
+    
+}
+
+#if compiler(>=6)
+extension DepthConfidence: Sendable {}
+#endif
+
+#if swift(>=5.8)
+@_documentation(visibility: private)
+#endif
+public struct FfiConverterTypeDepthConfidence: FfiConverterRustBuffer {
+    public static func read(from buf: inout (data: Data, offset: Data.Index)) throws -> DepthConfidence {
+        return
+            try DepthConfidence(
+                values: FfiConverterData.read(from: &buf), 
+                min: FfiConverterUInt8.read(from: &buf)
+        )
+    }
+
+    public static func write(_ value: DepthConfidence, into buf: inout [UInt8]) {
+        FfiConverterData.write(value.values, into: &buf)
+        FfiConverterUInt8.write(value.min, into: &buf)
+    }
+}
+
+
+#if swift(>=5.8)
+@_documentation(visibility: private)
+#endif
+public func FfiConverterTypeDepthConfidence_lift(_ buf: RustBuffer) throws -> DepthConfidence {
+    return try FfiConverterTypeDepthConfidence.lift(buf)
+}
+
+#if swift(>=5.8)
+@_documentation(visibility: private)
+#endif
+@Sendable public func FfiConverterTypeDepthConfidence_lower(_ value: DepthConfidence) -> RustBuffer {
+    return FfiConverterTypeDepthConfidence.lower(value)
+}
+
+
+/**
  * A depth sensor's image with its intrinsics (pixels, OpenCV convention:
  * for ARKit's depth map, the colour camera's scaled to it).
  */
@@ -2823,6 +2896,11 @@ public struct DepthMap: Equatable, Hashable {
      * Principal point y, pixels.
      */
     public var cy: Double
+    /**
+     * The sensor's confidence of each pixel; `None` (the default): every
+     * measured pixel is taken.
+     */
+    public var confidence: DepthConfidence?
 
     // Default memberwise initializers are never public by default, so we
     // declare one manually.
@@ -2847,7 +2925,11 @@ public struct DepthMap: Equatable, Hashable {
          */cx: Double, 
         /**
          * Principal point y, pixels.
-         */cy: Double) {
+         */cy: Double, 
+        /**
+         * The sensor's confidence of each pixel; `None` (the default): every
+         * measured pixel is taken.
+         */confidence: DepthConfidence? = nil) {
         self.samples = samples
         self.width = width
         self.height = height
@@ -2855,6 +2937,7 @@ public struct DepthMap: Equatable, Hashable {
         self.fy = fy
         self.cx = cx
         self.cy = cy
+        self.confidence = confidence
     }
 
     
@@ -2879,7 +2962,8 @@ public struct FfiConverterTypeDepthMap: FfiConverterRustBuffer {
                 fx: FfiConverterDouble.read(from: &buf), 
                 fy: FfiConverterDouble.read(from: &buf), 
                 cx: FfiConverterDouble.read(from: &buf), 
-                cy: FfiConverterDouble.read(from: &buf)
+                cy: FfiConverterDouble.read(from: &buf), 
+                confidence: FfiConverterOptionTypeDepthConfidence.read(from: &buf)
         )
     }
 
@@ -2891,6 +2975,7 @@ public struct FfiConverterTypeDepthMap: FfiConverterRustBuffer {
         FfiConverterDouble.write(value.fy, into: &buf)
         FfiConverterDouble.write(value.cx, into: &buf)
         FfiConverterDouble.write(value.cy, into: &buf)
+        FfiConverterOptionTypeDepthConfidence.write(value.confidence, into: &buf)
     }
 }
 
@@ -5540,6 +5625,30 @@ fileprivate struct FfiConverterOptionTypeAdaptiveLambdaSettings: FfiConverterRus
         switch try readInt(&buf) as Int8 {
         case 0: return nil
         case 1: return try FfiConverterTypeAdaptiveLambdaSettings.read(from: &buf)
+        default: throw UniffiInternalError.unexpectedOptionalTag
+        }
+    }
+}
+
+#if swift(>=5.8)
+@_documentation(visibility: private)
+#endif
+fileprivate struct FfiConverterOptionTypeDepthConfidence: FfiConverterRustBuffer {
+    typealias SwiftType = DepthConfidence?
+
+    public static func write(_ value: SwiftType, into buf: inout [UInt8]) {
+        guard let value = value else {
+            writeInt(&buf, Int8(0))
+            return
+        }
+        writeInt(&buf, Int8(1))
+        FfiConverterTypeDepthConfidence.write(value, into: &buf)
+    }
+
+    public static func read(from buf: inout (data: Data, offset: Data.Index)) throws -> SwiftType {
+        switch try readInt(&buf) as Int8 {
+        case 0: return nil
+        case 1: return try FfiConverterTypeDepthConfidence.read(from: &buf)
         default: throw UniffiInternalError.unexpectedOptionalTag
         }
     }

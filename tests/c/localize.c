@@ -452,12 +452,14 @@ int main(int argc, char **argv) {
        * a 64 x 48 depth camera's view. */
       {
         static float metres[64 * 48];
+        static uint8_t confidence[64 * 48];
         F3locDepthImage dimg;
         F3locIntrinsics dk = {40.0, 40.0, 31.5, 23.5};
         F3locVioDelta still = {{0.0, 0.0, 0.0}, {0.0, 0.0, 0.0, 1.0}};
         const double level_g[3] = {0.0, 9.81, 0.0};
         int i;
         for (i = 0; i < 64 * 48; i++) metres[i] = 2.0f;
+        memset(&dimg, 0, sizeof dimg); /* no confidence plane */
         dimg.data = metres;
         dimg.data_len = sizeof metres;
         dimg.width = 64;
@@ -469,6 +471,19 @@ int main(int argc, char **argv) {
         s = f3loc_venue_localizer_push_depth(vl, 3.0, NULL, &dk, level_g, 0.0, &still, &ve, &lv);
         CHECK(s == F3LOC_STATUS_NULL_POINTER && strstr(f3loc_last_error(), "depth"),
               "venue depth NULL gave %d", (int)s);
+        /* With ARKit's confidence levels (2: high), low ones (0) dropped. */
+        for (i = 0; i < 64 * 48; i++) confidence[i] = 2;
+        dimg.confidence = confidence;
+        dimg.confidence_len = sizeof confidence;
+        dimg.confidence_stride = 64;
+        dimg.min_confidence = 1;
+        s = f3loc_venue_localizer_push_depth(vl, 4.0, &dimg, &dk, level_g, 0.0, &still, &ve, &lv);
+        CHECK(s == F3LOC_STATUS_OK && lv.ordinal == 1, "venue depth with confidence: %d %s", (int)s,
+              f3loc_last_error());
+        dimg.confidence_len = 64 * 47;
+        s = f3loc_venue_localizer_push_depth(vl, 5.0, &dimg, &dk, level_g, 0.0, &still, &ve, &lv);
+        CHECK(s == F3LOC_STATUS_INVALID_ARGUMENT && strstr(f3loc_last_error(), "depth.confidence"),
+              "a short confidence plane gave %d", (int)s);
       }
       s = f3loc_venue_localizer_to_wgs84(vl, 0.0, 0.0, &lat, &lon);
       CHECK(s == F3LOC_STATUS_OK && fabs(lat - 47.377) < 0.01, "venue to_wgs84: %f", lat);

@@ -217,6 +217,16 @@ fun main(args: Array<String>) {
         } catch (e: LocalizerException.InvalidArgument) {
             check(e.message!!.contains("depth")) { e.message!! }
         }
+        // With ARKit's confidence levels (2: high): taken; a plane of the
+        // wrong size is refused by name.
+        val sure = DepthConfidence(ByteArray(64 * 48) { 2 }, 1u)
+        check(it.pushFrameWithDepth(2.0, firstImg!!, flat.copy(confidence = sure), firstG[0], firstG[1], firstG[2], null, still).frame == 1uL) { "a depth map with confidence" }
+        try {
+            it.pushFrameWithDepth(3.0, firstImg!!, flat.copy(confidence = sure.copy(values = sure.values.copyOf(64 * 48 - 1))), firstG[0], firstG[1], firstG[2], null, still)
+            error("a short confidence plane was accepted")
+        } catch (e: LocalizerException.InvalidArgument) {
+            check(e.message!!.contains("depth.confidence")) { e.message!! }
+        }
     }
     try {
         FloorplanLocalizer(args[0], settings.copy(depth = settings.depth.copy(maxRangeM = -1.0)))

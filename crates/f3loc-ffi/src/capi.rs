@@ -152,6 +152,19 @@ pub struct F3locDepthImage {
     /// The pixel format: an `F3locDepthFormat` value (an integer, so that a
     /// value outside the enum is refused with `F3LOC_STATUS_INVALID_ARGUMENT`).
     pub format: u32,
+    /// The sensor's confidence of each pixel, one byte a pixel of the same
+    /// `width × height`, `confidence_stride` bytes per row; NULL: none, every
+    /// measured pixel is taken. ARKit's `ARDepthData.confidenceMap`
+    /// (`ARConfidenceLevel`: 0 low, 1 medium, 2 high), ARCore's
+    /// `acquireRawDepthConfidenceImage` (0–255).
+    pub confidence: *const u8,
+    /// Bytes readable at `confidence`.
+    pub confidence_len: usize,
+    /// Bytes per row of `confidence` (≥ `width`).
+    pub confidence_stride: usize,
+    /// A pixel whose confidence is below this holds no measurement (ARKit:
+    /// 1 drops the low-confidence pixels; 0 keeps every pixel).
+    pub min_confidence: u8,
 }
 
 /// Pinhole intrinsics of the image, pixels (OpenCV convention; the image's
@@ -1299,10 +1312,11 @@ pub unsafe extern "C" fn f3loc_localizer_push_frame(
 }
 
 /// The depth image of a `push_depth` call, checked: format, alignment,
-/// stride and size.
+/// stride and size, and its confidence plane's where it has one.
 ///
 /// # Safety
-/// `d.data` is NULL or valid for reads of `d.data_len` bytes for `'a`.
+/// `d.data` is NULL or valid for reads of `d.data_len` bytes for `'a`, and
+/// `d.confidence` NULL or valid for reads of `d.confidence_len` bytes.
 unsafe fn depth_view<'a>(d: &F3locDepthImage) -> Result<sdk::DepthImage<'a>, Failure> {
     if d.data.is_null() {
         return Err(null("depth.data"));
@@ -1335,7 +1349,15 @@ unsafe fn depth_view<'a>(d: &F3locDepthImage) -> Result<sdk::DepthImage<'a>, Fai
             sdk::DepthPixels::Millimetres(std::slice::from_raw_parts(d.data.cast::<u16>(), n))
         }
     };
-    sdk::DepthImage::new(pixels, d.width, d.height, stride).map_err(err)
+    let image = sdk::DepthImage::new(pixels, d.width, d.height, stride).map_err(err)?;
+    if d.confidence.is_null() {
+        return Ok(image);
+    }
+    // SAFETY: not NULL, `confidence_len` readable bytes (the contract).
+    let confidence = unsafe { std::slice::from_raw_parts(d.confidence, d.confidence_len) };
+    image
+        .with_confidence(confidence, d.confidence_stride, d.min_confidence)
+        .map_err(err)
 }
 
 /// Processes a depth sensor's image in place of a camera frame (a phone's
@@ -1353,9 +1375,9 @@ unsafe fn depth_view<'a>(d: &F3locDepthImage) -> Result<sdk::DepthImage<'a>, Fai
 ///
 /// # Safety
 /// `localizer` is NULL or a live handle; `depth`, `intrinsics` and `motion`
-/// are NULL or valid for reads, and `depth`'s data valid for its length;
-/// `gravity` is NULL or valid for reads of 3 doubles; `out` is NULL or valid
-/// for writes.
+/// are NULL or valid for reads, and `depth`'s data (and confidence, when
+/// not NULL) valid for their lengths; `gravity` is NULL or valid for reads
+/// of 3 doubles; `out` is NULL or valid for writes.
 #[no_mangle]
 #[allow(clippy::too_many_arguments)]
 pub unsafe extern "C" fn f3loc_localizer_push_depth(
@@ -1411,8 +1433,9 @@ pub unsafe extern "C" fn f3loc_localizer_push_depth(
 /// # Safety
 /// `localizer` is NULL or a live handle; `image`, `intrinsics`, `depth`,
 /// `depth_intrinsics` and `motion` are NULL or valid for reads, `image`'s
-/// planes and `depth`'s data valid for their lengths; `gravity` is NULL or
-/// valid for reads of 3 doubles; `out` is NULL or valid for writes.
+/// planes and `depth`'s data (and confidence, when not NULL) valid for
+/// their lengths; `gravity` is NULL or valid for reads of 3 doubles; `out`
+/// is NULL or valid for writes.
 #[no_mangle]
 #[allow(clippy::too_many_arguments)]
 pub unsafe extern "C" fn f3loc_localizer_push_frame_with_depth(
@@ -1551,8 +1574,8 @@ unsafe fn pose_args(
 ///
 /// # Safety
 /// `localizer` is NULL or a live handle; `depth`, `intrinsics` and
-/// `world_from_camera` are NULL or valid for reads, `depth`'s data valid for
-/// its length; `gravity` is NULL or valid for reads of 3 doubles; `out` and
+/// `world_from_camera` are NULL or valid for reads, `depth`'s data (and
+/// confidence, when not NULL) valid for their lengths; `gravity` is NULL or valid for reads of 3 doubles; `out` and
 /// `transform` are NULL or valid for writes.
 #[no_mangle]
 #[allow(clippy::too_many_arguments)]
@@ -1597,8 +1620,8 @@ pub unsafe extern "C" fn f3loc_localizer_push_depth_at(
 /// # Safety
 /// `localizer` is NULL or a live handle; `image`, `intrinsics`, `depth`,
 /// `depth_intrinsics` and `world_from_camera` are NULL or valid for reads,
-/// `image`'s planes and `depth`'s data valid for their lengths; `gravity` is
-/// NULL or valid for reads of 3 doubles; `out` and `transform` are NULL or
+/// `image`'s planes and `depth`'s data (and confidence, when not NULL)
+/// valid for their lengths; `gravity` is NULL or valid for reads of 3 doubles; `out` and `transform` are NULL or
 /// valid for writes.
 #[no_mangle]
 #[allow(clippy::too_many_arguments)]
@@ -2163,7 +2186,7 @@ pub unsafe extern "C" fn f3loc_venue_localizer_push_frame(
 ///
 /// # Safety
 /// `depth` and `intrinsics` are NULL or valid for reads, `depth`'s data
-/// valid for its length for `'a`.
+/// (and confidence, when not NULL) valid for their lengths for `'a`.
 unsafe fn depth_args<'a>(
     timestamp_s: f64,
     depth: *const F3locDepthImage,

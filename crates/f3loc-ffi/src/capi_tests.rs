@@ -459,6 +459,10 @@ fn depth_images_through_the_c_abi() {
             height: hgt,
             stride,
             format,
+            confidence: std::ptr::null(),
+            confidence_len: 0,
+            confidence_stride: 0,
+            min_confidence: 0,
         };
     let f32_image = image(metres.as_ptr().cast(), metres.len() * 4, w as usize * 4, 0);
     let push = |t: f64, d: *const F3locDepthImage, out: *mut F3locEstimate| {
@@ -537,6 +541,70 @@ fn depth_images_through_the_c_abi() {
         F3locStatus::InvalidArgument
     );
     assert!(last_error().contains("depth"), "{}", last_error());
+    // A confidence plane (ARKit's levels) whose left half is low: the
+    // left half of the wall holds no measurement, so its rays are not seen,
+    // as with the Rust image's `with_confidence`.
+    let conf: Vec<u8> = (0..(w * hgt) as usize)
+        .map(|i| {
+            if (i % w as usize) < w as usize / 2 {
+                0
+            } else {
+                2
+            }
+        })
+        .collect();
+    let confident = F3locDepthImage {
+        confidence: conf.as_ptr(),
+        confidence_len: conf.len(),
+        confidence_stride: w as usize,
+        min_confidence: 1,
+        ..f32_image
+    };
+    assert_eq!(
+        push(2.0, &confident, std::ptr::null_mut()),
+        F3locStatus::Ok,
+        "{}",
+        last_error()
+    );
+    let mut c_seen = sdk::KeyframeColumns::default();
+    // SAFETY: `h` is live and no call runs on it.
+    assert!(unsafe { &(*h).inner }.last_observation(&mut c_seen));
+    let half = sdk::DepthFrame {
+        timestamp_s: 20.0,
+        depth: sdk::DepthImage::metres(&metres, w, hgt)
+            .unwrap()
+            .with_confidence(&conf, w as usize, 1)
+            .unwrap(),
+        ..frame
+    };
+    rust.push_depth(&half, &sdk::VioDelta::IDENTITY).unwrap();
+    assert!(rust.last_observation(&mut seen));
+    assert_eq!(
+        c_seen
+            .rays_m
+            .iter()
+            .map(|r| r.to_bits())
+            .collect::<Vec<_>>(),
+        seen.rays_m.iter().map(|r| r.to_bits()).collect::<Vec<_>>()
+    );
+    let (left, right) = c_seen.rays_m.split_at(c_seen.rays_m.len() / 2);
+    assert!(
+        left.iter().all(|r| r.is_nan()) && right.iter().filter(|r| r.is_finite()).count() >= 3,
+        "{c_seen:?}"
+    );
+    let short = F3locDepthImage {
+        confidence_len: conf.len() - 1,
+        ..confident
+    };
+    assert_eq!(
+        push(3.0, &short, std::ptr::null_mut()),
+        F3locStatus::InvalidArgument
+    );
+    assert!(
+        last_error().contains("depth.confidence"),
+        "{}",
+        last_error()
+    );
     // Millimetres, later: accepted.
     let u16_image = image(
         mm.as_ptr().cast(),
@@ -545,7 +613,7 @@ fn depth_images_through_the_c_abi() {
         1,
     );
     assert_eq!(
-        push(1.0, &u16_image, std::ptr::null_mut()),
+        push(4.0, &u16_image, std::ptr::null_mut()),
         F3locStatus::Ok,
         "{}",
         last_error()
@@ -603,6 +671,10 @@ fn photographs_with_depth_through_the_c_abi() {
         height: hgt,
         stride: w as usize * 4,
         format: 0,
+        confidence: std::ptr::null(),
+        confidence_len: 0,
+        confidence_stride: 0,
+        min_confidence: 0,
     };
     let still = F3locVioDelta {
         translation: [0.0; 3],

@@ -527,6 +527,22 @@ pub struct DepthMap {
     pub cx: f64,
     /// Principal point y, pixels.
     pub cy: f64,
+    /// The sensor's confidence of each pixel; `None` (the default): every
+    /// measured pixel is taken.
+    #[uniffi(default = None)]
+    pub confidence: Option<DepthConfidence>,
+}
+
+/// A depth sensor's confidence of each pixel of its depth map: ARKit's
+/// `ARDepthData.confidenceMap` (`ARConfidenceLevel` raw values: 0 low, 1
+/// medium, 2 high), ARCore's `acquireRawDepthConfidenceImage` (0–255).
+#[derive(Debug, Clone, uniffi::Record)]
+pub struct DepthConfidence {
+    /// One value a pixel, `width × height` of the depth map, rows packed.
+    pub values: Vec<u8>,
+    /// A pixel whose confidence is below this holds no measurement (ARKit:
+    /// 1 drops the low-confidence pixels; 0 keeps every pixel).
+    pub min: u8,
 }
 
 impl DepthMap {
@@ -541,9 +557,13 @@ impl DepthMap {
             DepthSamples::Metres { values } => sdk::DepthPixels::Metres(values),
             DepthSamples::Millimetres { values } => sdk::DepthPixels::Millimetres(values),
         };
+        let mut depth = sdk::DepthImage::new(pixels, self.width, self.height, self.width as usize)?;
+        if let Some(c) = &self.confidence {
+            depth = depth.with_confidence(&c.values, self.width as usize, c.min)?;
+        }
         Ok(sdk::DepthFrame {
             timestamp_s,
-            depth: sdk::DepthImage::new(pixels, self.width, self.height, self.width as usize)?,
+            depth,
             camera: Intrinsics {
                 fx: self.fx,
                 fy: self.fy,

@@ -48,13 +48,24 @@ pub enum DepthPixels<'a> {
 
 /// A borrowed depth image: `width × height` z-depths, row-major, rows
 /// `stride` elements apart (not bytes: a `CVPixelBuffer`'s bytes per row
-/// divided by 4 for Float32).
+/// divided by 4 for Float32); optionally with the sensor's per-pixel
+/// confidence ([`DepthImage::with_confidence`]).
 #[derive(Debug, Clone, Copy)]
 pub struct DepthImage<'a> {
     pixels: DepthPixels<'a>,
     width: u32,
     height: u32,
     stride: usize,
+    confidence: Option<Confidence<'a>>,
+}
+
+/// A depth image's confidence plane: one byte a pixel, rows `stride` bytes
+/// apart; pixels below `min` hold no measurement.
+#[derive(Debug, Clone, Copy)]
+struct Confidence<'a> {
+    values: &'a [u8],
+    stride: usize,
+    min: u8,
 }
 
 impl<'a> DepthImage<'a> {
@@ -92,6 +103,44 @@ impl<'a> DepthImage<'a> {
             width,
             height,
             stride,
+            confidence: None,
+        })
+    }
+
+    /// This image with the sensor's confidence of each pixel: `values`, one
+    /// byte a pixel of the same `width × height`, rows `stride` bytes apart
+    /// (≥ width); a pixel whose confidence is below `min` holds no
+    /// measurement, as a 0 depth does. The scales are the platforms':
+    /// ARKit's `ARDepthData.confidenceMap` (OneComponent8) holds
+    /// `ARConfidenceLevel` — 0 low, 1 medium, 2 high: `min` 1 drops the
+    /// low-confidence pixels, which ARKit gives at depth edges and on far or
+    /// dark surfaces —, ARCore's `acquireRawDepthConfidenceImage` (Y8) 0 to
+    /// 255, beside `acquireRawDepthImage16Bits`. `min` 0 keeps every pixel.
+    /// Errors name `depth.confidence`.
+    pub fn with_confidence(
+        self,
+        values: &'a [u8],
+        stride: usize,
+        min: u8,
+    ) -> Result<DepthImage<'a>> {
+        let (w, h) = (self.width as usize, self.height as usize);
+        let need = (h - 1).checked_mul(stride).and_then(|n| n.checked_add(w));
+        if stride < w || need.is_none_or(|need| values.len() < need) {
+            return Err(Error::invalid(
+                "depth.confidence",
+                format!(
+                    "{} values with a stride of {stride} cannot hold the depth image's {w} × {h} confidences (need a stride ≥ {w} and (height − 1) × stride + width values)",
+                    values.len()
+                ),
+            ));
+        }
+        Ok(DepthImage {
+            confidence: Some(Confidence {
+                values,
+                stride,
+                min,
+            }),
+            ..self
         })
     }
 
@@ -121,8 +170,14 @@ impl<'a> DepthImage<'a> {
     }
 
     /// The z-depth at column `u`, row `v`, metres; `None` where the pixel
-    /// holds no measurement (0, negative, not finite). Panics outside the image.
+    /// holds no measurement (0, negative, not finite, or a confidence below
+    /// the image's minimum). Panics outside the image.
     pub fn at(&self, u: usize, v: usize) -> Option<f32> {
+        if let Some(c) = &self.confidence {
+            if c.values[v * c.stride + u] < c.min {
+                return None;
+            }
+        }
         let i = v * self.stride + u;
         let z = match self.pixels {
             DepthPixels::Metres(d) => d[i],
@@ -819,6 +874,69 @@ mod tests {
             .unwrap();
         assert_eq!(n, 7);
         assert!((out[5] - 2.5).abs() < 0.05, "{out:?}");
+    }
+
+    #[test]
+    fn low_confidence_pixels_hold_no_measurement() {
+        let k = camera();
+        let (clean, g) = room(&k, 1.5, 0.2, 3.0, 2.6, None);
+        // The sensor's noise: every third pixel of a strip across the wall
+        // ahead read 1.5 times too far, flagged low confidence (ARKit's
+        // level 0; the rest 2).
+        let mut d = clean.clone();
+        let mut conf = vec![2u8; d.len()];
+        let w = k.width as usize;
+        for v in 10..150 {
+            for u in (110..146).filter(|u| (u + v) % 3 == 0) {
+                d[v * w + u] *= 1.5;
+                conf[v * w + u] = 0;
+            }
+        }
+        let fan = RayFan::default();
+        let cfg = DepthRays::default();
+        let rays = |img: DepthImage<'_>| {
+            let mut out = vec![0.0; fan.count];
+            DepthScanner::new()
+                .rays(&at_rest(img, k, g), &fan, &cfg, &mut out)
+                .unwrap();
+            out
+        };
+        let want = rays(DepthImage::metres(&clean, k.width, k.height).unwrap());
+        assert!((want[5] - 3.0).abs() < 0.06, "{want:?}");
+        let noisy = DepthImage::metres(&d, k.width, k.height).unwrap();
+        let taken = rays(noisy);
+        assert!(
+            !((taken[5] - 3.0).abs() < 0.06),
+            "the noise must spoil the ray ahead when taken: {taken:?}"
+        );
+        let filtered = rays(noisy.with_confidence(&conf, w, 1).unwrap());
+        for (kk, (f, c)) in filtered.iter().zip(&want).enumerate() {
+            assert!(
+                (f - c).abs() < 0.06 || (f.is_nan() && c.is_nan()),
+                "ray {kk}: {f} against the clean image's {c}"
+            );
+        }
+        // min 0 keeps every pixel: the same rays as without the plane, bit for bit.
+        let all = rays(noisy.with_confidence(&conf, w, 0).unwrap());
+        assert_eq!(
+            all.iter().map(|r| r.to_bits()).collect::<Vec<_>>(),
+            taken.iter().map(|r| r.to_bits()).collect::<Vec<_>>()
+        );
+        // A padded plane (rows 260 bytes apart) reads the same pixels.
+        let mut padded = vec![0u8; 260 * k.height as usize];
+        for v in 0..k.height as usize {
+            padded[v * 260..v * 260 + w].copy_from_slice(&conf[v * w..(v + 1) * w]);
+        }
+        let p = rays(noisy.with_confidence(&padded, 260, 1).unwrap());
+        assert_eq!(
+            p.iter().map(|r| r.to_bits()).collect::<Vec<_>>(),
+            filtered.iter().map(|r| r.to_bits()).collect::<Vec<_>>()
+        );
+        // A plane too small, or with a stride below the width, is refused.
+        for (len, stride) in [(conf.len() - 1, w), (conf.len(), w - 1)] {
+            let e = noisy.with_confidence(&conf[..len], stride, 1).unwrap_err();
+            assert!(e.to_string().contains("depth.confidence"), "{e}");
+        }
     }
 
     #[test]

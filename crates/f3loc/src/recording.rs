@@ -1019,8 +1019,10 @@ mod tests {
         assert!(e.to_string().contains("timestamp"), "{e}");
         let depth_files = |d: &Path| std::fs::read_dir(d.join("depth")).map_or(0, |r| r.count());
         assert_eq!(depth_files(dir.path()), 1);
-        w.push_with_depth(0.3, &view, &depth, &dk, g, &pose)
-            .unwrap();
+        // With a confidence plane: the pixels it drops are stored as none.
+        let conf: Vec<u8> = (0..40 * 30).map(|i| u8::from(i >= 10)).collect();
+        let sure = depth.with_confidence(&conf, 40, 1).unwrap();
+        w.push_with_depth(0.3, &view, &sure, &dk, g, &pose).unwrap();
         assert_eq!(w.len(), 3);
         assert_eq!(depth_files(dir.path()), 2);
         w.finish().unwrap();
@@ -1028,14 +1030,14 @@ mod tests {
         assert_eq!(r.header().depth.unwrap().camera, dk);
         let frames: Vec<Frame> = r.frames().unwrap().collect::<Result<_>>().unwrap();
         assert!(r.load_depth(&frames[1]).unwrap().is_none());
-        for f in [&frames[0], &frames[2]] {
+        for (f, none) in [(&frames[0], 3), (&frames[2], 10)] {
             let d = r.load_depth(f).unwrap().unwrap();
             assert!(
-                d.metres[..3].iter().all(|m| m.is_nan()),
+                d.metres[..none].iter().all(|m| m.is_nan()),
                 "{:?}",
-                &d.metres[..3]
+                &d.metres[..none]
             );
-            for (a, b) in d.metres[3..].iter().zip(&metres[3..]) {
+            for (a, b) in d.metres[none..].iter().zip(&metres[none..]) {
                 assert!((a - b).abs() <= 5e-4, "{a} for {b}");
             }
         }

@@ -18,9 +18,12 @@ extension DepthMap {
     /// ARKit's scene depth (`frame.sceneDepth` on a LiDAR device: Float32
     /// metres, 256 × 192) with `camera`'s intrinsics scaled to it, as
     /// `FloorplanLocalizer.pushFrameWithDepthAt` and `pushDepthAt` take it (with
-    /// `frame.camera.transform`).
+    /// `frame.camera.transform`), and its `confidenceMap`: pixels below
+    /// `minConfidence` hold no measurement (the default drops ARKit's
+    /// low-confidence pixels, at depth edges and on far or dark surfaces;
+    /// `.low` keeps every pixel).
     /// `nil` for another pixel format.
-    public init?(depth: ARDepthData, camera: ARCamera) {
+    public init?(depth: ARDepthData, camera: ARCamera, minConfidence: ARConfidenceLevel = .medium) {
         let map = depth.depthMap
         guard CVPixelBufferGetPixelFormatType(map) == kCVPixelFormatType_DepthFloat32 else { return nil }
         CVPixelBufferLockBaseAddress(map, .readOnly)
@@ -32,12 +35,28 @@ extension DepthMap {
         for r in 0..<h {
             for c in 0..<w { values[r * w + c] = base[r * stride + c] }
         }
+        var confidence: DepthConfidence? = nil
+        if let conf = depth.confidenceMap,
+           CVPixelBufferGetPixelFormatType(conf) == kCVPixelFormatType_OneComponent8,
+           CVPixelBufferGetWidth(conf) == w, CVPixelBufferGetHeight(conf) == h {
+            CVPixelBufferLockBaseAddress(conf, .readOnly)
+            defer { CVPixelBufferUnlockBaseAddress(conf, .readOnly) }
+            if let cb = CVPixelBufferGetBaseAddress(conf)?.assumingMemoryBound(to: UInt8.self) {
+                let cs = CVPixelBufferGetBytesPerRow(conf)
+                var levels = Data(count: w * h)
+                for r in 0..<h {
+                    for c in 0..<w { levels[r * w + c] = cb[r * cs + c] }
+                }
+                confidence = DepthConfidence(values: levels, min: UInt8(minConfidence.rawValue))
+            }
+        }
         // Pixel centres stay on the same rays: (c + 0.5) · s − 0.5.
         let k = camera.intrinsics, res = camera.imageResolution
         let sx = Double(w) / Double(res.width), sy = Double(h) / Double(res.height)
         self.init(samples: .metres(values: values), width: UInt32(w), height: UInt32(h),
                   fx: Double(k[0][0]) * sx, fy: Double(k[1][1]) * sy,
-                  cx: (Double(k[2][0]) + 0.5) * sx - 0.5, cy: (Double(k[2][1]) + 0.5) * sy - 0.5)
+                  cx: (Double(k[2][0]) + 0.5) * sx - 0.5, cy: (Double(k[2][1]) + 0.5) * sy - 0.5,
+                  confidence: confidence)
     }
 }
 

@@ -4596,6 +4596,56 @@ public object FfiConverterTypeCandidate: FfiConverterRustBuffer<Candidate> {
 
 
 /**
+ * A depth sensor's confidence of each pixel of its depth map: ARKit's
+ * `ARDepthData.confidenceMap` (`ARConfidenceLevel` raw values: 0 low, 1
+ * medium, 2 high), ARCore's `acquireRawDepthConfidenceImage` (0–255).
+ */
+data class DepthConfidence (
+    /**
+     * One value a pixel, `width × height` of the depth map, rows packed.
+     */
+    var `values`: kotlin.ByteArray
+    , 
+    /**
+     * A pixel whose confidence is below this holds no measurement (ARKit:
+     * 1 drops the low-confidence pixels; 0 keeps every pixel).
+     */
+    var `min`: kotlin.UByte
+    
+){
+    
+
+    
+
+    
+    companion object
+}
+
+/**
+ * @suppress
+ */
+public object FfiConverterTypeDepthConfidence: FfiConverterRustBuffer<DepthConfidence> {
+    override fun read(buf: ByteBuffer): DepthConfidence {
+        return DepthConfidence(
+            FfiConverterByteArray.read(buf),
+            FfiConverterUByte.read(buf),
+        )
+    }
+
+    override fun allocationSize(value: DepthConfidence) = (
+            FfiConverterByteArray.allocationSize(value.`values`) +
+            FfiConverterUByte.allocationSize(value.`min`)
+    )
+
+    override fun write(value: DepthConfidence, buf: ByteBuffer) {
+            FfiConverterByteArray.write(value.`values`, buf)
+            FfiConverterUByte.write(value.`min`, buf)
+    }
+}
+
+
+
+/**
  * A depth sensor's image with its intrinsics (pixels, OpenCV convention:
  * for ARKit's depth map, the colour camera's scaled to it).
  */
@@ -4634,6 +4684,12 @@ data class DepthMap (
      * Principal point y, pixels.
      */
     var `cy`: kotlin.Double
+    , 
+    /**
+     * The sensor's confidence of each pixel; `None` (the default): every
+     * measured pixel is taken.
+     */
+    var `confidence`: DepthConfidence? = null 
     
 ){
     
@@ -4657,6 +4713,7 @@ public object FfiConverterTypeDepthMap: FfiConverterRustBuffer<DepthMap> {
             FfiConverterDouble.read(buf),
             FfiConverterDouble.read(buf),
             FfiConverterDouble.read(buf),
+            FfiConverterOptionalTypeDepthConfidence.read(buf),
         )
     }
 
@@ -4667,7 +4724,8 @@ public object FfiConverterTypeDepthMap: FfiConverterRustBuffer<DepthMap> {
             FfiConverterDouble.allocationSize(value.`fx`) +
             FfiConverterDouble.allocationSize(value.`fy`) +
             FfiConverterDouble.allocationSize(value.`cx`) +
-            FfiConverterDouble.allocationSize(value.`cy`)
+            FfiConverterDouble.allocationSize(value.`cy`) +
+            FfiConverterOptionalTypeDepthConfidence.allocationSize(value.`confidence`)
     )
 
     override fun write(value: DepthMap, buf: ByteBuffer) {
@@ -4678,6 +4736,7 @@ public object FfiConverterTypeDepthMap: FfiConverterRustBuffer<DepthMap> {
             FfiConverterDouble.write(value.`fy`, buf)
             FfiConverterDouble.write(value.`cx`, buf)
             FfiConverterDouble.write(value.`cy`, buf)
+            FfiConverterOptionalTypeDepthConfidence.write(value.`confidence`, buf)
     }
 }
 
@@ -6753,6 +6812,38 @@ public object FfiConverterOptionalTypeAdaptiveLambdaSettings: FfiConverterRustBu
         } else {
             buf.put(1)
             FfiConverterTypeAdaptiveLambdaSettings.write(value, buf)
+        }
+    }
+}
+
+
+
+
+/**
+ * @suppress
+ */
+public object FfiConverterOptionalTypeDepthConfidence: FfiConverterRustBuffer<DepthConfidence?> {
+    override fun read(buf: ByteBuffer): DepthConfidence? {
+        if (buf.get().toInt() == 0) {
+            return null
+        }
+        return FfiConverterTypeDepthConfidence.read(buf)
+    }
+
+    override fun allocationSize(value: DepthConfidence?): ULong {
+        if (value == null) {
+            return 1UL
+        } else {
+            return 1UL + FfiConverterTypeDepthConfidence.allocationSize(value)
+        }
+    }
+
+    override fun write(value: DepthConfidence?, buf: ByteBuffer) {
+        if (value == null) {
+            buf.put(0)
+        } else {
+            buf.put(1)
+            FfiConverterTypeDepthConfidence.write(value, buf)
         }
     }
 }
