@@ -14,7 +14,10 @@ import org.f3loc.CameraPath;
  * of their doubles ("E frame x y yaw keyframe") for the test to compare with the Rust
  * API. One frame's depth plane starts at an odd address (read through the copy path);
  * before frame 3 four bad depth images (a heap buffer, an odd stride, too few rows, half
- * a second old) are pushed and must be refused naming depth.
+ * a second old) are pushed and must be refused naming depth. From frame 20 on the frames go
+ * through CameraPath.pushYuv420WithRawDepth with a Y8 confidence plane (rows padded to
+ * width + 16 bytes; confidence (7 r + 3 c) mod 256, minimum 64), before frame 21 three bad
+ * planes (too short, a heap buffer, a minimum of 256) must be refused naming depth.confidence.
  * Usage: java -cp ... LocalizeJniDepth MAP_YAML FRAMES
  */
 public class LocalizeJniDepth {
@@ -85,13 +88,38 @@ public class LocalizeJniDepth {
           }
         }
       }
-      double[] e = CameraPath.pushYuv420WithDepth(loc, t, y, w, u, v, w, 2, w, h, k, g, m,
-          depth, stride, dw, dh, dk, t, Double.NaN);
+      double[] e;
+      if (i < 20) {
+        e = CameraPath.pushYuv420WithDepth(loc, t, y, w, u, v, w, 2, w, h, k, g, m,
+            depth, stride, dw, dh, dk, t, Double.NaN);
+      } else {
+        int cs = dw + 16;
+        ByteBuffer conf = ByteBuffer.allocateDirect((dh - 1) * cs + dw);
+        for (int r = 0; r < dh; r++) {
+          for (int c = 0; c < dw; c++) conf.put(r * cs + c, (byte) ((7 * r + 3 * c) % 256));
+        }
+        if (i == 21) {
+          ByteBuffer[] bad = {ByteBuffer.allocateDirect(conf.capacity() - 1),
+              ByteBuffer.allocate(conf.capacity()), conf};
+          int[] mins = {64, 64, 256};
+          for (int b = 0; b < bad.length; b++) {
+            try {
+              CameraPath.pushYuv420WithRawDepth(loc, t, y, w, u, v, w, 2, w, h, k, g, m,
+                  depth, stride, dw, dh, bad[b], cs, mins[b], dk, t, Double.NaN);
+            } catch (IllegalArgumentException x) {
+              if (x.getMessage().contains("depth.confidence")) refused++;
+              System.out.println("refused as expected: " + x.getMessage());
+            }
+          }
+        }
+        e = CameraPath.pushYuv420WithRawDepth(loc, t, y, w, u, v, w, 2, w, h, k, g, m,
+            depth, stride, dw, dh, conf, cs, 64, dk, t, Double.NaN);
+      }
       System.out.printf("E %d %x %x %x %d%n", i, Double.doubleToRawLongBits(e[CameraPath.X]),
           Double.doubleToRawLongBits(e[CameraPath.Y]), Double.doubleToRawLongBits(e[CameraPath.YAW]),
           (long) e[CameraPath.KEYFRAME]);
     }
     CameraPath.release(loc);
-    System.exit(refused == 4 ? 0 : 2);
+    System.exit(refused == (count > 21 ? 7 : 4) ? 0 : 2);
   }
 }

@@ -430,45 +430,193 @@ pub extern "system" fn Java_org_f3loc_CameraPath_pushYuv420WithDepth<'l>(
     camera_height_m: jdouble,
 ) -> JDoubleArray<'l> {
     java(env, |env| {
-        let loc = handle(h)?;
-        let view = yuv_view(
-            env,
-            &y,
+        let photo = YuvPlanes {
+            y: &y,
             y_row_stride,
-            &u,
-            &v,
+            u: &u,
+            v: &v,
             uv_row_stride,
             uv_pixel_stride,
             width,
             height,
-        )?;
-        let k = doubles::<4>(env, &intrinsics, "intrinsics")?;
-        let g = doubles::<3>(env, &gravity, "gravity")?;
-        let m = doubles::<7>(env, &motion, "motion")?;
-        let mut copy = Vec::new();
-        let d = depth_image(
+        };
+        let plane = DepthPlane {
+            depth: &depth,
+            row_stride: depth_row_stride,
+            width: depth_width,
+            height: depth_height,
+            confidence: None,
+        };
+        push_yuv_with_depth(
             env,
-            &depth,
-            depth_row_stride,
-            depth_width,
-            depth_height,
-            &mut copy,
-        )?;
-        let dk = doubles::<4>(env, &depth_intrinsics, "depthIntrinsics")?;
-        let camera = intrinsics_of(dk, d.width(), d.height());
-        let height_m = (!camera_height_m.is_nan()).then_some(camera_height_m);
-        let l = push_with(
-            env,
-            loc,
+            h,
             timestamp_s,
-            view,
-            k,
-            g,
-            m,
-            Some((d, camera, depth_timestamp_s, height_m)),
-        )?;
-        estimate_array(env, &l)
+            &photo,
+            [&intrinsics, &gravity, &motion],
+            &plane,
+            &depth_intrinsics,
+            depth_timestamp_s,
+            camera_height_m,
+        )
     })
+}
+
+/// `double[] CameraPath.pushYuv420WithRawDepth(…, ByteBuffer depth, int
+///   depthRowStride, int depthWidth, int depthHeight, ByteBuffer confidence,
+///   int confidenceRowStride, int minConfidence, double[4] depthFxFyCxCy,
+///   double depthTimestampS, double cameraHeightM)` — `pushYuv420WithDepth`
+/// with ARCore's raw depth (`acquireRawDepthImage16Bits`) and its
+/// confidence image (`acquireRawDepthConfidenceImage`, `Y8`: one byte a
+/// pixel, 0–255, its plane's buffer and row stride in bytes), both read in
+/// place: a pixel whose confidence is below `minConfidence` (0–255) holds no
+/// measurement. Errors name `depth` or `depth.confidence`.
+#[unsafe(no_mangle)]
+#[allow(clippy::too_many_arguments)]
+pub extern "system" fn Java_org_f3loc_CameraPath_pushYuv420WithRawDepth<'l>(
+    env: EnvUnowned<'l>,
+    _class: JClass<'l>,
+    h: jlong,
+    timestamp_s: jdouble,
+    y: JByteBuffer<'l>,
+    y_row_stride: jint,
+    u: JByteBuffer<'l>,
+    v: JByteBuffer<'l>,
+    uv_row_stride: jint,
+    uv_pixel_stride: jint,
+    width: jint,
+    height: jint,
+    intrinsics: JDoubleArray<'l>,
+    gravity: JDoubleArray<'l>,
+    motion: JDoubleArray<'l>,
+    depth: JByteBuffer<'l>,
+    depth_row_stride: jint,
+    depth_width: jint,
+    depth_height: jint,
+    confidence: JByteBuffer<'l>,
+    confidence_row_stride: jint,
+    min_confidence: jint,
+    depth_intrinsics: JDoubleArray<'l>,
+    depth_timestamp_s: jdouble,
+    camera_height_m: jdouble,
+) -> JDoubleArray<'l> {
+    java(env, |env| {
+        let photo = YuvPlanes {
+            y: &y,
+            y_row_stride,
+            u: &u,
+            v: &v,
+            uv_row_stride,
+            uv_pixel_stride,
+            width,
+            height,
+        };
+        let plane = DepthPlane {
+            depth: &depth,
+            row_stride: depth_row_stride,
+            width: depth_width,
+            height: depth_height,
+            confidence: Some((&confidence, confidence_row_stride, min_confidence)),
+        };
+        push_yuv_with_depth(
+            env,
+            h,
+            timestamp_s,
+            &photo,
+            [&intrinsics, &gravity, &motion],
+            &plane,
+            &depth_intrinsics,
+            depth_timestamp_s,
+            camera_height_m,
+        )
+    })
+}
+
+/// A `YUV_420_888` image's planes and their strides, as Java passed them.
+struct YuvPlanes<'r, 'l> {
+    y: &'r JByteBuffer<'l>,
+    y_row_stride: jint,
+    u: &'r JByteBuffer<'l>,
+    v: &'r JByteBuffer<'l>,
+    uv_row_stride: jint,
+    uv_pixel_stride: jint,
+    width: jint,
+    height: jint,
+}
+
+/// A `DEPTH16` plane, its row stride in bytes and size, and optionally its
+/// `Y8` confidence plane with its row stride in bytes and the minimum
+/// confidence kept, as Java passed them.
+struct DepthPlane<'r, 'l> {
+    depth: &'r JByteBuffer<'l>,
+    row_stride: jint,
+    width: jint,
+    height: jint,
+    confidence: Option<(&'r JByteBuffer<'l>, jint, jint)>,
+}
+
+/// The two `pushYuv420With…Depth` calls: the photograph's planes read in
+/// place, its `[intrinsics, gravity, motion]` arrays, the depth plane (and
+/// its confidence) read in place, the depth image's intrinsics and
+/// timestamp, the camera's height (NaN: unknown).
+#[allow(clippy::too_many_arguments)]
+fn push_yuv_with_depth<'l>(
+    env: &mut Env<'l>,
+    h: jlong,
+    timestamp_s: f64,
+    photo: &YuvPlanes,
+    [intrinsics, gravity, motion]: [&JDoubleArray; 3],
+    plane: &DepthPlane,
+    depth_intrinsics: &JDoubleArray,
+    depth_timestamp_s: f64,
+    camera_height_m: f64,
+) -> Result<JDoubleArray<'l>, JavaError> {
+    let loc = handle(h)?;
+    let view = yuv_view(
+        env,
+        photo.y,
+        photo.y_row_stride,
+        photo.u,
+        photo.v,
+        photo.uv_row_stride,
+        photo.uv_pixel_stride,
+        photo.width,
+        photo.height,
+    )?;
+    let k = doubles::<4>(env, intrinsics, "intrinsics")?;
+    let g = doubles::<3>(env, gravity, "gravity")?;
+    let m = doubles::<7>(env, motion, "motion")?;
+    let mut copy = Vec::new();
+    let mut d = depth_image(
+        env,
+        plane.depth,
+        plane.row_stride,
+        plane.width,
+        plane.height,
+        &mut copy,
+    )?;
+    if let Some((buf, row_stride, min)) = plane.confidence {
+        let values = buffer(env, buf, "depth.confidence")?;
+        let (Ok(stride), Ok(min)) = (usize::try_from(row_stride), u8::try_from(min)) else {
+            return Err(JavaError::Argument(format!(
+                "`depth.confidence`: the row stride must not be negative and the minimum 0–255: stride {row_stride}, minimum {min}"
+            )));
+        };
+        d = d.with_confidence(values, stride, min)?;
+    }
+    let dk = doubles::<4>(env, depth_intrinsics, "depthIntrinsics")?;
+    let camera = intrinsics_of(dk, d.width(), d.height());
+    let height_m = (!camera_height_m.is_nan()).then_some(camera_height_m);
+    let l = push_with(
+        env,
+        loc,
+        timestamp_s,
+        view,
+        k,
+        g,
+        m,
+        Some((d, camera, depth_timestamp_s, height_m)),
+    )?;
+    estimate_array(env, &l)
 }
 
 /// `double[] CameraPath.pushRgba(long handle, double timestampS, ByteBuffer

@@ -149,7 +149,10 @@ fn java(classes: &std::path::Path, main: &str, args: &[&std::path::Path]) -> (i3
 /// `Localizer::push_frame_with_depth` on the same planes: the real office
 /// excerpt's photographs as NV21 with its HoloLens depth images. Bad depth
 /// images (a heap buffer, an odd stride, too few rows, half a second old)
-/// are refused naming `depth` and change nothing.
+/// are refused naming `depth` and change nothing. From frame 20 on
+/// `pushYuv420WithRawDepth` reads a padded `Y8` confidence plane with them,
+/// as `DepthImage::with_confidence` does; three bad planes are refused
+/// naming `depth.confidence`.
 #[test]
 fn jni_camera_path_takes_depth_planes_in_place() {
     if Command::new("javac").arg("-version").output().is_err() {
@@ -229,9 +232,17 @@ fn jni_camera_path_takes_depth_planes_in_place() {
             camera: k,
             gravity: f.gravity,
         };
+        // From frame 20 on, with the Java program's confidence plane.
+        let conf: Vec<u8> = (0..dk.height as usize)
+            .flat_map(|r| (0..dk.width as usize).map(move |c| ((7 * r + 3 * c) % 256) as u8))
+            .collect();
+        let mut image = sdk::DepthImage::millimetres(&mm, dk.width, dk.height).unwrap();
+        if expected.len() >= 20 {
+            image = image.with_confidence(&conf, dk.width as usize, 64).unwrap();
+        }
         let depth = sdk::DepthFrame {
             timestamp_s: f.t,
-            depth: sdk::DepthImage::millimetres(&mm, dk.width, dk.height).unwrap(),
+            depth: image,
             camera: dk,
             gravity: f.gravity,
             camera_height_m: None,
@@ -259,7 +270,7 @@ fn jni_camera_path_takes_depth_planes_in_place() {
     assert_eq!(code, 0, "{text}");
     let got: Vec<&str> = text.lines().filter(|l| l.starts_with("E ")).collect();
     assert_eq!(got, expected, "{text}");
-    assert_eq!(text.matches("refused as expected").count(), 4, "{text}");
+    assert_eq!(text.matches("refused as expected").count(), 7, "{text}");
     // The depth images counted: the photographs alone end elsewhere.
     assert_ne!(last_alone, last_fused);
 }

@@ -81,6 +81,23 @@ public final class CameraPath {
       double[] motion, ByteBuffer depth, int depthRowStride, int depthWidth, int depthHeight,
       double[] depthIntrinsics, double depthTimestampS, double cameraHeightM);
 
+  /**
+   * {@link #pushYuv420WithDepth} with ARCore's raw depth and its confidence, both read in
+   * place: {@code Frame.acquireRawDepthImage16Bits()} ({@code DEPTH16}) as {@code depth},
+   * and {@code Frame.acquireRawDepthConfidenceImage()} ({@code Y8}: one byte a pixel, 0 to
+   * 255, the depth image's size) as {@code confidence} with its plane's row stride in
+   * bytes; a pixel whose confidence is below {@code minConfidence} (0 to 255; 0 keeps
+   * every pixel) holds no measurement. Refusals as {@link #pushYuv420WithDepth}; a
+   * confidence plane that cannot hold the depth image, a heap buffer or a minimum outside
+   * 0 to 255 throw {@link IllegalArgumentException} naming {@code depth.confidence}.
+   */
+  public static native double[] pushYuv420WithRawDepth(long handle, double timestampS,
+      ByteBuffer y, int yRowStride, ByteBuffer u, ByteBuffer v, int uvRowStride,
+      int uvPixelStride, int width, int height, double[] intrinsics, double[] gravity,
+      double[] motion, ByteBuffer depth, int depthRowStride, int depthWidth, int depthHeight,
+      ByteBuffer confidence, int confidenceRowStride, int minConfidence,
+      double[] depthIntrinsics, double depthTimestampS, double cameraHeightM);
+
   /** An RGBA image in a direct ByteBuffer with its row stride in bytes. */
   public static native double[] pushRgba(long handle, double timestampS, ByteBuffer rgba,
       int rowStride, int width, int height, double[] intrinsics, double[] gravity,
