@@ -446,7 +446,11 @@ typedef struct F3locEstimate {
 
 // A depth sensor's image, borrowed for the duration of the call: z-depth
 // (along the optical axis) in the camera frame of its own intrinsics; 0, a
-// negative or non-finite value is no measurement.
+// negative or non-finite value is no measurement, and so is a pixel whose
+// confidence is below `min_confidence` when `confidence` is set. Zero the
+// struct (`= {0}`, `memset`) before filling it: the confidence fields were
+// appended in 0.1.0 after the first six, so code built against an earlier
+// header must be rebuilt.
 typedef struct F3locDepthImage {
   // The pixels, `stride` bytes per row, aligned for their type (4 bytes
   // for `MetresF32`, 2 for `MillimetresU16`).

@@ -354,6 +354,46 @@ int main(int argc, char **argv) {
     CHECK(s == F3LOC_STATUS_OK && est.keyframe, "scan: %s", f3loc_localizer_last_error(scans));
     f3loc_localizer_destroy(scans);
   }
+  /* A depth image's confidence plane is read: on a fresh localizer of scans
+   * only, a minimum above every pixel's level (ARKit's 2: high) leaves
+   * nothing observed, the same plane with a minimum of 1 localizes. */
+  {
+    static float wall[64 * 48];
+    static uint8_t high[64 * 48];
+    const uint8_t mins[2] = {3, 1};
+    F3locIntrinsics dk = {40.0, 40.0, 31.5, 23.5};
+    F3locVioDelta still = {{0.0, 0.0, 0.0}, {0.0, 0.0, 0.0, 1.0}};
+    const double level_g[3] = {0.0, 9.81, 0.0};
+    F3locDepthImage dimg;
+    int i;
+    for (i = 0; i < 64 * 48; i++) {
+      wall[i] = 2.0f;
+      high[i] = 2;
+    }
+    memset(&dimg, 0, sizeof dimg);
+    dimg.data = wall;
+    dimg.data_len = sizeof wall;
+    dimg.width = 64;
+    dimg.height = 48;
+    dimg.stride = 64 * sizeof(float);
+    dimg.format = F3LOC_DEPTH_FORMAT_METRES_F32;
+    dimg.confidence = high;
+    dimg.confidence_len = sizeof high;
+    dimg.confidence_stride = 64;
+    bad_config = config;
+    bad_config.scans_only = 1;
+    for (i = 0; i < 2; i++) {
+      F3locLocalizer *fresh = NULL;
+      s = f3loc_localizer_create(argv[1], &bad_config, &fresh);
+      CHECK(s == F3LOC_STATUS_OK, "create for depth: %s", f3loc_last_error());
+      dimg.min_confidence = mins[i];
+      s = f3loc_localizer_push_depth(fresh, 0.0, &dimg, &dk, level_g, 0.0, &still, &est);
+      CHECK(s == F3LOC_STATUS_OK && (est.state == F3LOC_STATE_INITIALIZING) == (mins[i] == 3),
+            "confidence minimum %u: status %d, state %d: %s", (unsigned)mins[i], (int)s, (int)est.state,
+            f3loc_localizer_last_error(fresh));
+      f3loc_localizer_destroy(fresh);
+    }
+  }
   /* A DESDF cache directory and the build's progress: the first localizer
    * builds (the callback climbs to its total) and writes the cache there, the
    * second loads it (no callback). */

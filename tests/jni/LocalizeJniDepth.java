@@ -120,6 +120,6 @@ public class LocalizeJniDepth {
           (long) e[CameraPath.KEYFRAME]);
     }
     CameraPath.release(loc);
-    System.exit(refused == (count > 21 ? 7 : 4) ? 0 : 2);
+    System.exit(refused == 7 ? 0 : 2);
   }
 }

@@ -220,6 +220,14 @@ fun main(args: Array<String>) {
         // With ARKit's confidence levels (2: high): taken; a plane of the
         // wrong size is refused by name.
         val sure = DepthConfidence(ByteArray(64 * 48) { 2 }, 1u)
+        // The plane is read: a minimum above every pixel's level leaves a
+        // fresh localizer with nothing observed, the same plane at 1 does not.
+        for (min in listOf(3, 1)) {
+            FloorplanLocalizer(args[0], settings).use { fresh ->
+                val d = fresh.pushDepth(0.0, flat.copy(confidence = sure.copy(min = min.toUByte())), 0.0, 9.81, 0.0, null, still)
+                check((d.state == LocalizationState.INITIALIZING) == (min == 3)) { "confidence minimum $min: $d" }
+            }
+        }
         check(it.pushFrameWithDepth(2.0, firstImg!!, flat.copy(confidence = sure), firstG[0], firstG[1], firstG[2], null, still).frame == 1uL) { "a depth map with confidence" }
         try {
             it.pushFrameWithDepth(3.0, firstImg!!, flat.copy(confidence = sure.copy(values = sure.values.copyOf(64 * 48 - 1))), firstG[0], firstG[1], firstG[2], null, still)

@@ -9,7 +9,9 @@
 //! [`Intrinsics`] (x right, y down, z forward; pixel (0, 0) the centre of the
 //! top-left pixel), as ARKit and ARCore deliver it; gravity is the IMU's in
 //! that camera frame, any magnitude, as for a [`crate::CameraFrame`]. A pixel
-//! of 0, a negative value or one that is not finite is no measurement.
+//! of 0, a negative value or one that is not finite is no measurement, and so
+//! is one whose confidence is below the image's minimum, when the image has
+//! the sensor's confidence plane ([`DepthImage::with_confidence`]).
 //!
 //! How a ray is found ([`DepthRays`] holds the settings): gravity levels each
 //! measured point into the camera's level frame — forward is the optical axis
@@ -932,6 +934,12 @@ mod tests {
             p.iter().map(|r| r.to_bits()).collect::<Vec<_>>(),
             filtered.iter().map(|r| r.to_bits()).collect::<Vec<_>>()
         );
+        // A pixel at the minimum is kept, one below it is not.
+        let one = DepthImage::metres(&clean[..4], 2, 2).unwrap();
+        let levels = [1u8, 0, 2, 1];
+        let read = one.with_confidence(&levels, 2, 1).unwrap();
+        let seen: Vec<bool> = (0..4).map(|i| read.at(i % 2, i / 2).is_some()).collect();
+        assert_eq!(seen, [true, false, true, true]);
         // A plane too small, or with a stride below the width, is refused.
         for (len, stride) in [(conf.len() - 1, w), (conf.len(), w - 1)] {
             let e = noisy.with_confidence(&conf[..len], stride, 1).unwrap_err();

@@ -21,8 +21,9 @@ extension DepthMap {
     /// `frame.camera.transform`), and its `confidenceMap`: pixels below
     /// `minConfidence` hold no measurement (the default drops ARKit's
     /// low-confidence pixels, at depth edges and on far or dark surfaces;
-    /// `.low` keeps every pixel).
-    /// `nil` for another pixel format.
+    /// `.low` keeps every pixel, as before this parameter existed). A
+    /// confidence map of another size or pixel format is not used.
+    /// `nil` for another depth pixel format.
     public init?(depth: ARDepthData, camera: ARCamera, minConfidence: ARConfidenceLevel = .medium) {
         let map = depth.depthMap
         guard CVPixelBufferGetPixelFormatType(map) == kCVPixelFormatType_DepthFloat32 else { return nil }
@@ -43,10 +44,8 @@ extension DepthMap {
             defer { CVPixelBufferUnlockBaseAddress(conf, .readOnly) }
             if let cb = CVPixelBufferGetBaseAddress(conf)?.assumingMemoryBound(to: UInt8.self) {
                 let cs = CVPixelBufferGetBytesPerRow(conf)
-                var levels = Data(count: w * h)
-                for r in 0..<h {
-                    for c in 0..<w { levels[r * w + c] = cb[r * cs + c] }
-                }
+                var levels = Data(capacity: w * h)
+                for r in 0..<h { levels.append(cb + r * cs, count: w) }
                 confidence = DepthConfidence(values: levels, min: UInt8(minConfidence.rawValue))
             }
         }
