@@ -89,10 +89,7 @@ impl<'a> DepthImage<'a> {
                 format!("{width} × {height} is not a usable depth image size"),
             ));
         }
-        let need = (height as usize - 1)
-            .checked_mul(stride)
-            .and_then(|n| n.checked_add(width as usize));
-        if stride < width as usize || need.is_none_or(|need| len < need) {
+        if !plane_fits(len, width as usize, height as usize, stride) {
             return Err(Error::invalid(
                 "depth",
                 format!(
@@ -126,8 +123,7 @@ impl<'a> DepthImage<'a> {
         min: u8,
     ) -> Result<DepthImage<'a>> {
         let (w, h) = (self.width as usize, self.height as usize);
-        let need = (h - 1).checked_mul(stride).and_then(|n| n.checked_add(w));
-        if stride < w || need.is_none_or(|need| values.len() < need) {
+        if !plane_fits(values.len(), w, h, stride) {
             return Err(Error::invalid(
                 "depth.confidence",
                 format!(
@@ -187,6 +183,16 @@ impl<'a> DepthImage<'a> {
         };
         (z.is_finite() && z > 0.0).then_some(z)
     }
+}
+
+/// Whether `len` elements hold `height` rows of `width`, rows `stride`
+/// elements apart (the last row unpadded): `stride ≥ width` and
+/// `(height − 1) × stride + width ≤ len`; `height ≥ 1`.
+fn plane_fits(len: usize, width: usize, height: usize, stride: usize) -> bool {
+    let need = (height - 1)
+        .checked_mul(stride)
+        .and_then(|n| n.checked_add(width));
+    stride >= width && need.is_some_and(|need| len >= need)
 }
 
 /// One depth frame as the localizer takes it ([`crate::Localizer::push_depth`]).
