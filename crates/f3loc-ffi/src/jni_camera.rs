@@ -227,24 +227,19 @@ fn push_with(
 }
 
 /// A `YUV_420_888` image's planes as `Image.getPlanes()` gives them.
-#[allow(clippy::too_many_arguments)]
-fn yuv_view<'a>(
-    env: &Env,
-    y: &JByteBuffer,
-    y_row_stride: jint,
-    u: &JByteBuffer,
-    v: &JByteBuffer,
-    uv_row_stride: jint,
-    uv_pixel_stride: jint,
-    width: jint,
-    height: jint,
-) -> Result<ImageView<'a>, JavaError> {
+fn yuv_view<'a>(env: &Env, p: &YuvPlanes) -> Result<ImageView<'a>, JavaError> {
     let (yb, ub, vb) = (
-        buffer(env, y, "y")?,
-        buffer(env, u, "u")?,
-        buffer(env, v, "v")?,
+        buffer(env, p.y, "y")?,
+        buffer(env, p.u, "u")?,
+        buffer(env, p.v, "v")?,
     );
-    let dims = [y_row_stride, uv_row_stride, uv_pixel_stride, width, height];
+    let dims = [
+        p.y_row_stride,
+        p.uv_row_stride,
+        p.uv_pixel_stride,
+        p.width,
+        p.height,
+    ];
     if dims.iter().any(|d| *d <= 0) {
         return Err(JavaError::Argument(format!(
             "strides and sizes must be positive: {dims:?}"
@@ -252,13 +247,13 @@ fn yuv_view<'a>(
     }
     Ok(ImageView::yuv420(
         yb,
-        y_row_stride as usize,
+        p.y_row_stride as usize,
         ub,
         vb,
-        uv_row_stride as usize,
-        uv_pixel_stride as usize,
-        width as u32,
-        height as u32,
+        p.uv_row_stride as usize,
+        p.uv_pixel_stride as usize,
+        p.width as u32,
+        p.height as u32,
         PixelFormat::Nv21,
     )?)
 }
@@ -373,17 +368,17 @@ pub extern "system" fn Java_org_f3loc_CameraPath_pushYuv420<'l>(
 ) -> JDoubleArray<'l> {
     java(env, |env| {
         let loc = handle(h)?;
-        let view = yuv_view(
-            env,
-            &y,
+        let photo = YuvPlanes {
+            y: &y,
             y_row_stride,
-            &u,
-            &v,
+            u: &u,
+            v: &v,
             uv_row_stride,
             uv_pixel_stride,
             width,
             height,
-        )?;
+        };
+        let view = yuv_view(env, &photo)?;
         let k = doubles::<4>(env, &intrinsics, "intrinsics")?;
         let g = doubles::<3>(env, &gravity, "gravity")?;
         let m = doubles::<7>(env, &motion, "motion")?;
@@ -571,17 +566,7 @@ fn push_yuv_with_depth<'l>(
     camera_height_m: f64,
 ) -> Result<JDoubleArray<'l>, JavaError> {
     let loc = handle(h)?;
-    let view = yuv_view(
-        env,
-        photo.y,
-        photo.y_row_stride,
-        photo.u,
-        photo.v,
-        photo.uv_row_stride,
-        photo.uv_pixel_stride,
-        photo.width,
-        photo.height,
-    )?;
+    let view = yuv_view(env, photo)?;
     let k = doubles::<4>(env, intrinsics, "intrinsics")?;
     let g = doubles::<3>(env, gravity, "gravity")?;
     let m = doubles::<7>(env, motion, "motion")?;
