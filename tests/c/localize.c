@@ -34,6 +34,20 @@ static F3locImage frame_image(const TestFrames *frames, const TestFrame *fr) {
 }
 
 /* The library's log lines, counted (the callback may run on any thread). */
+/* A 64 x 48 depth image of metres (a wall 2 m ahead fills the view when
+ * they are all 2), packed, no confidence plane. */
+static F3locDepthImage wall_depth(const float *metres) {
+  F3locDepthImage d;
+  memset(&d, 0, sizeof d);
+  d.data = metres;
+  d.data_len = 64 * 48 * sizeof(float);
+  d.width = 64;
+  d.height = 48;
+  d.stride = 64 * sizeof(float);
+  d.format = F3LOC_DEPTH_FORMAT_METRES_F32;
+  return d;
+}
+
 static volatile int log_lines = 0;
 static void on_log(uint32_t level, const char *target, const char *message, void *user) {
   (void)user;
@@ -370,13 +384,7 @@ int main(int argc, char **argv) {
       wall[i] = 2.0f;
       high[i] = 2;
     }
-    memset(&dimg, 0, sizeof dimg);
-    dimg.data = wall;
-    dimg.data_len = sizeof wall;
-    dimg.width = 64;
-    dimg.height = 48;
-    dimg.stride = 64 * sizeof(float);
-    dimg.format = F3LOC_DEPTH_FORMAT_METRES_F32;
+    dimg = wall_depth(wall);
     dimg.confidence = high;
     dimg.confidence_len = sizeof high;
     dimg.confidence_stride = 64;
@@ -499,13 +507,7 @@ int main(int argc, char **argv) {
         const double level_g[3] = {0.0, 9.81, 0.0};
         int i;
         for (i = 0; i < 64 * 48; i++) metres[i] = 2.0f;
-        memset(&dimg, 0, sizeof dimg); /* no confidence plane */
-        dimg.data = metres;
-        dimg.data_len = sizeof metres;
-        dimg.width = 64;
-        dimg.height = 48;
-        dimg.stride = 64 * sizeof(float);
-        dimg.format = F3LOC_DEPTH_FORMAT_METRES_F32;
+        dimg = wall_depth(metres);
         s = f3loc_venue_localizer_push_depth(vl, 2.0, &dimg, &dk, level_g, 0.0, &still, &ve, &lv);
         CHECK(s == F3LOC_STATUS_OK && lv.ordinal == 1, "venue depth: %d %s", (int)s, f3loc_last_error());
         s = f3loc_venue_localizer_push_depth(vl, 3.0, NULL, &dk, level_g, 0.0, &still, &ve, &lv);
