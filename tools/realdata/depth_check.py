@@ -23,7 +23,16 @@ Prints, over the valid columns (a finite label; and, separately, those whose
 column is at least --min-observed observed in the mask), the mean and median
 absolute error, the signed mean (prediction - truth), the correlation, and per
 true-depth bin (0-1, 1-2, 2-3, 3-5, 5+ m) the count, mean truth, mean
-prediction and mean absolute error.
+prediction and mean absolute error; the tail (the share of columns more than
+1 m off, the share of the summed error they carry, and how many of them read
+too far); and, where frame names are `SOURCE@VIEW` (panorama.py's views), the
+same figures for each source.
+
+`--overlay OUT.png [--worst N]`: the N frames (default 12) with the largest
+mean error over their labelled columns, three to a row at 3 x, each column's
+floor line from its label (green; row cy + fy h / z with the frame's camera
+height h) and from the prediction (red), the frame's name and mean error in
+the corner: where the error is and what the network read there.
 """
 import argparse
 import json
@@ -83,6 +92,10 @@ def summary(pred, true):
         "correlation": float(np.corrcoef(p, t)[0, 1]) if len(t) > 2 else float("nan"),
         "bins": [],
     }
+    far = np.abs(e) > 1.0
+    res["tail_over_1m"] = {"share_of_columns": float(far.mean()),
+                           "share_of_error": float(np.abs(e)[far].sum() / max(np.abs(e).sum(), 1e-9)),
+                           "too_far_share": float((e[far] > 0).mean()) if far.any() else None}
     for lo, hi in BINS:
         s = (t >= lo) & (t < hi)
         res["bins"].append({
@@ -101,10 +114,50 @@ def show(title, r):
     print(f"{title}: {r['columns']} columns: mean abs {r['mean_abs_m']:.3f} m, median abs {r['median_abs_m']:.3f} m, "
           f"signed {r['signed_mean_m']:+.3f} m, mean truth {r['mean_truth_m']:.2f} m, mean pred {r['mean_pred_m']:.2f} m, "
           f"corr {r['correlation']:.2f}")
+    t = r["tail_over_1m"]
+    if t["too_far_share"] is not None:
+        print(f"    over 1 m off: {t['share_of_columns'] * 100:.1f} % of columns, {t['share_of_error'] * 100:.1f} % of the "
+              f"summed error, {t['too_far_share'] * 100:.0f} % of them too far")
     for b in r["bins"]:
         if b["columns"]:
             print(f"    truth {b['bin']:>6}: {b['columns']:5d} columns, mean truth {b['mean_truth_m']:.2f}, "
                   f"mean pred {b['mean_pred_m']:.2f}, mean abs {b['mean_abs_m']:.2f}")
+
+
+def sources(names):
+    """Each source's frame indices where every name is `SOURCE@VIEW`, else None."""
+    if not all("@" in str(n) for n in names):
+        return None
+    out = {}
+    for i, n in enumerate(names):
+        out.setdefault(str(n).split("@")[0], []).append(i)
+    return out if len(out) > 1 else None
+
+
+def overlay(path, images, true, pred, heights, names, worst):
+    """Writes the `worst` frames with the largest mean error, label (green) and
+    predicted (red) floor lines over each (fx = fy = 60, cy = 60)."""
+    from PIL import Image, ImageDraw
+
+    n, cols = true.shape
+    h, w = images.shape[1:3]
+    err = np.nanmean(np.where(np.isfinite(true), np.abs(pred - true), np.nan), axis=1)
+    order = [i for i in np.argsort(-np.nan_to_num(err, nan=-1.0)) if np.isfinite(err[i])][:worst]
+    k, cw = 3, w // cols
+    sheet = Image.new("RGB", (k * w * 3, max(1, -(-len(order) // k)) * h * 3))
+    for j, i in enumerate(order):
+        tile = Image.fromarray(images[i]).resize((w * 3, h * 3), Image.NEAREST)
+        draw = ImageDraw.Draw(tile)
+        for c in range(cols):
+            x0, x1 = c * cw * 3, (c + 1) * cw * 3
+            for z, colour, width in ((true[i, c], (0, 255, 0), 3), (pred[i, c], (255, 0, 0), 2)):
+                if np.isfinite(z) and z > 0:
+                    y = (60 + 60 * float(heights[i]) / z) * 3
+                    draw.line([(x0, y), (x1, y)], fill=colour, width=width)
+        draw.text((4, 4), f"{names[i]}: {err[i]:.2f} m", fill=(255, 255, 0))
+        sheet.paste(tile, ((j % k) * w * 3, (j // k) * h * 3))
+    sheet.save(path)
+    return order
 
 
 def main():
@@ -116,6 +169,8 @@ def main():
     ap.add_argument("--view", help="HFOV[:ASPECT]: mask each frame to a narrower level camera (degrees, width/height)")
     ap.add_argument("--threads", type=int, default=1)
     ap.add_argument("--save-pred", help="write the predictions (N,40) here (.npy)")
+    ap.add_argument("--overlay", help="write the worst frames with label and predicted floor lines here (.png)")
+    ap.add_argument("--worst", type=int, default=12, help="frames in --overlay")
     ap.add_argument("--json", action="store_true")
     args = ap.parse_args()
     d = dict(np.load(args.set))
@@ -138,12 +193,22 @@ def main():
            "observed_pixels": float(d["masks"].mean()),
            "all_labelled": summary(pred, true),
            f"observed_ge_{args.min_observed}": summary(pred, observed)}
+    by = sources(d["names"])
+    if by:
+        res["by_source"] = {k: summary(pred[v], true[v]) for k, v in by.items()}
+    if args.overlay:
+        res["overlay"] = {"path": args.overlay, "frames": [str(d["names"][i]) for i in
+                          overlay(args.overlay, d["images"], true, pred, d["cam_height"], d["names"], args.worst)]}
     if args.json:
         print(json.dumps(res))
     else:
         print(f"{args.set}: {len(true)} frames, {res['observed_pixels']*100:.1f} % of model pixels observed")
         show("all labelled columns", res["all_labelled"])
         show(f"columns >= {args.min_observed:.0%} observed", res[f"observed_ge_{args.min_observed}"])
+        for k, r in res.get("by_source", {}).items():
+            show(f"source {k}, all labelled columns", r)
+        if args.overlay:
+            print(f"wrote {args.overlay}: {', '.join(res['overlay']['frames'])}")
 
 
 if __name__ == "__main__":
