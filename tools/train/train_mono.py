@@ -170,10 +170,18 @@ class Backbone(nn.Module):
         # The stride-2 and stride-4 layers stay as ImageNet trained them (frozen,
         # batch norm statistics included): generic edges and textures, and most
         # of the backward pass's cost on a CPU.
-        self.frozen = [self.stem] + blocks[: max(i for i, s in enumerate(strides) if s <= 4) + 1]
-        for m in self.frozen:
+        self.strides = strides[: f16 + 1]
+        self.freeze_to(4)
+
+    def freeze_to(self, stride):
+        """Freezes the stem and every block whose output stride is at most
+        `stride` (4: the default; 16: the whole backbone) — no gradient, batch
+        norm statistics kept — and leaves the others trainable."""
+        last = max(i for i, s in enumerate(self.strides) if s <= stride)
+        self.frozen = [self.stem] + list(self.blocks[: last + 1])
+        for m in [self.stem, *self.blocks]:
             for p in m.parameters():
-                p.requires_grad_(False)
+                p.requires_grad_(not any(m is f for f in self.frozen))
 
     def train(self, mode=True):
         super().train(mode)

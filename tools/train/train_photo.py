@@ -12,9 +12,10 @@ network is train_mono.py's (EfficientNet-Lite0 with ImageNet weights to stride
 16, column queries attending over the feature map, a classifier over the 128
 depth hypotheses), with:
 
-- what ImageNet taught kept: the stem and the first three blocks frozen
-  (batch-norm statistics included), the rest of the backbone at a lower
-  learning rate (`--backbone-lr`);
+- what ImageNet taught kept: the stem and the stride-2 and stride-4 blocks
+  frozen (batch-norm statistics included; `--freeze-stride 8` or `16` freezes
+  up to the stride-8 blocks or the whole backbone), the rest of the backbone
+  at a lower learning rate (`--backbone-lr`);
 - every frame resampled as a random phone camera would leave it after gravity
   alignment (photo_data.PHONE_CAMERAS: field of view, aspect, portrait or
   landscape, roll and pitch up to ±20°), and a phone's photometric chain
@@ -139,6 +140,9 @@ def main():
     ap.add_argument("--export-only", help="export this checkpoint (best.pt of an interrupted run) and stop")
     ap.add_argument("--keep-checkpoints", action="store_true",
                     help="also save each validation's weights as step_N.pt (to export one later with --export-only)")
+    ap.add_argument("--freeze-stride", type=int, choices=(4, 8, 16), default=4,
+                    help="freeze the backbone's layers up to this output stride (16: the whole backbone; "
+                         "the neck and head train on its features as ImageNet or --init left them)")
     ap.add_argument("--reload-minutes", type=float, default=20, help="re-read the training shards this often (a render still running)")
     args = ap.parse_args()
     torch.manual_seed(args.seed)
@@ -184,12 +188,14 @@ def main():
         err = load_exported(net, args.init)
         net.freeze_batch_norm()
         print(f"continuing from {args.init} ({err:.1e} m)", flush=True)
+    net.backbone.freeze_to(args.freeze_stride)
     n_params = sum(p.numel() for n, p in net.named_parameters() if not n.startswith("rows."))
     print(f"parameters: {n_params / 1e6:.2f} M (+ the training-only line head)", flush=True)
     net.train()
     bb = [p for p in net.backbone.parameters() if p.requires_grad]
     rest = [p for n, p in net.named_parameters() if not n.startswith("backbone.")]
-    opt = torch.optim.AdamW([{"params": bb, "lr": args.backbone_lr}, {"params": rest, "lr": args.lr}], weight_decay=1e-4)
+    groups = ([{"params": bb, "lr": args.backbone_lr}] if bb else []) + [{"params": rest, "lr": args.lr}]
+    opt = torch.optim.AdamW(groups, weight_decay=1e-4)
     base = [g["lr"] for g in opt.param_groups]
 
     def report(tag):
