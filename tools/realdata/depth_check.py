@@ -141,7 +141,9 @@ def overlay(path, images, true, pred, heights, names, worst):
 
     n, cols = true.shape
     h, w = images.shape[1:3]
-    err = np.nanmean(np.where(np.isfinite(true), np.abs(pred - true), np.nan), axis=1)
+    labelled = np.isfinite(true)
+    err = np.where(labelled, np.abs(pred - true), 0.0).sum(1) / np.maximum(labelled.sum(1), 1)
+    err[~labelled.any(1)] = np.nan
     order = [i for i in np.argsort(-np.nan_to_num(err, nan=-1.0)) if np.isfinite(err[i])][:worst]
     k, cw = 3, w // cols
     sheet = Image.new("RGB", (k * w * 3, max(1, -(-len(order) // k)) * h * 3))

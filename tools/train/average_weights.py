@@ -19,7 +19,7 @@ import sys
 import torch
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-from train_mono import backbone_of_manifest, load_exported  # noqa: E402
+from train_mono import BACKBONES, backbone_of_manifest, load_exported  # noqa: E402
 from train_photo import PhotoNet  # noqa: E402
 
 
@@ -36,7 +36,7 @@ def main():
     ap.add_argument("out")
     ap.add_argument("inputs", nargs="+")
     ap.add_argument("--weights", help="comma-separated, one per input (default: equal); they must sum to 1")
-    ap.add_argument("--backbone", help="the exported inputs' backbone where their manifests do not say")
+    ap.add_argument("--backbone", choices=BACKBONES, help="the exported inputs' backbone where their manifests do not say")
     args = ap.parse_args()
     w = [float(x) for x in args.weights.split(",")] if args.weights else [1 / len(args.inputs)] * len(args.inputs)
     if len(w) != len(args.inputs) or abs(sum(w) - 1) > 1e-6:
