@@ -29,10 +29,11 @@ too far); and, where frame names are `SOURCE@VIEW` (panorama.py's views), the
 same figures for each source.
 
 `--overlay OUT.png [--worst N]`: the N frames (default 12) with the largest
-mean error over their labelled columns, three to a row at 3 x, each column's
-floor line from its label (green; row cy + fy h / z with the frame's camera
-height h) and from the prediction (red), the frame's name and mean error in
-the corner: where the error is and what the network read there.
+mean error over their labelled columns, three to a row, each as
+common.overlay draws a frame (3 x, unobserved pixels tinted, each column's
+floor line from its label in green — row cy + fy h / z with the frame's
+camera height h — and from the prediction in red), its name and mean error
+in the corner: where the error is and what the network read there.
 """
 import argparse
 import json
@@ -134,30 +135,28 @@ def sources(names):
     return out if len(out) > 1 else None
 
 
-def overlay(path, images, true, pred, heights, names, worst):
-    """Writes the `worst` frames with the largest mean error, label (green) and
-    predicted (red) floor lines over each (fx = fy = 60, cy = 60)."""
+def overlay(path, images, masks, true, pred, heights, names, worst):
+    """Writes the `worst` frames with the largest mean error, each drawn by
+    common.overlay (label floor line green, prediction red), three to a row."""
     from PIL import Image, ImageDraw
 
-    n, cols = true.shape
-    h, w = images.shape[1:3]
+    sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+    from common import overlay as frame_overlay
+
     labelled = np.isfinite(true)
     err = np.where(labelled, np.abs(pred - true), 0.0).sum(1) / np.maximum(labelled.sum(1), 1)
     err[~labelled.any(1)] = np.nan
     order = [i for i in np.argsort(-np.nan_to_num(err, nan=-1.0)) if np.isfinite(err[i])][:worst]
-    k, cw = 3, w // cols
-    sheet = Image.new("RGB", (k * w * 3, max(1, -(-len(order) // k)) * h * 3))
-    for j, i in enumerate(order):
-        tile = Image.fromarray(images[i]).resize((w * 3, h * 3), Image.NEAREST)
-        draw = ImageDraw.Draw(tile)
-        for c in range(cols):
-            x0, x1 = c * cw * 3, (c + 1) * cw * 3
-            for z, colour, width in ((true[i, c], (0, 255, 0), 3), (pred[i, c], (255, 0, 0), 2)):
-                if np.isfinite(z) and z > 0:
-                    y = (60 + 60 * float(heights[i]) / z) * 3
-                    draw.line([(x0, y), (x1, y)], fill=colour, width=width)
-        draw.text((4, 4), f"{names[i]}: {err[i]:.2f} m", fill=(255, 255, 0))
-        sheet.paste(tile, ((j % k) * w * 3, (j // k) * h * 3))
+    tiles = []
+    for i in order:
+        tile = frame_overlay(images[i], masks[i], true[i], float(heights[i]), pred=pred[i])
+        ImageDraw.Draw(tile).text((4, 4), f"{names[i]}: {err[i]:.2f} m", fill=(255, 255, 0))
+        tiles.append(tile)
+    k = 3
+    tw, th = tiles[0].size if tiles else (1, 1)
+    sheet = Image.new("RGB", (k * tw, max(1, -(-len(tiles) // k)) * th))
+    for j, tile in enumerate(tiles):
+        sheet.paste(tile, ((j % k) * tw, (j // k) * th))
     sheet.save(path)
     return order
 
@@ -200,7 +199,7 @@ def main():
         res["by_source"] = {k: summary(pred[v], true[v]) for k, v in by.items()}
     if args.overlay:
         res["overlay"] = {"path": args.overlay, "frames": [str(d["names"][i]) for i in
-                          overlay(args.overlay, d["images"], true, pred, d["cam_height"], d["names"], args.worst)]}
+                          overlay(args.overlay, d["images"], d["masks"], true, pred, d["cam_height"], d["names"], args.worst)]}
     if args.json:
         print(json.dumps(res))
     else:
